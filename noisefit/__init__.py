@@ -17,11 +17,14 @@ jax.config.update("jax_enable_x64", True)
 
 __version__ = "0.1.0"
 
+# The module noisefit.simulate and its function share a name: bind the function now, so that
+# importing the submodule later (from anywhere) cannot shadow ``nf.simulate``.
+from noisefit.simulate import simulate  # noqa: E402
+
 _EXPORTS = {
     "NoiseParams": "noisefit.params",
     "AllanVariance": "noisefit.avar",
     "allan_variance": "noisefit.avar",
-    "simulate": "noisefit.simulate",
     "Estimate": "noisefit.classic",
     "slope_fit": "noisefit.classic",
     "lsq_fit": "noisefit.classic",
@@ -36,7 +39,7 @@ _EXPORTS = {
 }
 _SUBMODULES = ("theory", "plot", "units", "params", "statespace", "io", "datasheet", "report")
 
-__all__ = sorted([*_EXPORTS, *_SUBMODULES])
+__all__ = sorted([*_EXPORTS, *_SUBMODULES, "simulate"])
 
 
 def __getattr__(name: str):

@@ -1,0 +1,112 @@
+"""Estimator quality on simulated sensors: slope_fit and lsq_fit beside the allan-variance package.
+
+For each of --n sensors drawn by `_grades.draw_sensor` (consumer MEMS to tactical gyros; ranges
+in benchmarks/_grades.py), one hour at 100 Hz (360,000 samples, deg/s) is simulated with
+noisefit.simulate, its overlapping AVAR computed on octave taus, and the parameters estimated by
+
+    slope_fit          IEEE Std 952 Annex C slope reading (noisefit)
+    lsq_fit[edf]       NNLS of eq. (14) weighted by the chi-square variance (noisefit default)
+    lsq_fit[relative]  NNLS with relative residuals (noisefit, = the package on the same curve)
+    allan-variance     the peer's own pipeline: compute_avar (100 log-spaced clusters up to
+                       n/10) then estimate_parameters (relative NNLS); it reports no intervals
+
+Per parameter, over the datasets where that term is at least half of the eq. (14) AVAR at some
+observed tau (`_grades.dominates`): the median |log10(estimate/truth)|, the fraction off by more
+than a factor 2, the coverage of the 90% interval, and the fraction not identified (slope_fit's
+None; an estimate of 0 counts as off by more than 2x). Failures are counted, never dropped.
+
+    python benchmarks/bench_estimators.py            # 200 sensors, a few minutes on 2 cores
+    python benchmarks/bench_estimators.py --n 20     # quick look
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+import warnings
+
+import allan_variance as peer
+import numpy as np
+import pandas as pd
+from _grades import DT, N_SAMPLES, UNITS, dominates, draw_sensor
+
+from noisefit.avar import allan_variance
+from noisefit.classic import lsq_fit, slope_fit
+from noisefit.params import NAMES
+from noisefit.simulate import simulate
+
+METHODS = ("slope_fit", "lsq_fit[edf]", "lsq_fit[relative]", "allan-variance")
+_PEER_NAMES = {"quantization": "Q", "white": "N", "flicker": "B", "walk": "K", "ramp": "R"}
+LOG2 = math.log10(2.0)
+
+
+def run_one(params, seed: int) -> dict:
+    """Estimates {method: {name: (value or None, lo, hi)}} for one simulated sensor."""
+    y = simulate(params, N_SAMPLES, DT, seed=seed)
+    av = allan_variance(y, DT, taus="octave", units=UNITS)
+    out = {"_dominates": dominates(params, av.tau)}
+    for method, fit in (("slope_fit", lambda: slope_fit(av)),
+                        ("lsq_fit[edf]", lambda: lsq_fit(av, weights="edf")),
+                        ("lsq_fit[relative]", lambda: lsq_fit(av, weights="relative"))):
+        est = fit()
+        out[method] = {n: (getattr(est.params, n),) + tuple(est.intervals[n] or (None, None))
+                       for n in NAMES}
+    tau_p, avar_p = peer.compute_avar(y, DT)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        fitted, _ = peer.estimate_parameters(tau_p, avar_p)
+    out["allan-variance"] = {_PEER_NAMES[k]: (float(v), None, None) for k, v in fitted.items()}
+    return out
+
+
+def summarise(truths, results) -> pd.DataFrame:
+    rows = []
+    for name in NAMES:
+        idx = [i for i, r in enumerate(results) if r["_dominates"][name] and getattr(truths[i], name) > 0]
+        for method in METHODS:
+            err, off, cov, na = [], [], [], []
+            for i in idx:
+                t = getattr(truths[i], name)
+                v, lo, hi = results[i][method][name]
+                e = math.inf if v is None or v <= 0 else abs(math.log10(v / t))
+                err.append(e)
+                off.append(e > LOG2)
+                na.append(v is None)
+                if lo is not None:
+                    cov.append(lo <= t <= hi)
+                elif method != "allan-variance":
+                    cov.append(False)
+            rows.append({
+                "param": name, "method": method, "datasets": len(idx),
+                "median |log10 err|": float(np.median(err)) if err else math.nan,
+                "off > 2x": float(np.mean(off)) if off else math.nan,
+                "90% coverage": float(np.mean(cov)) if cov else math.nan,
+                "not identified": float(np.mean(na)) if na else math.nan,
+            })
+    df = pd.DataFrame(rows)
+    peer_err = df[df.method == "allan-variance"].set_index("param")["median |log10 err|"]
+    df["err / peer"] = df["median |log10 err|"] / df["param"].map(peer_err)
+    return df
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--n", type=int, default=200, help="number of simulated sensors (default 200)")
+    ap.add_argument("--seed", type=int, default=2024, help="seed of the sensor draws")
+    args = ap.parse_args(argv)
+    rng = np.random.default_rng(args.seed)
+    truths = [draw_sensor(rng) for _ in range(args.n)]
+    t0 = time.perf_counter()
+    results = [run_one(p, seed=args.seed * 100003 + i) for i, p in enumerate(truths)]
+    elapsed = time.perf_counter() - t0
+    df = summarise(truths, results)
+    print(f"{args.n} sensors, {N_SAMPLES} samples at {1 / DT:g} Hz each, octave taus; "
+          f"{elapsed:.0f} s in all")
+    print("datasets per parameter = those where the term is >= 50% of the AVAR at some tau\n")
+    with pd.option_context("display.width", 140, "display.max_columns", 20):
+        print(df.to_string(index=False, float_format=lambda v: f"{v:.3f}"))
+
+
+if __name__ == "__main__":
+    main()

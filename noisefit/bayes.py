@@ -1,0 +1,637 @@
+"""Posteriors of the noise parameters: priors, the emcee driver and the Posterior result.
+
+Three layers (see shared/style.md):
+
+* likelihoods know nothing of the sampler: :mod:`noisefit.avar_likelihood` (this path) and
+  :mod:`noisefit.statespace` (the Kalman path) build a vectorised ``log_likelihood(x)`` over
+  log10 parameters;
+* :func:`sample_posterior` runs emcee's ensemble sampler on ``prior + likelihood`` until the
+  chain is at least 50 integrated autocorrelation times long, and returns a :class:`Posterior`;
+* :func:`avar_posterior` is the convenience wrapper for an :class:`~noisefit.avar.AllanVariance`.
+
+Parameters are sampled as log10 values (rate units ``u`` and seconds, see
+:mod:`noisefit.params`); every public output is in linear rate units again.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+import warnings
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from noisefit._rng import as_generator
+from noisefit.params import NAMES, NoiseParams, parse_components
+
+# Share of the AVAR below which a term counts as "not supported by the data" (see
+# Posterior.upper_limits and _upper_limits).
+UPPER_LIMIT_SHARE = 0.05
+# The chain must be this many integrated autocorrelation times long (emcee's guideline).
+N_TAU = 50
+BURN_TAU = 3.0  # burn-in discarded: BURN_TAU autocorrelation times
+THIN_TAU = 0.5  # thinning: every THIN_TAU * tau steps
+
+
+class ConvergenceWarning(UserWarning):
+    """The sampler stopped before the chain was N_TAU autocorrelation times long."""
+
+
+# --------------------------------------------------------------------------------------------
+# Priors
+# --------------------------------------------------------------------------------------------
+
+@dataclasses.dataclass(frozen=True)
+class LogUniformPrior:
+    """Independent log-uniform (scale-invariant, Jeffreys-like) priors on each parameter.
+
+    ``bounds``: ``{name: (lo, hi)}`` in the parameters' rate units (Q u*s, N u*sqrt(s), B u,
+    K u/sqrt(s), R u/s), ``0 < lo < hi``. The density is uniform in log10 of each parameter,
+    so ``logpdf`` works on log10 values: ``-sum(log(log10(hi) - log10(lo)))`` inside the box,
+    ``-inf`` outside. Only the named parameters are sampled; any other is fixed at zero.
+    """
+
+    bounds: Mapping[str, tuple[float, float]]
+
+    def __post_init__(self):
+        if not isinstance(self.bounds, Mapping) or not self.bounds:
+            raise TypeError("LogUniformPrior(bounds=...) needs a dict name -> (lo, hi), "
+                            "e.g. {'N': (1e-5, 1e-1)}")
+        clean = {}
+        for name, b in self.bounds.items():
+            try:
+                lo, hi = (float(v) for v in b)
+            except (TypeError, ValueError):
+                raise TypeError(f"bounds[{name!r}] = {b!r}: give a pair (lo, hi) of numbers") from None
+            if not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo < hi):
+                raise ValueError(f"bounds[{name!r}] = ({lo}, {hi}): need 0 < lo < hi, finite "
+                                 "(log-uniform priors live on positive values)")
+            clean[name] = (lo, hi)
+        order = [n for n in NAMES if n in clean] + [n for n in clean if n not in NAMES]
+        object.__setattr__(self, "bounds", {n: clean[n] for n in order})
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """Parameter names in sampling order (NAMES order, then any others)."""
+        return tuple(self.bounds)
+
+    @property
+    def log10_bounds(self) -> np.ndarray:
+        """(d, 2) array of log10(lo), log10(hi)."""
+        return np.log10(np.array([self.bounds[n] for n in self.names], dtype=float))
+
+    def logpdf(self, x: np.ndarray) -> np.ndarray:
+        """Log density of log10 parameters `x` (shape (..., d), order :attr:`names`)."""
+        x = np.asarray(x, dtype=float)
+        lb = self.log10_bounds
+        if x.shape[-1] != len(lb):
+            raise ValueError(f"x has {x.shape[-1]} columns; the prior has {len(lb)} ({self.names})")
+        inside = np.all((x >= lb[:, 0]) & (x <= lb[:, 1]), axis=-1)
+        return np.where(inside, -np.sum(np.log(lb[:, 1] - lb[:, 0])), -np.inf)
+
+    def sample(self, n: int, seed=None) -> np.ndarray:
+        """`n` draws of the log10 parameters, shape (n, d)."""
+        rng = as_generator(seed)
+        lb = self.log10_bounds
+        return rng.uniform(lb[:, 0], lb[:, 1], size=(int(n), len(lb)))
+
+    def clip(self, x: np.ndarray, margin: float = 1e-6) -> np.ndarray:
+        """`x` (log10) moved inside the box by at least `margin` decades."""
+        lb = self.log10_bounds
+        return np.clip(x, lb[:, 0] + margin, lb[:, 1] - margin)
+
+
+# Default prior: the term alone reaches the observed AVAR at its most constraining tau when
+# theta = base_c = min_tau sqrt(avar(tau) / unit_c(tau)). The box is
+# [base_c * PRIOR_LO, base_c * PRIOR_HI]: at the top the term would exceed the observed AVAR
+# 100x at that tau (impossible for in-range data), at the bottom it is 1e-8 of it everywhere.
+PRIOR_LO = 1e-4
+PRIOR_HI = 10.0
+
+
+def default_prior(av, components="QNBKR") -> LogUniformPrior:
+    """Data-derived log-uniform prior for the AVAR curve `av` (an AllanVariance, one channel).
+
+    For each component ``c`` the unit curve ``unit_c(tau)`` is its exact discrete-time AVAR
+    for theta_c = 1 (:func:`noisefit.theory.component_avar` with ``dt``), and
+
+        base_c = min over tau of sqrt(avar_hat(tau) / unit_c(tau))
+
+    is the value at which that term alone would explain the whole AVAR at its most
+    constraining tau. The bounds are ``(1e-4 base_c, 10 base_c)``: 5 decades, from a term
+    contributing 1e-8 of the AVAR everywhere to one exceeding the data 100-fold. No
+    posterior of in-range data piles up at the top; a term the data do not support spreads
+    down to the floor, and is then reported as an upper limit (:attr:`Posterior.upper_limits`).
+    """
+    names = parse_components(components)
+    tau, avar = _one_channel(av, "default_prior")
+    units = _unit_curves(tau, av.dt)
+    bounds = {}
+    for n in names:
+        base = float(np.min(np.sqrt(avar / units[n])))
+        bounds[n] = (base * PRIOR_LO, base * PRIOR_HI)
+    return LogUniformPrior(bounds)
+
+
+def _one_channel(av, who: str) -> tuple[np.ndarray, np.ndarray]:
+    avar = np.asarray(av.avar, dtype=float)
+    if avar.ndim != 1:
+        raise ValueError(f"{who}: av has {avar.shape[1]} channels; the posterior is per channel: "
+                         f"pass av.channel(i) for each channel i")
+    if not np.all(np.isfinite(avar)) or np.any(avar <= 0):
+        raise ValueError(f"{who}: av.avar must be finite and positive (got {avar})")
+    return np.asarray(av.tau, dtype=float), avar
+
+
+def _unit_curves(tau: np.ndarray, dt: float | None) -> dict[str, np.ndarray]:
+    """Exact discrete AVAR of each component for theta_c = 1 (u^2 per unit^2)."""
+    from noisefit import theory
+
+    comp = theory.component_avar(NoiseParams(1.0, 1.0, 1.0, 1.0, 1.0), tau, dt=dt)
+    return {n: np.asarray(comp[n], dtype=float) for n in NAMES}
+
+
+# --------------------------------------------------------------------------------------------
+# Results
+# --------------------------------------------------------------------------------------------
+
+class PredictiveAVAR(NamedTuple):
+    """Posterior predictive bands of the AVAR.
+
+    ``tau`` (n_tau,) s; ``levels`` the quantile levels; ``model`` (len(levels), n_tau): quantiles
+    of the model AVAR curve theory.avar(theta, tau, dt) over posterior draws, u^2;
+    ``replicated`` (len(levels), n_tau): quantiles of a replicated empirical AVAR (model draw,
+    then a draw of the estimator from the likelihood's gamma-copula), u^2.
+    """
+
+    tau: np.ndarray
+    levels: tuple[float, ...]
+    model: np.ndarray
+    replicated: np.ndarray
+
+
+@dataclasses.dataclass(frozen=True)
+class Posterior:
+    """Posterior draws of the noise parameters (rate units ``u`` and seconds).
+
+    Fields
+    ------
+    samples : dict name -> (n_draws,) array, all five of NAMES (a component that was not
+        sampled is fixed at zero and its draws are zeros), plus any extra sampled names.
+    chains : (walkers, draws, d) array of log10 parameters after burn-in and thinning.
+    names : the d sampled names, in the order of ``chains``' last axis.
+    method : "avar", "kalman", ...
+    diagnostics : dict: acceptance_fraction, autocorr_time (name -> steps), n_steps, burn,
+        thin, ess (name -> effective draws), converged, walkers, seconds, and the likelihood's
+        own entries.
+    upper_limits : dict name -> bool; True where the data do not support the term: its share
+        of the AVAR stays below UPPER_LIMIT_SHARE (5%) at every observed tau in more than half
+        of the draws. Its interval is then reported as (0, quantile(level)).
+    av : the AllanVariance the posterior explains (None if unknown: no predictive checks).
+    units : rate units of the data (e.g. "deg/s") or None.
+    lp : (walkers, draws) log posterior of the kept draws.
+    prior : the LogUniformPrior used.
+    extra : dict of method-specific things (e.g. the likelihood object: predictive draws use
+        ``extra["likelihood"]`` when it has ``replicate``).
+    """
+
+    samples: dict
+    chains: np.ndarray
+    names: tuple
+    method: str
+    diagnostics: dict
+    upper_limits: dict
+    av: Any = None
+    units: str | None = None
+    lp: np.ndarray | None = None
+    prior: LogUniformPrior | None = None
+    extra: dict = dataclasses.field(default_factory=dict)
+
+    # ---- point summaries -------------------------------------------------------------------
+    def median(self) -> NoiseParams:
+        """Posterior median of each parameter (zero for fixed components), as NoiseParams."""
+        return NoiseParams(**{n: float(np.median(self.samples[n])) for n in NAMES})
+
+    @property
+    def params(self) -> NoiseParams:
+        """Same as :meth:`median` (shared result interface with Estimate)."""
+        return self.median()
+
+    def interval(self, level: float = 0.9) -> dict[str, tuple[float, float] | None]:
+        """Equal-tailed credible intervals ``{name: (lo, hi)}`` in rate units.
+
+        For an upper-limit term (:attr:`upper_limits`) the interval is ``(0, q_level)``, the
+        one-sided bound. Components that were not sampled give None.
+        """
+        level = _check_level(level)
+        out: dict[str, tuple[float, float] | None] = {}
+        for n in (*NAMES, *[m for m in self.names if m not in NAMES]):
+            if n not in self.names:
+                out[n] = None
+                continue
+            s = self.samples[n]
+            if self.upper_limits.get(n, False):
+                out[n] = (0.0, float(np.quantile(s, level)))
+            else:
+                lo, hi = np.quantile(s, [(1 - level) / 2, (1 + level) / 2])
+                out[n] = (float(lo), float(hi))
+        return out
+
+    @property
+    def intervals(self) -> dict[str, tuple[float, float] | None]:
+        """Same as ``interval(0.9)``."""
+        return self.interval(0.9)
+
+    @property
+    def n_draws(self) -> int:
+        return int(self.chains.shape[0] * self.chains.shape[1])
+
+    # ---- arviz -----------------------------------------------------------------------------
+    def to_arviz(self):
+        """arviz.InferenceData: ``posterior`` (chain = walker, draw) with each sampled
+        parameter in rate units (``N``) and as log10 (``log10_N``); ``sample_stats`` with
+        ``lp``; ``observed_data`` with ``avar`` (u^2) on the coordinate ``tau`` (s)."""
+        import arviz as az
+
+        post = {}
+        for k, n in enumerate(self.names):
+            post[n] = 10.0 ** self.chains[:, :, k]
+            post[f"log10_{n}"] = self.chains[:, :, k]
+        kw: dict[str, Any] = {"posterior": post}
+        if self.lp is not None:
+            kw["sample_stats"] = {"lp": np.asarray(self.lp)}
+        if self.av is not None and np.ndim(self.av.avar) == 1:
+            kw["observed_data"] = {"avar": np.asarray(self.av.avar, dtype=float)}
+            kw["coords"] = {"tau": np.asarray(self.av.tau, dtype=float)}
+            kw["dims"] = {"avar": ["tau"]}
+        idata = az.from_dict(**kw)
+        idata.posterior.attrs.update({"method": self.method, "units": str(self.units)})
+        return idata
+
+    def summary(self, level: float = 0.9) -> "Any":
+        """Table per sampled parameter (pandas DataFrame).
+
+        Columns: unit, median, lo, hi (equal-tailed `level` interval, or (0, q_level) for an
+        upper limit; rate units), upper_limit, datasheet quantity / median / lo / hi / unit
+        (NoiseParams.to_datasheet, bias instability as the ADEV floor 0.664 B), arviz's
+        ess_bulk, ess_tail and r_hat (walkers treated as chains: an ensemble's walkers are
+        not independent, so r_hat is indicative only), and a ``note``. When the posterior
+        has an AllanVariance, a last row ``predictive_check`` names the taus that the model
+        does not explain (:meth:`predictive_check`), so that misfit is visible.
+        """
+        import arviz as az
+        import pandas as pd
+
+        from noisefit import units as _units
+
+        level = _check_level(level)
+        iv = self.interval(level)
+        med = self.median()
+        idata = self.to_arviz()
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            stats = az.summary(idata, var_names=[f"log10_{n}" for n in self.names],
+                               kind="diagnostics")
+        rows = []
+        unit_text = self.units or "u"
+        ds_med = _datasheet(med, self.units)
+        ds_lo = _datasheet(NoiseParams(**{n: (iv[n][0] if iv.get(n) else 0.0) for n in NAMES}),
+                           self.units)
+        ds_hi = _datasheet(NoiseParams(**{n: (iv[n][1] if iv.get(n) else 0.0) for n in NAMES}),
+                           self.units)
+        for n in self.names:
+            row = {"parameter": n,
+                   "unit": _units.param_unit(n, unit_text) if n in NAMES else "",
+                   "median": float(np.median(self.samples[n])),
+                   "lo": iv[n][0], "hi": iv[n][1],
+                   "upper_limit": bool(self.upper_limits.get(n, False))}
+            key = _DS_KEY.get(n)
+            if key is not None and ds_med is not None and key[0] in ds_med:
+                q = key[0]
+                row.update({"datasheet": q, "ds_median": ds_med[q][0], "ds_lo": ds_lo[q][0],
+                            "ds_hi": ds_hi[q][0], "ds_unit": ds_med[q][1]})
+            st = stats.loc[f"log10_{n}"]
+            row.update({"ess_bulk": float(st["ess_bulk"]), "ess_tail": float(st["ess_tail"]),
+                        "r_hat": float(st["r_hat"])})
+            row["note"] = (f"upper limit ({level:g} one-sided)" if row["upper_limit"] else "")
+            rows.append(row)
+        df = pd.DataFrame(rows).set_index("parameter")
+        if self.av is not None and np.ndim(self.av.avar) == 1 and self._can_predict():
+            chk = self.predictive_check()
+            bad = chk[chk["misfit"]]
+            note = ("model explains every tau (p >= %g)" % MISFIT_P if bad.empty else
+                    "misfit at tau = " + ", ".join(f"{t:.4g}" for t in bad["tau"]) + " s "
+                    f"(p < {MISFIT_P:g}: see predictive_check())")
+            df.loc["predictive_check", "note"] = note
+            df.attrs["predictive_check"] = chk
+        if not self.diagnostics.get("converged", True):
+            df.attrs["warning"] = self.diagnostics.get("message", "not converged")
+        return df
+
+    # ---- predictive ------------------------------------------------------------------------
+    def _can_predict(self) -> bool:
+        return self.av is not None and getattr(self.av, "n_samples", None) is not None
+
+    def _likelihood_for(self, tau: np.ndarray):
+        """An AVAR likelihood model on `tau` for records like self.av (cached for av's taus)."""
+        from noisefit import avar_likelihood as al
+
+        lik = self.extra.get("likelihood")
+        if lik is not None and lik.tau.shape == tau.shape and np.allclose(lik.tau, tau):
+            return lik
+        return al.AvarLikelihood.build(tau, self.av.n_samples, self.av.dt, avar=None,
+                                       names=self.names)
+
+    def _draw_params(self, n: int, rng) -> np.ndarray:
+        """(n, 5) linear parameters (NAMES order) from the posterior draws."""
+        total = self.samples[NAMES[0]].shape[0]
+        idx = rng.choice(total, size=min(n, total), replace=n > total)
+        return np.stack([self.samples[nm][idx] for nm in NAMES], axis=1)
+
+    def predictive_avar(self, tau=None, levels=(0.05, 0.5, 0.95), *, draws: int = 400,
+                        seed=0) -> PredictiveAVAR:
+        """Posterior predictive bands at `tau` (s; default: the observed taus).
+
+        ``model``: quantiles over `draws` posterior draws of the exact discrete model AVAR;
+        ``replicated``: quantiles of a replicated empirical AVAR of a record like the
+        observed one (same n_samples, dt): for each draw a joint sample from the
+        likelihood's gamma-copula (gamma marginals with the exact variance, Gaussian copula
+        on the exact correlation between taus). Arrays (len(levels), len(tau)) in u^2.
+        """
+        if not self._can_predict():
+            raise ValueError("predictive_avar needs the AllanVariance of the data (Posterior.av "
+                             "is None); build the posterior with av=...")
+        from noisefit import theory
+
+        tau = np.asarray(self.av.tau if tau is None else tau, dtype=float)
+        levels = tuple(float(_check_level(q, open_ok=True)) for q in np.atleast_1d(levels))
+        rng = as_generator(seed)
+        theta = self._draw_params(draws, rng)
+        model = np.stack([np.asarray(theory.avar(NoiseParams(*row), tau, dt=self.av.dt))
+                          for row in theta])
+        lik = self._likelihood_for(tau)
+        rep = lik.replicate(theta, rng)
+        return PredictiveAVAR(tau=tau, levels=levels,
+                              model=np.quantile(model, levels, axis=0),
+                              replicated=np.quantile(rep, levels, axis=0))
+
+    def predictive_check(self, *, draws: int = 1000, seed=0):
+        """Posterior predictive check per observed tau (pandas DataFrame).
+
+        Columns: tau (s), avar (observed, u^2), lo / hi (5% / 95% quantiles of the
+        replicated AVAR), p_lower = P(replicated <= observed) averaged over posterior draws
+        (exact gamma marginal cdf per draw), p_value = 2 min(p_lower, 1 - p_lower)
+        (two-sided), misfit = p_value < MISFIT_P (0.01), and direction ("low"/"high").
+        A misfit says the model cannot explain the AVAR at that tau (e.g. an internal
+        low-pass filter at the shortest taus, a periodic disturbance, a term missing).
+        """
+        import pandas as pd
+
+        if not self._can_predict():
+            raise ValueError("predictive_check needs Posterior.av (the AllanVariance of the data)")
+        tau = np.asarray(self.av.tau, dtype=float)
+        obs = np.asarray(self.av.avar, dtype=float)
+        rng = as_generator(seed)
+        theta = self._draw_params(draws, rng)
+        lik = self._likelihood_for(tau)
+        p_lower = lik.marginal_cdf(theta, obs).mean(axis=0)
+        rep = lik.replicate(theta[: min(len(theta), 400)], rng)
+        lo, hi = np.quantile(rep, [0.05, 0.95], axis=0)
+        p = 2 * np.minimum(p_lower, 1 - p_lower)
+        fit_range = self.diagnostics.get("tau_range")
+        used = (np.ones(tau.shape, bool) if fit_range is None else
+                (tau >= fit_range[0] * (1 - 1e-9)) & (tau <= fit_range[1] * (1 + 1e-9)))
+        return pd.DataFrame({"tau": tau, "avar": obs, "lo": lo, "hi": hi, "p_lower": p_lower,
+                             "p_value": p, "misfit": p < MISFIT_P,
+                             "direction": np.where(p_lower < 0.5, "low", "high"),
+                             "used_in_fit": used})
+
+    def __str__(self) -> str:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            df = self.summary()
+        cols = [c for c in ("unit", "median", "lo", "hi", "upper_limit", "ess_bulk", "note")
+                if c in df.columns]
+        head = (f"Posterior ({self.method}, {self.n_draws} draws, "
+                f"{'converged' if self.diagnostics.get('converged', True) else 'NOT converged'})")
+        return head + "\n" + df[cols].to_string()
+
+
+MISFIT_P = 0.01
+_DS_KEY = {"Q": ("quantization",), "N": ("arw",), "B": ("bias_instability",),
+           "K": ("rrw",), "R": ("rate_ramp",)}
+
+
+def _datasheet(p: NoiseParams, units: str | None):
+    if units is None:
+        return None
+    try:
+        ds = p.to_datasheet(units)
+    except (ValueError, KeyError):
+        return None
+    if "arw" not in ds and "vrw" in ds:
+        ds["arw"] = ds["vrw"]
+    return ds
+
+
+def _check_level(level, open_ok=False) -> float:
+    try:
+        level = float(level)
+    except (TypeError, ValueError):
+        raise TypeError(f"level must be a number in (0, 1), not {level!r}") from None
+    if not (0 < level < 1) and not (open_ok and 0 <= level <= 1):
+        raise ValueError(f"level={level}: give a probability in (0, 1), e.g. 0.9")
+    return level
+
+
+# --------------------------------------------------------------------------------------------
+# The emcee driver
+# --------------------------------------------------------------------------------------------
+
+def sample_posterior(log_likelihood: Callable[[np.ndarray], np.ndarray], names: Sequence[str],
+                     prior: LogUniformPrior, x0, *, walkers: int = 32, steps: int | None = None,
+                     max_steps: int = 20000, seed=0, progress: bool = False,
+                     method: str = "custom", av=None, extra: dict | None = None,
+                     units: str | None = None, ball: float = 1e-3) -> Posterior:
+    """Sample ``prior + log_likelihood`` over log10 parameters with emcee and return a Posterior.
+
+    `log_likelihood`: vectorised callable, (W, d) array of log10 parameters (column order
+    `names`) -> (W,) array; it must return -inf (not NaN) where it cannot be evaluated.
+    It is called with the whole ensemble every step (always the same shape, so a jitted
+    JAX function compiles once); rows outside the prior box are clipped into it before the
+    call and get -inf afterwards. `prior`: LogUniformPrior over the same names.
+    `x0`: (d,) log10 start; the walkers start in a ball of `ball` decades around it,
+    clipped into the prior.
+
+    Stopping (emcee's guideline, Goodman & Weare 2010; Foreman-Mackey et al. 2013): with
+    ``steps=None`` the chain is extended in chunks until it is at least 50 integrated
+    autocorrelation times long (``get_autocorr_time(tol=0)``, largest over parameters), or
+    `max_steps`; with an int `steps` exactly that many steps run. Either way a
+    ConvergenceWarning (a UserWarning) with the numbers is issued when the chain is shorter
+    than 50 tau. Burn-in of 3 tau is discarded and the chain thinned by tau/2.
+
+    `av` (AllanVariance) enables predictive checks and the upper-limit rule; `extra` is
+    stored on the Posterior (its entry "diagnostics", a dict, is merged into diagnostics;
+    "likelihood" is used for predictive draws). `units`: rate units (default av.units).
+    """
+    import emcee
+
+    names = tuple(names)
+    d = len(names)
+    if not isinstance(prior, LogUniformPrior):
+        raise TypeError(f"prior must be a LogUniformPrior, not {type(prior).__name__}")
+    if tuple(prior.names) != names:
+        missing = set(names) ^ set(prior.names)
+        if missing:
+            raise ValueError(f"prior has bounds for {prior.names} but names are {names}; "
+                             f"they differ in {sorted(missing)}")
+        prior = LogUniformPrior({n: prior.bounds[n] for n in names})
+    walkers = int(walkers)
+    if walkers < 2 * d:
+        raise ValueError(f"walkers={walkers}: emcee needs at least 2 * d = {2 * d} walkers "
+                         f"for {d} parameters (32 is a good default)")
+    if walkers % 2:
+        raise ValueError(f"walkers={walkers}: use an even number (emcee splits the ensemble)")
+    if steps is not None and int(steps) < 1:
+        raise ValueError(f"steps={steps}: give a positive number of steps, or None to run until "
+                         "50 autocorrelation times")
+    max_steps = int(max_steps)
+    x0 = np.asarray(x0, dtype=float).reshape(-1)
+    if x0.shape != (d,) or not np.all(np.isfinite(x0)):
+        raise ValueError(f"x0 must be {d} finite log10 values (order {names}), got {x0}")
+    rng = as_generator(seed)
+    lb = prior.log10_bounds
+
+    def log_prob(x):
+        x = np.asarray(x, dtype=float)
+        lp0 = prior.logpdf(x)
+        ll = np.asarray(log_likelihood(np.clip(x, lb[:, 0], lb[:, 1])), dtype=float)
+        out = np.where(np.isfinite(lp0), lp0 + np.where(np.isnan(ll), -np.inf, ll), -np.inf)
+        return out
+
+    # Start: a ball around x0 inside the prior; walkers with -inf probability are moved to
+    # random draws near x0 (larger ball), so that emcee starts from a finite ensemble.
+    start = prior.clip(x0 + ball * rng.standard_normal((walkers, d)), margin=ball)
+    lp_start = log_prob(start)
+    for k in range(10):
+        bad = ~np.isfinite(lp_start)
+        if not bad.any():
+            break
+        wide = ball * 10.0 ** (k + 1)
+        start[bad] = prior.clip(x0 + wide * rng.standard_normal((bad.sum(), d)), margin=ball)
+        lp_start = log_prob(start)
+    if not np.all(np.isfinite(lp_start)):
+        raise ValueError(f"the log-likelihood is -inf around the start point x0 = {x0} "
+                         f"({names}, log10) for {np.sum(~np.isfinite(lp_start))} of {walkers} "
+                         "walkers: check the data and the prior bounds")
+
+    np_seed = int(rng.integers(2**31 - 1))
+    sampler = emcee.EnsembleSampler(walkers, d, log_prob, vectorize=True)
+    # emcee draws its moves from a legacy RandomState; seed it from `seed` for reproducibility
+    sampler.random_state = np.random.RandomState(np_seed).get_state()  # noqa: NPY002
+
+    t0 = time.perf_counter()
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+        bar = tqdm(total=int(steps) if steps is not None else max_steps,
+                   desc=f"{method} posterior", unit="step")
+    state = emcee.State(start, log_prob=lp_start)
+    target = int(steps) if steps is not None else max_steps
+    chunk = min(target, 500)
+    tau = np.full(d, np.inf)
+    n_done = 0
+    while n_done < target:
+        n = min(chunk, target - n_done)
+        for state in sampler.sample(state, iterations=n):
+            if bar is not None:
+                bar.update(1)
+        n_done += n
+        tau = _autocorr(sampler)
+        if steps is None:
+            need = N_TAU * np.max(tau)
+            if n_done >= need:
+                break
+            # next chunk: what the current estimate says is missing, at least 20% more
+            chunk = int(min(max(need - n_done, 0.2 * n_done, 200), target - n_done) + 1)
+    if bar is not None:
+        bar.close()
+    seconds = time.perf_counter() - t0
+
+    tau_max = float(np.max(tau))
+    converged = bool(n_done >= N_TAU * tau_max)
+    message = ""
+    if not converged:
+        message = (f"{method} posterior: the chain ran {n_done} steps, which is "
+                   f"{n_done / tau_max:.1f} integrated autocorrelation times (tau = "
+                   + ", ".join(f"{n}: {t:.0f}" for n, t in zip(names, tau))
+                   + f" steps); at least {N_TAU} are needed ({int(np.ceil(N_TAU * tau_max))} steps)."
+                   " Intervals may be unreliable: raise max_steps (or steps).")
+        warnings.warn(message, ConvergenceWarning, stacklevel=2)
+
+    burn = int(min(np.ceil(BURN_TAU * tau_max), n_done // 2)) if np.isfinite(tau_max) else n_done // 2
+    thin = max(1, int(THIN_TAU * tau_max)) if np.isfinite(tau_max) else 1
+    chain = sampler.get_chain(discard=burn, thin=thin)  # (draws, walkers, d)
+    lp = sampler.get_log_prob(discard=burn, thin=thin)
+    chains = np.ascontiguousarray(np.swapaxes(chain, 0, 1))
+    lp = np.ascontiguousarray(lp.T)
+    flat = chains.reshape(-1, d)
+
+    samples = {n: np.zeros(flat.shape[0]) for n in NAMES}
+    for k, n in enumerate(names):
+        samples[n] = 10.0 ** flat[:, k]
+
+    extra = dict(extra or {})
+    diag = {
+        "acceptance_fraction": float(np.mean(sampler.acceptance_fraction)),
+        "autocorr_time": {n: float(t) for n, t in zip(names, tau)},
+        "n_steps": int(n_done), "burn": int(burn), "thin": int(thin),
+        "ess": {n: float(walkers * (n_done - burn) / t) if np.isfinite(t) and t > 0 else 0.0
+                for n, t in zip(names, tau)},
+        "converged": converged, "message": message, "walkers": walkers,
+        "seconds": seconds, "n_draws": int(flat.shape[0]),
+    }
+    diag.update(extra.pop("diagnostics", {}) or {})
+    upper = _upper_limits(samples, names, av) if av is not None else {n: False for n in names}
+    return Posterior(samples=samples, chains=chains, names=names, method=method,
+                     diagnostics=diag, upper_limits=upper, av=av,
+                     units=units if units is not None else getattr(av, "units", None),
+                     lp=lp, prior=prior, extra=extra)
+
+
+def _autocorr(sampler) -> np.ndarray:
+    import emcee
+
+    chain = sampler.get_chain()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        try:
+            tau = emcee.autocorr.integrated_time(chain, tol=0)
+        except Exception:  # emcee raises on degenerate chains (e.g. all walkers stuck)
+            return np.full(chain.shape[2], np.inf)
+    tau = np.where(np.isfinite(tau) & (tau > 0), tau, np.inf)
+    return tau
+
+
+def _upper_limits(samples: dict, names: Sequence[str], av, draws: int = 500) -> dict[str, bool]:
+    """Which sampled terms the data do not support.
+
+    A term is an upper limit when its share of the model AVAR, component_avar_c / avar,
+    stays below UPPER_LIMIT_SHARE at every observed tau (in the fitted range) for more than
+    half of the posterior draws, i.e. the posterior median of max_tau share_c is below it.
+    """
+    names = [n for n in names if n in NAMES]
+    tau = np.asarray(av.tau, dtype=float)
+    units = _unit_curves(tau, av.dt)
+    total = samples[NAMES[0]].shape[0]
+    idx = np.linspace(0, total - 1, min(draws, total)).astype(int)
+    comp = {n: samples[n][idx, None] ** 2 * units[n][None, :] for n in NAMES}
+    tot = sum(comp.values())
+    out = {}
+    for n in names:
+        share = np.max(comp[n] / tot, axis=1)
+        out[n] = bool(np.median(share) < UPPER_LIMIT_SHARE)
+    return out

@@ -1,0 +1,435 @@
+"""Datasheet checks and exports of fitted noise models.
+
+:func:`check_datasheet` compares a result (a posterior or a classic estimate) with datasheet
+claims; :func:`kalibr_yaml` writes the noise model in the form Kalibr, OpenVINS, VINS-Mono and
+similar tools read (``imu.yaml``); :func:`results_dict` / :func:`write_results_json` serialise
+every result with its intervals, datasheet values and diagnostics.
+
+Results are duck-typed: anything with ``.params`` (a :class:`~noisefit.params.NoiseParams` in
+the data's rate units), ``.intervals`` (name -> (lo, hi) or None), ``.method``, ``.units`` and
+``.upper_limits``; a posterior also has ``.samples`` (name -> draws in rate units).
+
+Datasheet quantities (keys of ``NoiseParams.to_datasheet``): ``quantization`` (Q),
+``arw``/``vrw``/``noise_density`` (N), ``bias_instability`` (B; read as the ADEV floor
+``0.664 B`` unless ``bias_convention="coefficient"``), ``rrw`` (K), ``rate_ramp`` (R).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import datetime
+import json
+import math
+import operator
+import re
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from noisefit import units as _units
+from noisefit.params import _DATASHEET, BI_FACTOR, NAMES, NoiseParams
+
+__all__ = ["Claim", "parse_claim", "check_datasheet", "datasheet_factor", "kalibr_yaml",
+           "write_kalibr_yaml", "results_dict", "write_results_json", "VERDICTS"]
+
+VERDICTS = ("consistent", "inconsistent", "undecided", "not identified")
+
+_OPS = {"<=": operator.le, "<": operator.lt, ">=": operator.ge, ">": operator.gt}
+_OP_ALIASES = {"≤": "<=", "=<": "<=", "≥": ">=", "=>": ">="}
+_CLAIM = re.compile(r"^\s*(<=|>=|=<|=>|<|>|≤|≥)?\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*(.*?)\s*$")
+
+
+class Claim(NamedTuple):
+    """A datasheet claim ``quantity op value unit``, e.g. ``arw <= 0.15 deg/sqrt(h)``."""
+
+    quantity: str
+    op: str
+    value: float
+    unit: str
+
+    def __str__(self) -> str:
+        return f"{self.quantity} {self.op} {self.value:g} {self.unit}"
+
+
+def _default_unit(quantity: str, rate_unit: str) -> str:
+    if quantity not in _DATASHEET:
+        raise ValueError(f"unknown datasheet quantity {quantity!r}; use one of {', '.join(_DATASHEET)}")
+    _, ang, lin = _DATASHEET[quantity]
+    kind = _units.rate_kind(rate_unit)
+    unit = ang if kind == "angular" else lin
+    if unit is None:
+        other = "vrw" if quantity == "arw" else "arw"
+        raise ValueError(f"{quantity} does not apply to {kind} data in {rate_unit}: use {other} "
+                         f"(or noise_density)")
+    return unit
+
+
+def parse_claim(quantity: str, claim, rate_unit: str) -> Claim:
+    """Read a claim given as ``"<= 0.15 deg/sqrt(h)"``, ``("<=", 8, "deg/h")``, ``(8, "deg/h")``,
+    ``"8"`` or ``8``.
+
+    A missing operator means ``<=`` (a datasheet value is a bound the sensor should not exceed);
+    a missing unit means the quantity's datasheet unit for data in `rate_unit` (deg/sqrt(h),
+    deg/h, ... for gyros; m/s/sqrt(h), ug, ... for accelerometers).
+    """
+    default = _default_unit(quantity, rate_unit)
+    if isinstance(claim, str):
+        mt = _CLAIM.match(claim)
+        if mt is None:
+            raise ValueError(f"{quantity}={claim!r}: write e.g. '<= 0.15 deg/sqrt(h)' "
+                             "(an operator <=, <, >=, >, a number and a unit)")
+        op, value, unit = mt.group(1) or "<=", float(mt.group(2)), mt.group(3) or default
+    elif isinstance(claim, tuple) and len(claim) == 3:
+        op, value, unit = claim
+    elif isinstance(claim, tuple) and len(claim) == 2:
+        if isinstance(claim[0], str) and claim[0].strip() in (*_OPS, *_OP_ALIASES):
+            (op, value), unit = claim, default
+        else:
+            (value, unit), op = claim, "<="
+    elif isinstance(claim, (int, float, np.number)) and not isinstance(claim, bool):
+        op, value, unit = "<=", float(claim), default
+    else:
+        raise TypeError(f"{quantity}={claim!r}: give a string '<= 0.15 deg/sqrt(h)' or a tuple "
+                        "('<=', 0.15, 'deg/sqrt(h)')")
+    op = _OP_ALIASES.get(str(op).strip(), str(op).strip())
+    if op not in _OPS:
+        raise ValueError(f"{quantity}: operator {op!r} not understood; use <=, <, >= or >")
+    try:
+        value = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{quantity}: claim value {value!r} is not a number") from None
+    if not math.isfinite(value) or value < 0:
+        raise ValueError(f"{quantity}: claim value {value!r} must be finite and >= 0")
+    # the unit must measure the same thing as the quantity's datasheet unit
+    try:
+        _units.convert(1.0, unit, default)
+    except ValueError as err:
+        raise ValueError(f"{quantity}: unit {unit!r} does not fit ({err})") from None
+    return Claim(quantity, op, value, unit)
+
+
+def datasheet_factor(quantity: str, rate_unit: str, unit: str | None = None, *,
+                     bias_convention: str = "adev_floor") -> tuple[str, float]:
+    """``(parameter name, factor)`` with ``datasheet value in unit = factor * parameter``.
+
+    The parameter is in the units of :func:`noisefit.units.param_unit` for data in `rate_unit`;
+    `unit` defaults to the quantity's datasheet unit. For ``bias_instability`` the factor
+    includes ``BI_FACTOR = 0.664`` with ``bias_convention="adev_floor"``.
+    Example: ``datasheet_factor("arw", "deg/s") == ("N", 60.0)``.
+    """
+    default = _default_unit(quantity, rate_unit)  # raises for unknown or inapplicable quantities
+    name = _DATASHEET[quantity][0]
+    value, _ = NoiseParams(**{name: 1.0}).to_datasheet(rate_unit, bias_convention=bias_convention)[quantity]
+    return name, float(value * _units.convert(1.0, default, unit or default))
+
+
+def _units_of(result, units: str | None) -> str:
+    u = units if units is not None else getattr(result, "units", None)
+    if u is None:
+        raise ValueError("the result has no units: pass units='deg/s' (the data's rate units) here, or "
+                         "give units to allan_variance / load so results carry them")
+    _units.rate_kind(u)
+    return u
+
+
+def _is_posterior(result) -> bool:
+    return isinstance(getattr(result, "samples", None), Mapping) and bool(result.samples)
+
+
+def check_datasheet(result, *, level: float = 0.95, bias_convention: str = "adev_floor",
+                    interval: float = 0.9, units: str | None = None, **claims):
+    """Check datasheet claims against a result; one row per claim (a pandas DataFrame).
+
+    Args:
+        result: a posterior (``.samples``) or a classic estimate (``.params``, ``.intervals``).
+        level: decision level. For a posterior, with ``p = P(claim holds | data)`` computed from
+            the draws: ``"consistent"`` if ``p >= level``, ``"inconsistent"`` if
+            ``p <= 1 - level``, else ``"undecided"``. For a classic estimate the verdict reads
+            its interval: all of it on the claim's side -> consistent, none of it -> inconsistent,
+            straddling the bound (or no interval) -> undecided. A parameter the method did not
+            identify (None) -> ``"not identified"``.
+        bias_convention: how a ``bias_instability`` claim is read: ``"adev_floor"`` (the ADEV
+            minimum 0.664 B, what datasheets quote) or ``"coefficient"`` (B itself).
+        interval: level of the posterior's central interval shown in ``lo``/``hi``.
+        units: the data's rate units if the result does not carry them.
+        **claims: ``quantity=claim`` (see :func:`parse_claim`), e.g.
+            ``arw="<= 0.15 deg/sqrt(h)"``, ``bias_instability=("<=", 8, "deg/h")``.
+
+    Returns:
+        DataFrame indexed by quantity with columns claim, method, estimate (posterior median or
+        point value), lo, hi, unit (the claim's unit), p_holds (posterior only, else NaN),
+        verdict, level (the decision level for a posterior; the interval's level, where the
+        estimate states it, for a classic estimate), note.
+    """
+    import pandas as pd
+
+    if not claims:
+        raise ValueError("no claims given: e.g. check_datasheet(post, arw='<= 0.15 deg/sqrt(h)')")
+    if not 0.5 < level < 1:
+        raise ValueError(f"level={level!r} must be in (0.5, 1), e.g. 0.95")
+    if not 0 < interval < 1:
+        raise ValueError(f"interval={interval!r} must be in (0, 1), e.g. 0.9")
+    rate_unit = _units_of(result, units)
+    posterior = _is_posterior(result)
+    method = getattr(result, "method", type(result).__name__)
+    fitted = getattr(result, "names", None)
+    upper = getattr(result, "upper_limits", None) or {}
+    rows = []
+    for quantity, raw in claims.items():
+        claim = parse_claim(quantity, raw, rate_unit)
+        name, factor = datasheet_factor(quantity, rate_unit, claim.unit, bias_convention=bias_convention)
+        holds = _OPS[claim.op]
+        notes = []
+        if name == "B":
+            read = "the ADEV floor 0.664 B" if bias_convention == "adev_floor" else "the coefficient B"
+            notes.append(f"bias instability read as {read}")
+        if upper.get(name):
+            notes.append("the data give only an upper limit")
+        row = dict(quantity=quantity, claim=f"{claim.op} {claim.value:g} {claim.unit}", method=method,
+                   estimate=np.nan, lo=np.nan, hi=np.nan, unit=claim.unit, p_holds=np.nan,
+                   verdict="undecided", level=level)
+        if posterior:
+            draws = np.asarray(result.samples[name], dtype=float) * factor
+            if fitted is not None and name not in fitted:
+                notes.append(f"{name} is not in the model (fixed at 0)")
+            p = float(np.mean(holds(draws, claim.value)))
+            a = (1 - interval) / 2
+            row.update(estimate=float(np.median(draws)), lo=float(np.quantile(draws, a)),
+                       hi=float(np.quantile(draws, 1 - a)), p_holds=p)
+            row["verdict"] = ("consistent" if p >= level else "inconsistent" if p <= 1 - level
+                              else "undecided")
+            notes.append(f"{interval:.0%} interval; p from {draws.size} draws")
+        else:
+            row["level"] = float(getattr(result, "level", np.nan) or np.nan)
+            value = getattr(result.params, name)
+            ivl = (getattr(result, "intervals", None) or {}).get(name)
+            if value is None:
+                row["verdict"] = "not identified"
+                notes.append(f"{method} did not identify {name}")
+            else:
+                row["estimate"] = float(value) * factor
+                if ivl is None:
+                    side = "satisfies" if holds(row["estimate"], claim.value) else "violates"
+                    notes.append(f"no interval: the point value {side} the claim")
+                else:
+                    lo, hi = float(ivl[0]) * factor, float(ivl[1]) * factor
+                    row.update(lo=lo, hi=hi)
+                    both = holds(lo, claim.value), holds(hi, claim.value)
+                    row["verdict"] = ("consistent" if all(both) else "inconsistent" if not any(both)
+                                      else "undecided")
+                    notes.append("verdict from the estimate's interval")
+        row["note"] = "; ".join(notes)
+        rows.append(row)
+    return pd.DataFrame(rows).set_index("quantity")
+
+
+# ----------------------------------------------------------------------------------------------
+# Kalibr-style imu.yaml
+
+_KALIBR = {  # (parameter, unit for angular data, unit for linear data)
+    "noise_density": ("N", "rad/s/sqrt(Hz)", "m/s^2/sqrt(Hz)"),
+    "random_walk": ("K", "rad/s^2/sqrt(Hz)", "m/s^3/sqrt(Hz)"),
+}
+
+
+def _param_value(result, name: str, quantile: float) -> tuple[float | None, str]:
+    """The value of parameter `name` (rate units) to export, and how it was obtained."""
+    if _is_posterior(result):
+        draws = np.asarray(result.samples[name], dtype=float)
+        return float(np.quantile(draws, quantile)), f"posterior {quantile:g} quantile"
+    v = getattr(result.params, name)
+    if quantile != 0.5:
+        ivl = (getattr(result, "intervals", None) or {}).get(name)
+        if ivl is not None and quantile > 0.5:
+            return float(ivl[1]), "upper end of the estimate's interval"
+        if ivl is not None and quantile < 0.5:
+            return float(ivl[0]), "lower end of the estimate's interval"
+    return (None if v is None else float(v)), "point estimate"
+
+
+def _kalibr_block(results, kind: str, quantile: float, units: str | None) -> tuple[list[str], list[str]]:
+    if results is None:
+        return [], []
+    seq = list(results) if isinstance(results, (list, tuple)) else [results]
+    if not seq:
+        return [], []
+    lines, notes = [], []
+    prefix = "gyroscope" if kind == "angular" else "accelerometer"
+    for key, (name, ang, lin) in _KALIBR.items():
+        target = ang if kind == "angular" else lin
+        values, how = [], set()
+        for r in seq:
+            u = _units_of(r, units)
+            if _units.rate_kind(u) != kind:
+                raise ValueError(f"a {prefix} result must have {kind} units, got {u!r}")
+            v, h = _param_value(r, name, quantile)
+            how.add(h)
+            if v is not None:
+                values.append(float(_units.convert(v, _units.param_unit(name, u), target)))
+        if not values:
+            raise ValueError(f"no {prefix} result identifies {name}: {prefix}_{key} cannot be written")
+        comment = ("white noise density sigma_c (continuous time)" if name == "N"
+                   else "bias random walk sigma_bc (continuous time)")
+        axes = f"; max over {len(values)} axes" if len(values) > 1 else ""
+        lines.append(f"{prefix}_{key}: {max(values):.6e}   # {target}; {comment}; "
+                     f"{', '.join(sorted(how))}{axes}")
+    for r in seq:
+        b, _ = _param_value(r, "B", quantile)
+        if b:
+            notes.append(f"# {prefix}: bias instability B = {b:.3e} {_units_of(r, units)} ({r.method}) "
+                         "is not representable in this model and is left out")
+            break
+    return lines, notes
+
+
+def kalibr_yaml(gyro=None, accel=None, *, quantile: float = 0.5, update_rate: float | None = None,
+                rostopic: str = "/imu0", units: str | None = None) -> str:
+    """The noise model as a Kalibr ``imu.yaml`` (text).
+
+    Kalibr's IMU model (and OpenVINS', VINS'): white noise of continuous-time density
+    ``*_noise_density`` (= N: rad/s/sqrt(Hz) for gyros, m/s^2/sqrt(Hz) for accelerometers) plus a
+    bias random walk of density ``*_random_walk`` (= K: rad/s^2/sqrt(Hz), m/s^3/sqrt(Hz)). A
+    discrete filter at rate f uses ``sigma_d = sigma_c * sqrt(f)`` for the white noise and
+    ``sigma_c / sqrt(f)`` for the random walk (Kalibr wiki, "IMU Noise Model").
+
+    Args:
+        gyro, accel: a result or a list of results (one per axis; the largest value is written,
+            since these tools take one number per sensor).
+        quantile: for posteriors, the quantile written (0.5 = median; 0.95 for a deliberately
+            pessimistic model instead of inflating the numbers by hand). For classic estimates
+            a quantile above/below 0.5 takes the upper/lower end of the estimate's interval.
+        update_rate: IMU rate in Hz written as ``update_rate`` (omitted when None).
+    """
+    if gyro is None and accel is None:
+        raise ValueError("give gyro=... and/or accel=... results")
+    if not 0 < quantile < 1:
+        raise ValueError(f"quantile={quantile!r} must be in (0, 1), e.g. 0.5 or 0.95")
+    g_lines, g_notes = _kalibr_block(gyro, "angular", quantile, units)
+    a_lines, a_notes = _kalibr_block(accel, "linear", quantile, units)
+    out = [
+        "# IMU noise model written by noisefit",
+        "# Continuous-time convention (Kalibr): noise densities are sigma_c of white noise with",
+        "# two-sided PSD sigma_c^2; a filter at rate f discretises them as sigma_c*sqrt(f) (white)",
+        "# and sigma_c/sqrt(f) (random walk). noise_density = N, random_walk = K of eq. (14).",
+        *g_notes, *a_notes,
+    ]
+    if a_lines:
+        out += ["#Accelerometers", *a_lines]
+    if g_lines:
+        out += ["#Gyroscopes", *g_lines]
+    out.append(f"rostopic: {rostopic}")
+    if update_rate is not None:
+        out.append(f"update_rate: {float(update_rate):g}   # Hz")
+    return "\n".join(out) + "\n"
+
+
+def write_kalibr_yaml(path, gyro=None, accel=None, **kwargs) -> Path:
+    """Write :func:`kalibr_yaml` to `path`; returns the path."""
+    path = Path(path)
+    path.write_text(kalibr_yaml(gyro, accel, **kwargs), encoding="utf-8")
+    return path
+
+
+# ----------------------------------------------------------------------------------------------
+# JSON
+
+def _jsonable(obj: Any, depth: int = 0):
+    """A JSON-safe copy of `obj` (NaN/inf -> None, arrays -> lists, big arrays summarised)."""
+    if depth > 8:
+        return repr(obj)
+    if obj is None or isinstance(obj, (bool, str)):
+        return obj
+    if isinstance(obj, (int, np.integer)):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        return float(obj) if math.isfinite(obj) else None
+    if isinstance(obj, np.bool_):
+        return bool(obj)
+    if isinstance(obj, NoiseParams):
+        return {k: _jsonable(v, depth + 1) for k, v in obj.as_dict().items()}
+    if hasattr(obj, "to_dict") and hasattr(obj, "columns"):  # DataFrame
+        return _jsonable(obj.reset_index().to_dict(orient="records"), depth + 1)
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        return {f.name: _jsonable(getattr(obj, f.name), depth + 1) for f in dataclasses.fields(obj)}
+    if isinstance(obj, Mapping):
+        return {str(k): _jsonable(v, depth + 1) for k, v in obj.items()}
+    if hasattr(obj, "__array__") or isinstance(obj, (list, tuple)):
+        arr = np.asarray(obj) if not isinstance(obj, (list, tuple)) else None
+        if arr is not None and arr.dtype.kind in "biuf":
+            if arr.size > 5000:
+                return {"shape": list(arr.shape), "mean": _jsonable(float(np.mean(arr))),
+                        "note": "array too large for results.json"}
+            return _jsonable(arr.tolist(), depth + 1)
+        return [_jsonable(v, depth + 1) for v in (obj if arr is None else arr.tolist())]
+    return repr(obj)
+
+
+def results_dict(result, *, bias_convention: str = "adev_floor", interval: float = 0.9) -> dict:
+    """One result as a JSON-safe dict: method, units, params and intervals in rate units, the
+    parameter units, upper limits, datasheet values (with intervals) and diagnostics."""
+    u = getattr(result, "units", None)
+    params = result.params
+    intervals = dict(getattr(result, "intervals", None) or {})
+    out: dict[str, Any] = {
+        "method": getattr(result, "method", type(result).__name__),
+        "type": type(result).__name__,
+        "units": u,
+        "params": _jsonable(params),
+        "param_units": {n: (_units.param_unit(n, u) if u else None) for n in NAMES},
+        "intervals": {n: (None if intervals.get(n) is None else [float(x) for x in intervals[n]])
+                      for n in NAMES},
+        "upper_limits": _jsonable(dict(getattr(result, "upper_limits", None) or {})),
+        "bias_convention": bias_convention,
+    }
+    if _is_posterior(result):
+        out["interval_level"] = interval
+    if u is not None:
+        sheet = {}
+        posterior = _is_posterior(result)
+        for quantity in params.to_datasheet(u, bias_convention=bias_convention):
+            name, factor = datasheet_factor(quantity, u, bias_convention=bias_convention)
+            unit = _default_unit(quantity, u)
+            v = getattr(params, name)
+            ivl = intervals.get(name)
+            entry = {"value": None if v is None else float(v) * factor, "unit": unit, "parameter": name,
+                     "lo": None if ivl is None else float(ivl[0]) * factor,
+                     "hi": None if ivl is None else float(ivl[1]) * factor}
+            if posterior:
+                entry["median"] = float(np.median(np.asarray(result.samples[name]))) * factor
+            sheet[quantity] = entry
+        out["datasheet"] = _jsonable(sheet)
+    for attr in ("diagnostics", "details"):
+        if getattr(result, attr, None) is not None:
+            out[attr] = _jsonable(getattr(result, attr))
+    return out
+
+
+def write_results_json(path, channels, *, truth=None, meta: Mapping | None = None,
+                       bias_convention: str = "adev_floor") -> Path:
+    """Write every result to a JSON file.
+
+    Args:
+        channels: ``{channel name: [results]}`` or a list of results (one unnamed channel).
+        truth: NoiseParams used to simulate the data (or ``{channel: NoiseParams}``), written beside.
+        meta: extra top-level information (command line, data file, seed, ...).
+    """
+    from noisefit import __version__
+
+    if not isinstance(channels, Mapping):
+        channels = {"data": list(channels) if isinstance(channels, Sequence) else [channels]}
+    doc = {"noisefit_version": __version__,
+           "created": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
+           "bias_instability_note": f"datasheet bias_instability = {BI_FACTOR:.4f} B (ADEV floor)"
+           if bias_convention == "adev_floor" else "datasheet bias_instability = B (coefficient)",
+           "meta": _jsonable(dict(meta or {})), "channels": []}
+    for name, results in channels.items():
+        t = truth.get(name) if isinstance(truth, Mapping) else truth
+        doc["channels"].append({"name": str(name),
+                                "truth": None if t is None else _jsonable(t),
+                                "results": [results_dict(r, bias_convention=bias_convention)
+                                            for r in results]})
+    path = Path(path)
+    path.write_text(json.dumps(doc, indent=2, allow_nan=False), encoding="utf-8")
+    return path

@@ -1,0 +1,368 @@
+"""Reports: a self-contained ``report.html`` with its figures as PNG files beside it, and
+``results.json`` (and a Kalibr ``imu.yaml`` where the data have gyro or accelerometer units).
+
+One section per channel: the Allan deviation plot with every result (``noisefit.plot.adev``),
+the comparison table in datasheet units (ARW deg/sqrt(h), bias instability as the ADEV floor
+``0.664 B``, RRW deg/h/sqrt(h), VRW m/s/sqrt(h), ...) with the truth beside it where known,
+the same in rate units, the datasheet verdicts, the corner plot of each posterior and the
+sampler diagnostics.
+
+The text tables are also used by the command line (:func:`datasheet_table`).
+"""
+
+from __future__ import annotations
+
+import base64
+import dataclasses
+import html
+import io as _io
+import math
+import re
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import numpy as np
+
+from noisefit import units as _units
+from noisefit.datasheet import _default_unit, _is_posterior, datasheet_factor, kalibr_yaml, write_results_json
+from noisefit.params import BI_FACTOR, LONG_NAMES, NAMES
+
+__all__ = ["ChannelReport", "datasheet_table", "rate_table", "write_report"]
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class ChannelReport:
+    """What the report shows for one channel.
+
+    Attributes:
+        name: channel label (a column name, ``"gyro"`` for the demo).
+        av: the channel's :class:`~noisefit.avar.AllanVariance`.
+        results: estimates and posteriors for this channel (duck-typed results).
+        truth: NoiseParams used to simulate the data, if known.
+        checks: :func:`noisefit.check_datasheet` tables of this channel (one per result).
+        notes: free text lines shown under the section title.
+    """
+
+    name: str
+    av: object
+    results: tuple = ()
+    truth: object = None
+    checks: tuple = ()
+    notes: tuple = ()
+
+    @property
+    def units(self) -> str | None:
+        return getattr(self.av, "units", None)
+
+
+def _quantities(units: str) -> list[str]:
+    """Datasheet quantities shown for data in `units`, one per parameter (+ noise density)."""
+    kind = _units.rate_kind(units)
+    return ["quantization", "arw" if kind == "angular" else "vrw", "noise_density", "bias_instability",
+            "rrw", "rate_ramp"]
+
+
+def _cell(value, interval, upper: bool, factor: float) -> str:
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return "not identified"
+    v = float(value) * factor
+    if interval is None:
+        return f"{v:.4g}"
+    lo, hi = (float(x) * factor for x in interval)
+    if upper:
+        return f"< {hi:.3g}"
+    return f"{v:.4g} [{lo:.3g}, {hi:.3g}]"
+
+
+def _label(result, i: int, taken: set) -> str:
+    label = str(getattr(result, "method", f"result {i}"))
+    while label in taken:
+        label += "'"
+    taken.add(label)
+    return label
+
+
+def datasheet_table(results: Sequence, *, truth=None, units: str | None = None,
+                    bias_convention: str = "adev_floor"):
+    """Results side by side in datasheet units (a DataFrame of text cells).
+
+    Rows: quantization, arw (vrw), noise_density, bias_instability, rrw, rate_ramp; columns:
+    unit, truth (if given), then one per result with ``value [lo, hi]`` (the result's own
+    interval: 90% for posteriors, the estimate's level for classic fits) or ``< hi`` for a
+    parameter the data bound only from above.
+    """
+    import pandas as pd
+
+    units = units or next((r.units for r in results if getattr(r, "units", None)), None)
+    if units is None:
+        raise ValueError("datasheet_table needs rate units (the results have units=None)")
+    rows = []
+    for quantity in _quantities(units):
+        name, factor = datasheet_factor(quantity, units, bias_convention=bias_convention)
+        unit = _default_unit(quantity, units)
+        row = {"quantity": quantity, "unit": unit + (" (ADEV floor)" if name == "B"
+                                                     and bias_convention == "adev_floor" else "")}
+        if truth is not None:
+            row["truth"] = _cell(getattr(truth, name), None, False, factor)
+        taken: set = set()
+        for i, r in enumerate(results):
+            row[_label(r, i, taken)] = _cell(getattr(r.params, name), (r.intervals or {}).get(name),
+                                              bool((r.upper_limits or {}).get(name)), factor)
+        rows.append(row)
+    return pd.DataFrame(rows).set_index("quantity")
+
+
+def rate_table(results: Sequence, *, truth=None, units: str | None = None):
+    """Results side by side in the data's rate units (Q u s, N u s^1/2, B u, K u s^-1/2, R u s^-1)."""
+    import pandas as pd
+
+    units = units or next((r.units for r in results if getattr(r, "units", None)), None)
+    rows = []
+    for name in NAMES:
+        row = {"parameter": f"{name} ({LONG_NAMES[name]})",
+               "unit": _units.param_unit(name, units) if units else "-"}
+        if truth is not None:
+            row["truth"] = _cell(getattr(truth, name), None, False, 1.0)
+        taken: set = set()
+        for i, r in enumerate(results):
+            row[_label(r, i, taken)] = _cell(getattr(r.params, name), (r.intervals or {}).get(name),
+                                              bool((r.upper_limits or {}).get(name)), 1.0)
+        rows.append(row)
+    return pd.DataFrame(rows).set_index("parameter")
+
+
+# ----------------------------------------------------------------------------------------------
+# figures
+
+def _figure(width=7.5, height=5.0):
+    from matplotlib.figure import Figure
+
+    return Figure(figsize=(width, height), dpi=100, layout="constrained")
+
+
+def _save(fig, path: Path) -> bytes:
+    buf = _io.BytesIO()
+    fig.savefig(buf, format="png")
+    data = buf.getvalue()
+    path.write_bytes(data)
+    return data
+
+
+def _as_figure(obj):
+    """The Figure behind whatever a plotting function returned (Figure, Axes, array, tuple)."""
+    from matplotlib.figure import Figure
+
+    if isinstance(obj, Figure):
+        return obj
+    if isinstance(obj, tuple) and obj and isinstance(obj[0], Figure):
+        return obj[0]
+    if hasattr(obj, "figure"):
+        return obj.figure
+    arr = np.asarray(obj, dtype=object).ravel()
+    if arr.size and hasattr(arr[0], "figure"):
+        return arr[0].figure
+    raise TypeError(f"cannot find the figure of {type(obj).__name__}")
+
+
+def _close(fig) -> None:
+    import matplotlib.pyplot as plt
+
+    if plt.fignum_exists(getattr(fig, "number", -1)):
+        plt.close(fig)
+
+
+def _adev_figure(ch: ChannelReport):
+    from noisefit import plot
+
+    fig = _figure()
+    ax = fig.subplots()
+    plot.adev(ch.av, *ch.results, ax=ax)
+    if ch.truth is not None:
+        from noisefit import theory
+
+        tau = np.asarray(ch.av.tau)
+        ax.plot(tau, np.sqrt(np.asarray(theory.avar(ch.truth.filled(), tau, dt=ch.av.dt))), "k:", lw=1.2,
+                label="truth")
+        ax.legend(fontsize="small")
+    ax.set_title(f"{ch.name}: Allan deviation")
+    return fig
+
+
+def _corner_figure(post, ch: ChannelReport):
+    from noisefit import plot
+
+    points = [r for r in ch.results if r is not post and not _is_posterior(r)]
+    if ch.truth is not None:
+        points = [ch.truth, *points]
+    try:
+        out = plot.corner(post, *points)
+    except TypeError:  # a plot.corner that takes no extra points
+        out = plot.corner(post)
+    return _as_figure(out)
+
+
+# ----------------------------------------------------------------------------------------------
+# HTML
+
+_CSS = """
+body{font-family:system-ui,-apple-system,Segoe UI,Roboto,sans-serif;max-width:72em;margin:2em auto;
+padding:0 1em;color:#222;line-height:1.4}
+table{border-collapse:collapse;margin:.6em 0 1.2em;font-size:.9em}
+th,td{border:1px solid #ccc;padding:.25em .6em;text-align:right}
+th:first-child,td:first-child{text-align:left}
+thead th{background:#f2f2f2}
+td.consistent{background:#e3f5e1} td.inconsistent{background:#fbe0e0} td.undecided{background:#fdf5d8}
+img{max-width:100%;height:auto;border:1px solid #eee}
+code,pre{background:#f6f6f6;padding:.1em .3em}
+.note{color:#555;font-size:.9em}
+"""
+
+
+def _slug(text: str) -> str:
+    return re.sub(r"[^A-Za-z0-9_.-]+", "_", text).strip("_") or "channel"
+
+
+def _html_table(frame, *, verdicts: bool = False) -> str:
+    cols = list(frame.columns)
+    head = "".join(f"<th>{html.escape(str(c))}</th>" for c in [frame.index.name or "", *cols])
+    body = []
+    for idx, row in frame.iterrows():
+        cells = [f"<td>{html.escape(str(idx))}</td>"]
+        for c in cols:
+            v = row[c]
+            if isinstance(v, float):
+                text = "" if math.isnan(v) else f"{v:.4g}"
+            else:
+                text = str(v)
+            cls = f' class="{html.escape(text)}"' if verdicts and c == "verdict" else ""
+            cells.append(f"<td{cls}>{html.escape(text)}</td>")
+        body.append("<tr>" + "".join(cells) + "</tr>")
+    return f"<table><thead><tr>{head}</tr></thead><tbody>{''.join(body)}</tbody></table>"
+
+
+def _img(data: bytes, name: str, alt: str) -> str:
+    b64 = base64.b64encode(data).decode("ascii")
+    return (f'<figure><img src="data:image/png;base64,{b64}" alt="{html.escape(alt)}">'
+            f'<figcaption class="note">{html.escape(name)}</figcaption></figure>')
+
+
+def _diagnostics_html(result) -> str:
+    diag = getattr(result, "diagnostics", None)
+    parts = []
+    if isinstance(diag, Mapping) and diag:
+        rows = []
+        for k, v in diag.items():
+            arr = np.asarray(v) if not isinstance(v, (str, Mapping)) else None
+            if arr is not None and arr.dtype.kind in "biuf" and arr.size <= 20:
+                text = ", ".join(f"{x:.4g}" for x in np.ravel(arr))
+            elif arr is not None and arr.dtype.kind in "biuf":
+                text = f"array {arr.shape}"
+            else:
+                text = str(v)
+            rows.append(f"<tr><td>{html.escape(str(k))}</td><td>{html.escape(text)}</td></tr>")
+        parts.append(f"<table><tbody>{''.join(rows)}</tbody></table>")
+    elif diag is not None:
+        parts.append(f"<pre>{html.escape(str(diag))}</pre>")
+    summary = getattr(result, "summary", None)
+    if callable(summary):
+        try:
+            parts.append(_html_table(summary()))
+        except Exception as err:  # noqa: BLE001 - a report must not die on a summary
+            parts.append(f'<p class="note">summary() failed: {html.escape(str(err))}</p>')
+    check = getattr(result, "predictive_check", None)
+    if callable(check):
+        try:
+            pc = check()
+            if "misfit" in pc:
+                bad = pc[pc["misfit"].astype(bool)]
+                taus = ", ".join(f"{t:g}" for t in bad["tau"]) if len(bad) else "none"
+                parts.append(f'<p>Posterior predictive check: {len(bad)} of {len(pc)} taus flagged as '
+                             f"misfit ({html.escape(taus)} s).</p>")
+        except Exception as err:  # noqa: BLE001
+            parts.append(f'<p class="note">predictive_check() failed: {html.escape(str(err))}</p>')
+    return "".join(parts)
+
+
+def _results_for_export(results):
+    """The result to export per channel: Kalman posterior > AVAR posterior > lsq > slope."""
+    def rank(r):
+        m = str(getattr(r, "method", "")).lower()
+        return (_is_posterior(r), "kalman" in m, "lsq" in m)
+    ok = [r for r in results if getattr(r.params, "N", None) is not None
+          and getattr(r.params, "K", None) is not None]
+    return max(ok, key=rank) if ok else None
+
+
+def write_report(out_dir, channels: Sequence[ChannelReport], *, title: str = "noisefit report",
+                 meta: Mapping | None = None, quantile: float = 0.5, intro: str = "") -> Path:
+    """Write ``report.html``, the PNG figures, ``results.json`` and (where it applies) ``imu.yaml``
+    into `out_dir` (created if needed). Returns the path of ``report.html``.
+
+    `quantile` is the posterior quantile written into ``imu.yaml`` (0.5 = median). `meta`
+    (command line, data file, seed, ...) is shown at the top and stored in ``results.json``.
+    """
+    import pandas as pd
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    body = [f"<h1>{html.escape(title)}</h1>"]
+    if intro:
+        body.append(f"<p>{html.escape(intro)}</p>")
+    if meta:
+        rows = "".join(f"<tr><td>{html.escape(str(k))}</td><td>{html.escape(str(v))}</td></tr>"
+                       for k, v in meta.items())
+        body.append(f"<table><tbody>{rows}</tbody></table>")
+    body.append(f'<p class="note">Parameters of eq. (14): AVAR(tau) = 3Q&sup2;/tau&sup2; + N&sup2;/tau + '
+                f"(2 ln2/pi) B&sup2; + K&sup2; tau/3 + R&sup2; tau&sup2;/2. "
+                f"Datasheet bias instability is the ADEV floor {BI_FACTOR:.4f}&nbsp;B. Intervals: 90% "
+                "central posterior intervals; classic fits at their stated level.</p>")
+    gyro, accel = [], []
+    for ch in channels:
+        slug = _slug(ch.name)
+        body.append(f"<h2>{html.escape(ch.name)}</h2>")
+        av = ch.av
+        body.append(f'<p class="note">{av.n_samples} samples, dt = {av.dt:g} s '
+                    f"({av.n_samples * av.dt / 3600:.3g} h), units {html.escape(str(ch.units))}.</p>")
+        for note in ch.notes:
+            body.append(f'<p class="note">{html.escape(note)}</p>')
+        fig = _adev_figure(ch)
+        body.append(_img(_save(fig, out / f"adev_{slug}.png"), f"adev_{slug}.png", "Allan deviation"))
+        if ch.results:
+            if ch.units is not None:
+                body.append("<h3>Comparison in datasheet units</h3>")
+                body.append(_html_table(datasheet_table(ch.results, truth=ch.truth, units=ch.units)))
+            body.append("<h3>Comparison in rate units</h3>")
+            body.append(_html_table(rate_table(ch.results, truth=ch.truth, units=ch.units)))
+        if ch.checks:
+            body.append("<h3>Datasheet claims</h3>")
+            body.append(_html_table(pd.concat(list(ch.checks)), verdicts=True))
+        for i, r in enumerate(ch.results):
+            if not _is_posterior(r):
+                continue
+            method = str(getattr(r, "method", f"posterior{i}"))
+            body.append(f"<h3>{html.escape(method)}: posterior</h3>")
+            fig = _corner_figure(r, ch)
+            name = f"corner_{slug}_{_slug(method)}.png"
+            body.append(_img(_save(fig, out / name), name, f"corner plot {method}"))
+            _close(fig)
+            body.append("<h4>Sampler diagnostics</h4>")
+            body.append(_diagnostics_html(r))
+        if ch.units is not None and ch.results:
+            best = _results_for_export(ch.results)
+            if best is not None:
+                (gyro if _units.rate_kind(ch.units) == "angular" else accel).append(best)
+    if gyro or accel:
+        rate = 1.0 / channels[0].av.dt
+        text = kalibr_yaml(gyro or None, accel or None, quantile=quantile, update_rate=rate)
+        (out / "imu.yaml").write_text(text, encoding="utf-8")
+        body.append("<h2>imu.yaml (Kalibr)</h2>")
+        body.append(f"<pre>{html.escape(text)}</pre>")
+    write_results_json(out / "results.json", {ch.name: list(ch.results) for ch in channels},
+                       truth={ch.name: ch.truth for ch in channels}, meta=meta)
+    body.append('<p class="note">Files: results.json (every result), the PNG figures beside this page'
+                + (", imu.yaml" if gyro or accel else "") + ".</p>")
+    page = (f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>{html.escape(title)}</title>"
+            f"<style>{_CSS}</style></head><body>{''.join(body)}</body></html>")
+    path = out / "report.html"
+    path.write_text(page, encoding="utf-8")
+    return path
