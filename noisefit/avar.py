@@ -29,6 +29,7 @@ import math
 import numbers
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 import scipy.special
 import scipy.stats
@@ -253,7 +254,7 @@ def allan_variance(y, dt: float, *, taus="octave", overlapping: bool = True, alp
     dt = _check_dt(dt)
     overlapping = _check_bool(overlapping, "overlapping")
     units = _check_units(units)
-    y2 = _check_samples(y)
+    y2, means = _check_samples(y)
     n, c = y2.shape
     m = averaging_factors(taus, n, dt, overlapping=overlapping)
     avar = np.empty((m.size, c))
@@ -267,7 +268,7 @@ def allan_variance(y, dt: float, *, taus="octave", overlapping: bool = True, alp
     ident = np.empty((m.size, c), dtype=np.int64)
     x = np.empty(n + 1)
     for j in range(c):
-        _centered_cumsum(y2, j, x)
+        _centered_cumsum(y2, j, means[j], x)
         avar[:, j] = _avar_from_phase(x, m, overlapping)
         if alphas is None:
             ident[:, j] = _identify_from_phase(x, m)
@@ -319,12 +320,12 @@ def noise_alpha(y, m) -> np.ndarray:
     ``alpha = -round(2 delta) - 2 d``. Where fewer than 30 averaged points remain, the alpha of
     the longest identifiable tau is used (0, white FM, if none is).
     """
-    y2 = _check_samples(y)
+    y2, means = _check_samples(y)
     m = np.atleast_1d(np.asarray(m, dtype=np.int64))
     if y2.shape[1] != 1:
         raise ValueError("noise_alpha: y must be 1-D (one channel); loop over channels")
     x = np.empty(y2.shape[0] + 1)
-    _centered_cumsum(y2, 0, x)
+    _centered_cumsum(y2, 0, means[0], x)
     return _identify_from_phase(x, m)
 
 
@@ -492,8 +493,9 @@ def _as_float_array(values, name: str) -> np.ndarray:
     return arr.astype(np.float64, copy=False)
 
 
-def _check_samples(y) -> np.ndarray:
-    """y as a C-contiguous float64 (n, c) array (a view for float64 input), checked finite."""
+def _check_samples(y) -> tuple[np.ndarray, np.ndarray]:
+    """y as a C-contiguous float64 (n, c) array (a view for float64 input), checked finite,
+    and the mean of each column."""
     arr = np.asarray(y)
     if arr.dtype.kind not in "iuf":
         hint = " (a boolean mask?)" if arr.dtype.kind == "b" else ""
@@ -511,12 +513,13 @@ def _check_samples(y) -> np.ndarray:
         count = int(bad.sum())
         if count:
             first = np.argwhere(bad)[0]
-            where = f"index {int(first[0])}" if arr.ndim == 1 else f"row {int(first[0])}, channel {int(first[1])}"
+            where = (f"index {int(first[0])}" if arr.ndim == 1
+                     else f"row {int(first[0])}, channel {int(first[1])}")
             raise ValueError(f"y has {count} NaN or infinite sample(s), the first at {where}; remove "
                              "or interpolate them (the Allan variance needs an unbroken series)")
         raise ValueError("y has values so large that their sum overflows float64; rescale y "
                          "(e.g. to other units)")
-    return y2
+    return y2, total / y2.shape[0]
 
 
 def _max_factor(n: int, overlapping: bool) -> int:
@@ -546,7 +549,7 @@ def _explicit_factors(taus, n: int, dt: float, overlapping: bool) -> np.ndarray:
     m = np.round(ratio).astype(np.int64)
     off = (m < 1) | (np.abs(ratio - m) > _REL_TAU_TOL * np.maximum(ratio, 1.0))
     if off.any():
-        bad = tau[off][0]
+        bad = float(tau[off][0])
         raise ValueError(f"taus: tau = {bad!r} s is not a positive integer multiple of dt = {dt!r} s; "
                          "use taus = m * dt with integer m >= 1 (e.g. np.array([1, 2, 5, 10]) * dt)")
     if np.any(np.diff(m) <= 0):
@@ -554,10 +557,11 @@ def _explicit_factors(taus, n: int, dt: float, overlapping: bool) -> np.ndarray:
                          "sort them and drop duplicates (np.unique(taus))")
     m_max = _max_factor(n, overlapping)
     if m[-1] > m_max:
-        need = 2 * m[-1] + 1 if overlapping else 3 * m[-1]
+        last = int(m[-1])
+        need = 2 * last + 1 if overlapping else 3 * last
         kind = "overlapping" if overlapping else "non-overlapping"
         longest = f"{m_max * dt!r} s (m = {m_max})" if m_max >= 1 else "none"
-        raise ValueError(f"taus: tau = {m[-1] * dt!r} s (m = {m[-1]}) needs at least {need} samples for "
+        raise ValueError(f"taus: tau = {last * dt!r} s (m = {last}) needs at least {need} samples for "
                          f"the {kind} estimator but y has {n}; the longest tau possible is {longest}")
     return m
 
@@ -600,8 +604,12 @@ def _column_sums(y):  # pragma: no cover - compiled
 
 
 @njit(parallel=True, cache=True)
-def _centered_cumsum(y, col, x):  # pragma: no cover - compiled
-    """x[0] = 0, x[k+1] = sum_{i<=k} (y[i, col] - mean): two parallel passes over blocks."""
+def _centered_cumsum(y, col, mean, x):  # pragma: no cover - compiled
+    """x[0] = 0, x[k+1] = sum_{i<=k} (y[i, col] - mean), in two parallel passes over blocks.
+
+    The block offsets are sums of the centered values, so a large offset in y (1 g, 10 MHz)
+    does not put rounding jumps of order eps * offset * block at the block boundaries.
+    """
     n = y.shape[0]
     nblk = max(1, min(n // 65536, 64))
     blk = (n + nblk - 1) // nblk
@@ -609,14 +617,11 @@ def _centered_cumsum(y, col, x):  # pragma: no cover - compiled
     for b in prange(nblk):
         s = 0.0
         for i in range(b * blk, min(n, (b + 1) * blk)):
-            s += y[i, col]
+            s += y[i, col] - mean
         sums[b] = s
-    mean = sums.sum() / n
     offs = np.zeros(nblk)
     for b in range(1, nblk):
-        lo = (b - 1) * blk
-        cnt = min(n, b * blk) - lo
-        offs[b] = offs[b - 1] + (sums[b - 1] - cnt * mean)
+        offs[b] = offs[b - 1] + sums[b - 1]
     x[0] = 0.0
     for b in prange(nblk):
         acc = offs[b]
@@ -659,18 +664,30 @@ def _overlapping_sums(x, ms):  # pragma: no cover - compiled
 
 @njit(parallel=True, fastmath=_FM, cache=True)
 def _nonoverlapping_sums(x, ms):  # pragma: no cover - compiled
+    """sum over k = 0, m, 2m, ... (floor(n/m) - 1 terms) of (x[k+2m] - 2x[k+m] + x[k])^2 for
+    every m, in one parallel region over blocks of k."""
     N = x.shape[0]
     nm = ms.shape[0]
+    nblk = (N + _BLOCK - 1) // _BLOCK
+    part = np.zeros((nblk, nm))
+    for b in prange(nblk):
+        lo = b * _BLOCK
+        hi = min(lo + _BLOCK, N)
+        for j in range(nm):
+            m = ms[j]
+            K = (N - 1) // m - 1  # terms i = 0 .. K-1 at k = i m
+            i0 = (lo + m - 1) // m
+            i1 = min((hi + m - 1) // m, K)
+            s = 0.0
+            for i in range(i0, i1):
+                k = i * m
+                v = x[k + 2 * m] - 2.0 * x[k + m] + x[k]
+                s += v * v
+            part[b, j] = s
     out = np.zeros(nm)
-    for j in range(nm):
-        m = ms[j]
-        K = (N - 1) // m - 1
-        s = 0.0
-        for i in prange(K):
-            k = i * m
-            v = x[k + 2 * m] - 2.0 * x[k + m] + x[k]
-            s += v * v
-        out[j] = s
+    for b in range(nblk):
+        for j in range(nm):
+            out[j] += part[b, j]
     return out
 
 
@@ -684,68 +701,88 @@ def _avar_from_phase(x: np.ndarray, m: np.ndarray, overlapping: bool) -> np.ndar
     return sums / (2.0 * mf * mf * _n_terms(n, m, overlapping))
 
 
-@njit(parallel=True, fastmath=_FM, cache=True)
-def _lag1_deltas(x, m):  # pragma: no cover - compiled
+@njit(fastmath=_FM, cache=True)
+def _lag1_deltas(xs):  # pragma: no cover - compiled
     """delta_d = r1 / (1 + r1) for d = 0, 1, 2 differences of the detrended m-group means.
 
-    The group sums w_j = x[(j+1)m] - x[jm] (j < K = n // m; m times the group means, and r1 is
-    scale-free) are read from the cumulative sum; the least-squares line a + b j is removed
-    (residuals r_j); D1 = diff(r), D2 = diff(D1); r1 is the lag-1 autocorrelation of each series
-    about its mean (Riley & Greenhall 2004, eq. (2)). Two passes over x at stride m: one for the
-    line, one for the three r1.
+    ``xs = x[::m]`` (a view; contiguous for m = 1, so that case vectorizes): the group sums
+    w_j = xs[j+1] - xs[j] (j < K; m times the group means, and r1 is scale-free). The
+    least-squares line a + b j is removed (residuals r_j); D1 = diff(r), D2 = diff(D1); r1 is
+    the lag-1 autocorrelation of each series about its mean (Riley & Greenhall 2004, eq. (2);
+    allantools.autocorr_noise_id). D1 and D2 do not depend on the line (its slope is their
+    mean's), so one pass gives their sums directly and the raw sums from which the residual
+    sums follow; where the line carries nearly all the power a second pass redoes d = 0 exactly.
     """
-    K = (x.shape[0] - 1) // m
+    K = xs.shape[0] - 1
+    w_first = xs[1] - xs[0]
+    w_second = xs[2] - xs[1]
+    w_last = xs[K] - xs[K - 1]
+    w_last2 = xs[K - 1] - xs[K - 2]
+    mu1 = (w_last - w_first) / (K - 1)
+    mu2 = ((w_last - w_last2) - (w_second - w_first)) / (K - 2)
+    sww = 0.0
+    sw1 = 0.0
     sjw = 0.0
-    for j in prange(K):
-        sjw += j * (x[(j + 1) * m] - x[j * m])
-    sw = x[K * m] - x[0]
-    jbar = (K - 1) / 2.0
-    sjj = K * (K * K - 1.0) / 12.0
-    b = (sjw - jbar * sw) / sjj
-    a = sw / K - b * jbar
-    # means of D1 and D2 by telescoping; the residuals r have mean 0 (up to rounding)
-    r_first = x[m] - x[0] - a
-    r_second = x[2 * m] - x[m] - a - b
-    r_last = x[K * m] - x[(K - 1) * m] - a - b * (K - 1)
-    r_last2 = x[(K - 1) * m] - x[(K - 2) * m] - a - b * (K - 2)
-    mu1 = (r_last - r_first) / (K - 1)
-    mu2 = ((r_last - r_last2) - (r_second - r_first)) / (K - 2)
-    s00 = 0.0
-    s01 = 0.0
     s10 = 0.0
     s11 = 0.0
     s20 = 0.0
     s21 = 0.0
-    for j in prange(K - 3):
-        k = j * m
-        c = a + b * j
-        r0 = x[k + m] - x[k] - c
-        r1 = x[k + 2 * m] - x[k + m] - (c + b)
-        r2 = x[k + 3 * m] - x[k + 2 * m] - (c + 2.0 * b)
-        r3 = x[k + 4 * m] - x[k + 3 * m] - (c + 3.0 * b)
-        e0 = r1 - r0 - mu1
-        e1 = r2 - r1 - mu1
-        f0 = (r2 - r1) - (r1 - r0) - mu2
-        f1 = (r3 - r2) - (r2 - r1) - mu2
-        s00 += r0 * r0
-        s01 += r0 * r1
+    for j in range(K - 3):
+        w0 = xs[j + 1] - xs[j]
+        w1 = xs[j + 2] - xs[j + 1]
+        w2 = xs[j + 3] - xs[j + 2]
+        w3 = xs[j + 4] - xs[j + 3]
+        e0 = w1 - w0 - mu1
+        e1 = w2 - w1 - mu1
+        f0 = (w2 - w1) - (w1 - w0) - mu2
+        f1 = (w3 - w2) - (w2 - w1) - mu2
+        sww += w0 * w0
+        sw1 += w0 * w1
+        sjw += j * w0
         s10 += e0 * e0
         s11 += e0 * e1
         s20 += f0 * f0
         s21 += f0 * f1
-    # the last three residuals, which have no full window of four
-    r = np.empty(3)
-    for i in range(3):
-        j = K - 3 + i
-        r[i] = x[(j + 1) * m] - x[j * m] - (a + b * j)
-    s00 += r[0] * r[0] + r[1] * r[1] + r[2] * r[2]
-    s01 += r[0] * r[1] + r[1] * r[2]
-    e0 = r[1] - r[0] - mu1
-    e1 = r[2] - r[1] - mu1
+    # the last three group sums, which have no full window of four
+    wa = xs[K - 2] - xs[K - 3]
+    wb = w_last2
+    wc = w_last
+    sww += wa * wa + wb * wb + wc * wc
+    sw1 += wa * wb + wb * wc
+    sjw += (K - 3) * wa + (K - 2) * wb + (K - 1) * wc
+    e0 = wb - wa - mu1
+    e1 = wc - wb - mu1
     s10 += e0 * e0 + e1 * e1
     s11 += e0 * e1
-    f0 = (r[2] - r[1]) - (r[1] - r[0]) - mu2
+    f0 = (wc - wb) - (wb - wa) - mu2
     s20 += f0 * f0
+    # least-squares line a + b j through the w_j, and the residual sums from the raw ones
+    sw = xs[K] - xs[0]
+    kf = float(K)
+    sj = kf * (kf - 1.0) / 2.0
+    sjj = (kf - 1.0) * kf * (2.0 * kf - 1.0) / 6.0
+    b = (sjw - sj / kf * sw) / (sjj - sj * sj / kf)
+    a = (sw - b * sj) / kf
+    s00 = sww - 2.0 * (a * sw + b * sjw) + kf * a * a + 2.0 * a * b * sj + b * b * sjj
+    # sum_{j<K-1} (w_j - c_j)(w_{j+1} - c_{j+1}) with c_j = a + b j
+    k1 = kf - 1.0
+    sj1 = k1 * (k1 - 1.0) / 2.0  # sum_{j<K-1} j
+    sjj1 = (k1 - 1.0) * k1 * (2.0 * k1 - 1.0) / 6.0
+    cross_a = a * (sw - w_last) + b * (sjw - (K - 1) * w_last + sw - w_last)  # sum w_j c_{j+1}
+    cross_b = a * (sw - w_first) + b * (sjw - (sw - w_first))  # sum w_{j+1} c_j
+    cc = k1 * a * a + a * b * (2.0 * sj1 + k1) + b * b * (sjj1 + sj1)  # sum c_j c_{j+1}
+    s01 = sw1 - cross_a - cross_b + cc
+    if s00 <= 1e-6 * sww:
+        # the line carries nearly all the power: the expansion above has lost digits
+        s00 = 0.0
+        s01 = 0.0
+        for j in range(K - 1):
+            r0 = xs[j + 1] - xs[j] - (a + b * j)
+            r1 = xs[j + 2] - xs[j + 1] - (a + b * (j + 1))
+            s00 += r0 * r0
+            s01 += r0 * r1
+        r_last = w_last - (a + b * (K - 1))
+        s00 += r_last * r_last
     out = np.empty(3)
     out[0] = s01 / (s00 + s01)
     out[1] = s11 / (s10 + s11)
@@ -753,23 +790,53 @@ def _lag1_deltas(x, m):  # pragma: no cover - compiled
     return out
 
 
+@njit(parallel=True, cache=True)
+def _lag1_all(x, ms, bins):  # pragma: no cover - compiled
+    """`_lag1_deltas` for every m in ms in one parallel region: bins[i] is the worker of tau i
+    (balanced by `_balance`: m = 1 carries as much work as all the others together)."""
+    out = np.empty((ms.shape[0], 3))
+    nbins = bins.max() + 1
+    for w in prange(nbins):
+        for i in range(ms.shape[0]):
+            if bins[i] != w:
+                continue
+            m = ms[i]
+            if m == 1:
+                d = _lag1_deltas(x)  # contiguous: vectorizes
+            else:
+                d = _lag1_deltas(x[::m])
+            for k in range(3):
+                out[i, k] = d[k]
+    return out
+
+
+def _balance(work: np.ndarray, nbins: int) -> np.ndarray:
+    """Greedy longest-first assignment of jobs to nbins workers; returns the bin of each job."""
+    bins = np.zeros(work.size, dtype=np.int64)
+    load = np.zeros(max(1, nbins))
+    for i in np.argsort(-work, kind="stable"):
+        b = int(np.argmin(load))
+        bins[i] = b
+        load[b] += work[i]
+    return bins
+
+
 def _identify_from_phase(x: np.ndarray, m: np.ndarray) -> np.ndarray:
     dmax = 2
     n = x.shape[0] - 1
     out = np.zeros(m.size, dtype=np.int64)
-    known = np.zeros(m.size, dtype=bool)
-    for i, mi in enumerate(m):
-        K = n // int(mi)
-        if K < _MIN_ID_POINTS:
-            continue
-        deltas = _lag1_deltas(x, int(mi))
+    known = n // m >= _MIN_ID_POINTS
+    mk = m[known]
+    # cost of one tau ~ n / m points, strided loads (m > 1) about twice as slow per point
+    work = (n // mk) * np.where(mk == 1, 1.0, 2.0)
+    deltas = (_lag1_all(x, mk, _balance(work, numba.get_num_threads())) if mk.size
+              else np.empty((0, 3)))
+    for i, row in zip(np.flatnonzero(known), deltas):
         d = 0
-        while deltas[d] >= 0.25 and d < dmax:
+        while row[d] >= 0.25 and d < dmax:
             d += 1
-        delta = deltas[d]
-        a = int(-np.round(2 * delta) - 2 * d)
+        a = int(-np.round(2 * row[d]) - 2 * d)
         out[i] = min(2, max(-2, a))
-        known[i] = True
     if not known.all():
         idx = np.flatnonzero(known)
         for i in np.flatnonzero(~known):

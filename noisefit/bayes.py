@@ -108,7 +108,7 @@ class LogUniformPrior:
 # theta = base_c = min_tau sqrt(avar(tau) / unit_c(tau)). The box is
 # [base_c * PRIOR_LO, base_c * PRIOR_HI]: at the top the term would exceed the observed AVAR
 # 100x at that tau (impossible for in-range data), at the bottom it is 1e-8 of it everywhere.
-PRIOR_LO = 1e-4
+PRIOR_LO = 1e-2
 PRIOR_HI = 10.0
 
 
@@ -466,6 +466,11 @@ def sample_posterior(log_likelihood: Callable[[np.ndarray], np.ndarray], names: 
     `x0`: (d,) log10 start; the walkers start in a ball of `ball` decades around it,
     clipped into the prior.
 
+    Moves: differential evolution (ter Braak 2006; 80%) and its snooker variant (ter Braak &
+    Vrugt 2008; 20%), emcee's DEMove/DESnookerMove: on the AVAR posteriors (degenerate
+    pairs such as K-R and B-K in log space) they give autocorrelation times 2-3x shorter than
+    the default stretch move.
+
     Stopping (emcee's guideline, Goodman & Weare 2010; Foreman-Mackey et al. 2013): with
     ``steps=None`` the chain is extended in chunks until it is at least 50 integrated
     autocorrelation times long (``get_autocorr_time(tol=0)``, largest over parameters), or
@@ -505,12 +510,13 @@ def sample_posterior(log_likelihood: Callable[[np.ndarray], np.ndarray], names: 
     rng = as_generator(seed)
     lb = prior.log10_bounds
 
+    lo_b, hi_b = lb[:, 0], lb[:, 1]
+    lp_in = float(-np.sum(np.log(hi_b - lo_b)))
+
     def log_prob(x):
-        x = np.asarray(x, dtype=float)
-        lp0 = prior.logpdf(x)
-        ll = np.asarray(log_likelihood(np.clip(x, lb[:, 0], lb[:, 1])), dtype=float)
-        out = np.where(np.isfinite(lp0), lp0 + np.where(np.isnan(ll), -np.inf, ll), -np.inf)
-        return out
+        inside = np.all((x >= lo_b) & (x <= hi_b), axis=1)
+        ll = np.asarray(log_likelihood(np.clip(x, lo_b, hi_b)), dtype=float)
+        return np.where(inside & ~np.isnan(ll), ll + lp_in, -np.inf)
 
     # Start: a ball around x0 inside the prior; walkers with -inf probability are moved to
     # random draws near x0 (larger ball), so that emcee starts from a finite ensemble.
@@ -529,7 +535,8 @@ def sample_posterior(log_likelihood: Callable[[np.ndarray], np.ndarray], names: 
                          "walkers: check the data and the prior bounds")
 
     np_seed = int(rng.integers(2**31 - 1))
-    sampler = emcee.EnsembleSampler(walkers, d, log_prob, vectorize=True)
+    moves = [(emcee.moves.DEMove(), 0.8), (emcee.moves.DESnookerMove(), 0.2)]
+    sampler = emcee.EnsembleSampler(walkers, d, log_prob, vectorize=True, moves=moves)
     # emcee draws its moves from a legacy RandomState; seed it from `seed` for reproducibility
     sampler.random_state = np.random.RandomState(np_seed).get_state()  # noqa: NPY002
 
@@ -595,7 +602,8 @@ def sample_posterior(log_likelihood: Callable[[np.ndarray], np.ndarray], names: 
         "seconds": seconds, "n_draws": int(flat.shape[0]),
     }
     diag.update(extra.pop("diagnostics", {}) or {})
-    upper = _upper_limits(samples, names, av) if av is not None else {n: False for n in names}
+    upper = (_upper_limits(samples, names, av, diag.get("tau_range")) if av is not None
+             else {n: False for n in names})
     return Posterior(samples=samples, chains=chains, names=names, method=method,
                      diagnostics=diag, upper_limits=upper, av=av,
                      units=units if units is not None else getattr(av, "units", None),
@@ -616,15 +624,19 @@ def _autocorr(sampler) -> np.ndarray:
     return tau
 
 
-def _upper_limits(samples: dict, names: Sequence[str], av, draws: int = 500) -> dict[str, bool]:
+def _upper_limits(samples: dict, names: Sequence[str], av, tau_range=None,
+                  draws: int = 500) -> dict[str, bool]:
     """Which sampled terms the data do not support.
 
     A term is an upper limit when its share of the model AVAR, component_avar_c / avar,
-    stays below UPPER_LIMIT_SHARE at every observed tau (in the fitted range) for more than
-    half of the posterior draws, i.e. the posterior median of max_tau share_c is below it.
+    stays below UPPER_LIMIT_SHARE at every observed tau (in the fitted `tau_range`) for more
+    than half of the posterior draws, i.e. the posterior median of max_tau share_c is below it.
     """
     names = [n for n in names if n in NAMES]
     tau = np.asarray(av.tau, dtype=float)
+    if tau_range is not None:
+        keep = (tau >= tau_range[0] * (1 - 1e-9)) & (tau <= tau_range[1] * (1 + 1e-9))
+        tau = tau[keep] if keep.any() else tau
     units = _unit_curves(tau, av.dt)
     total = samples[NAMES[0]].shape[0]
     idx = np.linspace(0, total - 1, min(draws, total)).astype(int)
@@ -635,3 +647,155 @@ def _upper_limits(samples: dict, names: Sequence[str], av, draws: int = 500) -> 
         share = np.max(comp[n] / tot, axis=1)
         out[n] = bool(np.median(share) < UPPER_LIMIT_SHARE)
     return out
+
+
+# --------------------------------------------------------------------------------------------
+# The AVAR posterior
+# --------------------------------------------------------------------------------------------
+
+FILTER_REF_M = 64     # the reference white line is fitted at m >= 64 (or the last 8 taus)
+FILTER_MIN_DEFICIT = 0.03  # a filtered start: AVAR this far (and 4 sigma) below at m = 1
+FILTER_RESIDUAL = 0.01     # tau_min: where the fitted deficit falls below 1%
+
+
+def default_tau_range(av) -> tuple[float, float]:
+    """Default (tau_min, tau_max) in s for :func:`avar_posterior` on the curve `av`.
+
+    Real sensors are not eq. (14) at the shortest taus: an internal low-pass (anti-alias,
+    decimation) filter removes white noise there, so the AVAR falls below the white-noise
+    line (ADIS16405 x gyro: ADEV 0.78 of the line at m = 1, recovering by m = 64). With
+    10^5 - 10^6 samples those points have the tightest intervals and an exact likelihood
+    would let them drag N down.
+
+    Detection: B, K and R are taken from a least-squares fit (lsq_fit, edf weights, N B K R)
+    at ``m >= 64`` (or the last 8 taus if fewer) and subtracted at the shorter taus, where
+    the rest is fitted (weighted by sqrt(2/edf)) as ``a/tau + b/tau^2``: the white line
+    plus a quantization term ``b = 3 Q^2 >= 0``. A filter shows up as b < 0, a relative
+    deficit ``-b/(a tau)`` that halves every octave. If the deficit at the shortest tau
+    exceeds max(3%, 4 sigma) (sigma = sqrt(2/edf)), the start is filtered and ``tau_min`` is
+    the first tau where the fitted deficit is below 1%; otherwise the shortest tau. A mere
+    error of the extrapolated white level cannot trigger it (a is free).
+
+    ``tau_max`` is the longest tau: the likelihood models the few degrees of freedom of the
+    longest taus exactly (gamma marginals), so none is dropped. Skipped taus still appear
+    in :meth:`Posterior.predictive_check`.
+    """
+    from noisefit import theory
+    from noisefit.classic import lsq_fit
+
+    tau, avar = _one_channel(av, "default_tau_range")
+    m = np.asarray(av.m)
+    n_tau = tau.size
+    if n_tau < 10:
+        return float(tau[0]), float(tau[-1])
+    ref = min(FILTER_REF_M, int(m[n_tau - 8]))
+    short = np.flatnonzero(m < ref)
+    if short.size < 3:
+        return float(tau[0]), float(tau[-1])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        est = lsq_fit(av.select(tau_min=float(tau[short[-1] + 1])), components="NBKR")
+    slow = est.params.filled().replace(Q=0.0, N=0.0)
+    ts = tau[short]
+    rest = avar[short] - np.asarray(theory.avar(slow, ts, dt=av.dt))
+    sig = avar[short] * np.sqrt(2.0 / np.asarray(av.edf, dtype=float)[short])
+    A = np.stack([1.0 / ts, 1.0 / ts**2], axis=1) / sig[:, None]
+    (a, b), *_ = np.linalg.lstsq(A, rest / sig, rcond=None)
+    if not (a > 0 and b < 0):
+        return float(tau[0]), float(tau[-1])
+    deficit = -b / (a * tau)
+    if deficit[0] < max(FILTER_MIN_DEFICIT, 4.0 * sig[0] / avar[short[0]]):
+        return float(tau[0]), float(tau[-1])
+    ok = np.flatnonzero(deficit <= FILTER_RESIDUAL)
+    first = int(ok[0]) if ok.size else n_tau - 1
+    first = min(first, n_tau - 3)
+    return float(tau[first]), float(tau[-1])
+
+
+def _start_point(av, names, prior) -> np.ndarray:
+    """log10 start: lsq_fit (edf weights) on the fitted taus; a term it puts at zero starts
+    where it would contribute 1% of the AVAR at its most constraining tau."""
+    from noisefit.classic import lsq_fit
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        try:
+            est = lsq_fit(av, components="".join(names))
+            vals = est.params.filled().as_dict()
+        except ValueError:
+            vals = {n: 0.0 for n in names}
+    tau, avar = np.asarray(av.tau, float), np.asarray(av.avar, float)
+    units = _unit_curves(tau, av.dt)
+    x0 = []
+    for n in names:
+        v = float(vals.get(n) or 0.0)
+        if not v > 0:
+            v = 0.1 * float(np.min(np.sqrt(avar / units[n])))
+        x0.append(math.log10(v))
+    return prior.clip(np.array(x0), margin=0.01)
+
+
+def avar_posterior(av, *, components="QNBKR", prior: LogUniformPrior | None = None,
+                   walkers: int = 32, steps: int | None = None, seed=0, progress: bool = False,
+                   tau_min: float | None = None, tau_max: float | None = None,
+                   max_steps: int = 20000) -> Posterior:
+    """Posterior of the noise parameters from an Allan variance curve (issue 4).
+
+    Parameters
+    ----------
+    av : AllanVariance
+        One channel of an overlapping AVAR (``allan_variance(y, dt)``), AVAR in u^2. For
+        several channels call it per channel: ``avar_posterior(av.channel(i))``.
+    components : str
+        Terms to estimate (letters of "QNBKR"); the others are fixed at zero.
+    prior : LogUniformPrior or None
+        Bounds per component in rate units; None: :func:`default_prior` of the fitted taus.
+    walkers, steps, seed, progress, max_steps
+        emcee ensemble size; a fixed number of steps or None (run until 50 autocorrelation
+        times, at most `max_steps`); seed of the start ball and the moves; tqdm bar.
+    tau_min, tau_max : float or None, s
+        The taus used by the likelihood. None: :func:`default_tau_range` (skips a filtered
+        start of the curve, keeps the long end). The skipped taus remain in
+        ``Posterior.av`` and are judged by :meth:`Posterior.predictive_check`.
+
+    Returns
+    -------
+    Posterior (method "avar"). The likelihood is the gamma copula on the exact covariance of
+    the AVAR estimates at each parameter value (:mod:`noisefit.avar_likelihood`), with
+    parameters sampled as log10 values.
+    """
+    from noisefit import avar_likelihood as al
+
+    names = parse_components(components)
+    _one_channel(av, "avar_posterior")
+    if not getattr(av, "overlapping", True):
+        raise ValueError("avar_posterior needs the overlapping AVAR (allan_variance(..., "
+                         "overlapping=True)): the exact covariance is derived for it")
+    d_min, d_max = default_tau_range(av) if (tau_min is None or tau_max is None) else (None, None)
+    t_lo = d_min if tau_min is None else float(tau_min)
+    t_hi = d_max if tau_max is None else float(tau_max)
+    fit_av = av.select(tau_min=t_lo, tau_max=t_hi)
+    if fit_av.tau.size < len(names) + 1:
+        raise ValueError(f"tau_min/tau_max = {t_lo}, {t_hi} s leave {fit_av.tau.size} taus for "
+                         f"{len(names)} components; widen the range (the curve spans "
+                         f"{av.tau[0]:g} .. {av.tau[-1]:g} s)")
+    if prior is None:
+        prior = default_prior(fit_av, names)
+    else:
+        if not isinstance(prior, LogUniformPrior):
+            raise TypeError(f"prior must be a LogUniformPrior, not {type(prior).__name__}")
+        missing = [n for n in names if n not in prior.bounds]
+        if missing:
+            raise ValueError(f"prior has no bounds for {missing}; give bounds for every "
+                             f"component in components={''.join(names)!r}")
+        prior = LogUniformPrior({n: prior.bounds[n] for n in names})
+    t0 = time.perf_counter()
+    lik = al.AvarLikelihood.from_av(fit_av, names=names)
+    t_build = time.perf_counter() - t0
+    x0 = _start_point(fit_av, names, prior)
+    diag = {"tau_range": (float(fit_av.tau[0]), float(fit_av.tau[-1])),
+            "n_tau_fit": int(fit_av.tau.size), "likelihood_build_seconds": t_build}
+    return sample_posterior(lik.batch_function(), names, prior, x0, walkers=walkers, steps=steps,
+                            max_steps=max_steps, seed=seed, progress=progress, method="avar",
+                            av=av, extra={"likelihood": lik, "diagnostics": diag},
+                            units=av.units)

@@ -46,7 +46,10 @@ WEIGHTS = ("edf", "relative")
 
 _MIN_POINTS = {"Q": 2, "N": 2, "B": 3, "K": 2, "R": 2}  # taus a region needs (a flat floor: 3)
 _REGION_LEVEL = 0.95  # chi-square level of the consistency / distinguishability tests
-_LINE_TOL = 0.01  # log10 ADEV: how far a region may bend from a pure power law (2.3%)
+_LINE_TOL = 0.02  # log10 ADEV: how far a region may bend from a pure power law (about 5%)
+_CORE_TOL = 0.01  # log10 ADEV: line taus lie within this (plus noise) of the lowest point
+_MAX_REFINE = 100
+_MIN_LEFT = 0.5  # refine: a line is fitted only where the other lines leave >= half the AVAR
 _REGION_PENALTY = 0.5  # per region in the assignment score: prefer fewer, longer regions
 _MAX_IRLS = 50
 
@@ -166,7 +169,7 @@ def _fmt(value, lo, hi) -> str:
 # ----------------------------------------------------------------------------- slope reading
 
 
-def slope_fit(av, *, components="QNBKR", level: float = 0.9) -> Estimate:
+def slope_fit(av, *, components="QNBKR", level: float = 0.9, refine: bool = True) -> Estimate:
     """IEEE Std 952-1997 Annex C slope reading of an Allan deviation curve.
 
     Parameters
@@ -217,42 +220,87 @@ def slope_fit(av, *, components="QNBKR", level: float = 0.9) -> Estimate:
     lo_l, hi_l = av.ci(level)
     ylo, yhi = np.log10(lo_l), np.log10(hi_l)
 
-    candidates = {name: _regions(x, y, w, SLOPES[name], _MIN_POINTS[name]) for name in comps}
+    candidates = {name: _regions(x, y, w, name, _MIN_POINTS[name]) for name in comps}
     chosen = _assign_regions(candidates, comps)
 
+    intercepts, cores = _read_lines(x, y, sig, w, chosen, refine)
     values: dict[str, Any] = {n: 0.0 for n in NAMES}
     intervals: dict[str, Any] = {n: None for n in NAMES}
-    regions, lines, reasons = {}, {}, {}
+    regions, windows, lines, reasons = {}, {}, {}, {}
     for name in comps:
+        p = SLOPES[name]
         if name not in chosen:
             values[name] = None
+            near = " and ".join(f"{q:+g}" for q in (p - 0.5, p + 0.5) if -1 <= q <= 1)
+            reasons[name] = (f"no run of >= {_MIN_POINTS[name]} taus where the ADEV slope is "
+                             f"consistent with {p:+g} and, within the confidence intervals, not "
+                             f"with {near}" + (" nor their sum" if name == "B" else ""))
             if candidates[name]:
-                reasons[name] = (f"the taus where a slope {SLOPES[name]:+g} line fits are better "
-                                 "explained by the neighbouring terms")
-            else:
-                reasons[name] = (f"no run of >= {_MIN_POINTS[name]} taus where the ADEV slope is "
-                                 f"consistent with {SLOPES[name]:+g} and distinguishable from "
-                                 f"{SLOPES[name] - 0.5:+g} and {SLOPES[name] + 0.5:+g} within the "
-                                 "confidence intervals")
+                reasons[name] = (f"the taus where a slope {p:+g} line fits are better explained "
+                                 "by the neighbouring terms' regions")
             continue
         i, j = chosen[name]
-        sl = slice(i, j + 1)
-        p = SLOPES[name]
+        sl = cores[name]
+        c = intercepts[name]
+        # interval: the points' interval bounds, moved by the same neighbour correction as y
         ww = w[sl] / w[sl].sum()
-        c = float(np.sum(ww * (y[sl] - p * x[sl])))
-        c_lo = float(np.sum(ww * (ylo[sl] - p * x[sl])))
-        c_hi = float(np.sum(ww * (yhi[sl] - p * x[sl])))
+        shift = c - float(np.sum(ww * (y[sl] - p * x[sl])))
+        c_lo = float(np.sum(ww * (ylo[sl] - p * x[sl]))) + shift
+        c_hi = float(np.sum(ww * (yhi[sl] - p * x[sl]))) + shift
         values[name] = _read_line(name, c)
         intervals[name] = (_read_line(name, c_lo), _read_line(name, c_hi))
         regions[name] = av.tau[sl].copy()
+        windows[name] = av.tau[i:j + 1].copy()
         tau0 = READ_TAU[name]
         lines[name] = {"slope": p, "log10_intercept": c, "tau": av.tau[sl].copy(),
                        "read_tau": tau0,
                        "read_adev": 10 ** c if tau0 is None else 10 ** (c + p * math.log10(tau0))}
-    details = {"regions": regions, "lines": lines, "reasons": reasons, "components": comps,
+    details = {"regions": regions, "windows": windows, "lines": lines, "reasons": reasons,
+               "components": comps,
                "level": level}
     return Estimate(params=NoiseParams(**values), intervals=intervals, method="slope_fit",
                     details=details, units=av.units, level=level)
+
+
+def _read_lines(x, y, sig, w, chosen, refine) -> tuple[dict, dict]:
+    """log10 intercepts and core indices of the fixed-slope lines of the chosen regions.
+
+    ``refine``: the other identified terms' lines are subtracted from the AVAR before each
+    line is fitted, repeated until the intercepts settle (Gauss-Seidel; each term is still
+    read only where it dominates)."""
+    avar = 10.0 ** (2 * y)
+    intercepts: dict[str, float] = {}
+    cores: dict[str, np.ndarray] = {}
+    for _ in range(_MAX_REFINE if refine else 1):
+        old = dict(intercepts)
+        for name, (i, j) in chosen.items():
+            p = SLOPES[name]
+            others = sum((10.0 ** (2 * (intercepts[o] + SLOPES[o] * x)) for o in intercepts
+                          if o != name and refine), np.zeros_like(x))
+            yc = 0.5 * np.log10(np.maximum(avar - others, _MIN_LEFT * avar))
+            core = _core(x, yc, sig, p, i, j)
+            # a point that the other lines explain for the most part is not where this term
+            # dominates (by their own account): leave it out, keeping the least corrected one
+            mine = others[core] <= (1.0 - _MIN_LEFT) * avar[core]
+            core = core[mine] if mine.any() else core[[int(np.argmin(others[core] / avar[core]))]]
+            ww = w[core] / w[core].sum()
+            intercepts[name] = float(np.sum(ww * (yc[core] - p * x[core])))
+            cores[name] = core
+        if old and all(abs(intercepts[n] - old[n]) < 1e-9 for n in intercepts):
+            break
+    return intercepts, cores
+
+
+def _core(x, y, sig, p, i, j) -> np.ndarray:
+    """Indices of the window [i, j] whose ``y - p x`` is within ``_CORE_TOL`` plus twice the
+    combined noise of the lowest one. Every other term only adds to the AVAR, so the term's
+    asymptote lies below the curve and is touched where the term dominates most: the line is
+    fitted there rather than over the whole window, whose ends bend towards the neighbours."""
+    idx = np.arange(i, j + 1)
+    r = y[idx] - p * x[idx]
+    k = int(np.argmin(r))
+    keep = r - r[k] <= _CORE_TOL + 2.0 * np.sqrt(sig[idx] ** 2 + sig[idx[k]] ** 2)
+    return idx[keep]
 
 
 def _read_line(name: str, c: float) -> float:
@@ -269,21 +317,45 @@ def _fixed_slope_chi2(x, y, w, p) -> float:
     return float(np.sum(w * (r - c) ** 2))
 
 
-def _regions(x, y, w, p, min_points) -> list[tuple[int, int, float]]:
-    """All windows [i, j] (inclusive) where slope p fits and p -+ 1/2 do not."""
+def _regions(x, y, w, name, min_points) -> list[tuple[int, int, float]]:
+    """All windows [i, j] (inclusive) of at least `min_points` taus where a line of the slope p
+    of term `name` fits (chi-square below its 95% point) and the neighbouring terms do not:
+    each line of slope p -+ 1/2 must be rejected at the same level, and for the flat floor of
+    B also the best non-negative sum N^2/tau + K^2 tau/3 (the V that a white-plus-random-walk
+    curve makes near its minimum, the classic false floor). So a region is only claimed where
+    the data need that term; where the intervals are wide every slope fits and none is."""
+    p = SLOPES[name]
+    neighbours = [q for q in (p - 0.5, p + 0.5) if -1.0 <= q <= 1.0]
     n = x.size
     out = []
-    neighbours = [q for q in (p - 0.5, p + 0.5) if -1.0 <= q <= 1.0]
     for i in range(n):
         for j in range(i + min_points - 1, n):
             sl = slice(i, j + 1)
-            crit = scipy.stats.chi2.ppf(_REGION_LEVEL, j - i)
+            k = j - i + 1
+            crit = scipy.stats.chi2.ppf(_REGION_LEVEL, k - 1)
             chi = _fixed_slope_chi2(x[sl], y[sl], w[sl], p)
             if chi > crit:
                 continue
-            if all(_fixed_slope_chi2(x[sl], y[sl], w[sl], q) > crit for q in neighbours):
-                out.append((i, j, chi))
+            if any(_fixed_slope_chi2(x[sl], y[sl], w[sl], q) <= crit for q in neighbours):
+                continue
+            if name == "B" and _neighbours_chi2(x[sl], y[sl], w[sl], neighbours) <= \
+                    scipy.stats.chi2.ppf(_REGION_LEVEL, k - 2):
+                continue
+            out.append((i, j, chi))
     return out
+
+
+def _neighbours_chi2(x, y, w, slopes) -> float:
+    """Chi-square (in log10 ADEV, weights w) of the best non-negative sum of power laws
+    ADEV^2 = sum_q a_q tau^(2q) over the points, by NNLS on the AVAR with relative errors
+    2 ln(10) / sqrt(w) (the linearisation of the log10 ADEV errors), polished in log space."""
+    tau = 10.0**x
+    avar = 10.0 ** (2 * y)
+    rel = 2.0 * math.log(10.0) / np.sqrt(w)
+    A = np.stack([tau ** (2 * q) for q in slopes], axis=1)
+    a = _solve(A, avar, avar * rel)
+    model = np.maximum(A @ a, 1e-300 * avar)
+    return float(np.sum(w * (0.5 * np.log10(model) - y) ** 2))
 
 
 def _assign_regions(candidates, comps) -> dict[str, tuple[int, int]]:

@@ -158,11 +158,11 @@ def _check_params(params) -> dict[str, float]:
                         "build one with NoiseParams(Q=..., N=..., B=..., K=..., R=...)")
     out = {}
     for name, v in params.filled().as_dict().items():
-        try:
-            f = float(v)
-        except (TypeError, ValueError):
+        arr = np.asarray(v)
+        if arr.ndim != 0 or not np.issubdtype(arr.dtype, np.number):
             raise TypeError(f"params.{name} must be a scalar number to simulate, got {v!r}; "
-                            "simulate one parameter set at a time") from None
+                            "simulate one parameter set at a time")
+        f = float(arr)
         if not math.isfinite(f):
             raise ValueError(f"params.{name} = {v!r} is not finite")
         if f < 0:
@@ -182,6 +182,8 @@ def _check_int(v, name: str, *, minimum: int, fix: str) -> int:
 
 
 def _check_dt(dt) -> float:
+    if isinstance(dt, (str, bytes, bool)):
+        raise TypeError(f"dt must be a number of seconds, not {type(dt).__name__} ({dt!r})")
     try:
         f = float(dt)
     except (TypeError, ValueError):

@@ -13,7 +13,8 @@ estimator for the samples that :func:`noisefit.simulate` produces, ``y[k]`` = me
   (quantization: (e[k+2m] - 2 e[k+m] + e[k])/tau has variance 6 Q^2/tau^2; white: N^2/tau;
   ramp: the mean difference is R tau; Wiener rate averaged over intervals: K^2 tau/3).
 * Flicker (B) is the discrete Kasdin-Walter generator, fractional integration of order
-  d = 1/2 of white noise of variance q = B^2 (Kasdin, Proc. IEEE 83 (1995) 802, eq. (110)).
+  d = 1/2 of white noise of variance q = B^2 (N. J. Kasdin, "Discrete simulation of colored noise and
+  stochastic processes and 1/f^alpha power law noise generation", Proc. IEEE 83 (1995) 802).
   Its increments ``y[k] - y[k-1]`` (fractional differencing of order -1/2) are stationary
   with autocovariance ``s_k = -4 q / (pi (4 k^2 - 1))`` (the ARFIMA(0, -1/2, 0)
   autocovariance, Hosking 1981), so
@@ -166,8 +167,8 @@ def gauss_markov_avar(sigma, T, tau, *, dt: float | None = None) -> jax.Array:
     tau : array_like, s
         Averaging times (> 0); with `dt`, concrete positive multiples of `dt`.
     dt : float, optional, s
-        ``None``: continuous-time process averaged over tau (IEEE Std 952-1997 Annex C.6;
-        Papoulis), with ``r = tau/T``::
+        ``None``: continuous-time process averaged over tau (IEEE Std 952-1997 Annex C,
+        exponentially correlated noise), with ``r = tau/T``::
 
             AVAR = sigma^2 (2 r - 3 + 4 e^-r - e^-2r) / r^2
                  = (2 sigma^2 T/tau) [1 - (T/(2 tau)) (3 - 4 e^-r + e^-2r)]
@@ -249,7 +250,7 @@ def _ar1_unit(a, m):
     ea = jnp.exp(-a)
     u = -jnp.expm1(-a)                       # 1 - phi, exact for small a
     x = m * a
-    # term 1: e^-a g(x) / (m^2 u^2) = e^-a (a/u)^2 (x/m) ... written as e^-a m a (a/u)^2 g/x^3
+    # term 1: e^-a g(x) / (m^2 u^2) = e^-a m a (a/u)^2 g(x)/x^3  (no underflow for tiny a)
     a_over_u = a / u
     term1 = ea * m * a * a_over_u**2 * _g_over_x3(x)
     # term 2: 2 m e^-a (sinh a - a) / (m^2 u^2)
@@ -309,6 +310,8 @@ def _check_tau(tau, dt):
     if dt is not None:
         if _is_tracer(dt):
             raise TypeError("dt must be a concrete float (seconds), not a traced value")
+        if isinstance(dt, (str, bytes, bool)):
+            raise TypeError(f"dt must be a number of seconds, not {type(dt).__name__} ({dt!r})")
         try:
             dt_f = float(dt)
         except (TypeError, ValueError):

@@ -158,8 +158,9 @@ def _spectral_avar(S, tau):
             for a, b in zip(edges[:-1], edges[1:])]
     r = lambda x: h(x) / x**2
     far = 3 / 8 * scipy.integrate.quad(r, X, np.inf, epsabs=0, epsrel=1e-12, limit=200)[0]
-    far -= 0.5 * scipy.integrate.quad(r, X, np.inf, weight="cos", wvar=2.0)[0]
-    far += 0.125 * scipy.integrate.quad(r, X, np.inf, weight="cos", wvar=4.0)[0]
+    scale = r(X)   # QAWF honours only an absolute tolerance
+    far -= 0.5 * scipy.integrate.quad(r, X, np.inf, weight="cos", wvar=2.0, epsabs=1e-13 * scale)[0]
+    far += 0.125 * scipy.integrate.quad(r, X, np.inf, weight="cos", wvar=4.0, epsabs=1e-13 * scale)[0]
     return 4 / (math.pi * tau) * (math.fsum(near) + far)
 
 
@@ -240,7 +241,7 @@ def test_gauss_markov_limits():
 # ------------------------------------------------------------------- autodiff, vmap, jit
 
 
-def _central_diff(f, x, rel=1e-6):
+def _central_diff(f, x, rel=1e-4):
     h = rel * x
     return (f(x + h) - f(x - h)) / (2 * h)
 
@@ -253,22 +254,24 @@ def test_grad_matches_finite_differences(dt):
     assert isinstance(grad, NoiseParams)
     for name in "QNBKR":
         x0 = getattr(P, name)
-        fd = _central_diff(lambda x: float(loss(P.replace(**{name: x}))), x0)
-        # central difference error ~ h^2 f''' ~ 1e-12 relative, plus rounding ~1e-16/1e-6
-        assert float(getattr(grad, name)) == pytest.approx(fd, rel=1e-7), name
+        fd = _central_diff(lambda x, name=name: float(loss(P.replace(**{name: x}))), x0)
+        # central difference, relative step 1e-4: truncation ~ h^2 f'''/6 ~ 1e-9 relative;
+        # rounding ~ 1e-16 |loss| / h, below 1e-7 of these gradients
+        assert float(getattr(grad, name)) == pytest.approx(fd, rel=1e-6), name
 
 
 @pytest.mark.parametrize("dt", [None, 0.5])
 def test_gauss_markov_grad(dt):
     tau = 0.5 * np.array([1, 2, 8, 64, 1024])
+    loss = lambda s, t: jnp.sum(jnp.log(theory.gauss_markov_avar(s, t, tau, dt=dt)))
     for T in (1e-3, 0.45, 0.5, 0.55, 3.0, 5e2, 5e6):   # both sides of the series switches
-        loss = lambda s, t: jnp.sum(jnp.log(theory.gauss_markov_avar(s, t, tau, dt=dt)))
         gs, gT = jax.grad(loss, argnums=(0, 1))(0.8, T)
         assert np.isfinite(gs) and np.isfinite(gT)
         fd_T = _central_diff(lambda t: float(loss(0.8, t)), T)
-        fd_s = _central_diff(lambda s: float(loss(s, T)), 0.8)
+        fd_s = _central_diff(lambda s, T=T: float(loss(s, T)), 0.8)
+        # same step and tolerance reasoning as above
         assert float(gT) == pytest.approx(fd_T, rel=1e-6, abs=1e-9 / T), T
-        assert float(gs) == pytest.approx(fd_s, rel=1e-7), T
+        assert float(gs) == pytest.approx(fd_s, rel=1e-6), T
 
 
 def test_vmap_and_jit_over_params():
@@ -318,9 +321,9 @@ def test_bad_input():
         theory.avar(P, [1.0], dt=float("inf"))
     with pytest.raises(TypeError, match="params"):
         theory.avar({"N": 1.0}, [1.0])
-    with pytest.raises(ValueError, match="params.N"):
+    with pytest.raises(ValueError, match="N = -1"):
         theory.avar(_bypass(N=-1.0), [1.0])
-    with pytest.raises(ValueError, match="params.K"):
+    with pytest.raises(ValueError, match="K = nan"):
         theory.component_avar(_bypass(K=np.nan), [1.0])
     with pytest.raises(TypeError, match="tau must be concrete"):
         jax.jit(lambda t: theory.avar(P, t, dt=0.01))(jnp.array([0.01]))

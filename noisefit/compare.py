@@ -1,0 +1,143 @@
+"""Side-by-side comparison of noise-parameter estimates, optionally against a known truth.
+
+Works by duck typing with every result type: a result has ``.params`` (NoiseParams, a field
+may be None for "not identified"), ``.intervals`` (dict name -> (lo, hi) or None),
+``.method`` (str), ``.units`` (str or None) and ``.upper_limits`` (dict name -> bool);
+:class:`noisefit.Estimate` and :class:`noisefit.Posterior` both do.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pandas as pd
+
+from noisefit import units as _units
+from noisefit.params import NAMES, NoiseParams
+
+__all__ = ["compare"]
+
+_REQUIRED = ("params", "intervals", "method")
+
+
+def compare(*results, truth=None, datasheet: bool = False) -> pd.DataFrame:
+    """One row per (parameter, method): the point value, the interval and, given `truth`, how
+    they relate to it.
+
+    Parameters
+    ----------
+    *results : Estimate, Posterior, ...
+        Results in the same rate units (u); see the module docstring for what they need.
+    truth : NoiseParams or dict name -> float, optional
+        Known parameters (simulations), in the same units.
+    datasheet : bool
+        Convert values to datasheet quantities (ARW, bias instability as the ADEV floor
+        0.664 B, RRW, ...; :meth:`NoiseParams.to_datasheet`); needs the results' units.
+
+    Returns
+    -------
+    pandas.DataFrame indexed by (parameter, method), parameters in Q N B K R order and methods
+    in argument order (a repeated method name gets " #2", " #3"), with columns
+
+    - ``value``: the estimate (NaN where the method did not identify the term);
+    - ``lo``, ``hi``: the interval (NaN where there is none; ``lo`` is 0 for an upper limit);
+    - ``level``: the interval's confidence level where the result says (``.level``);
+    - ``upper_limit``: the term is reported only as an upper limit ``hi``;
+    - ``identified``: the method gave a value;
+    - ``unit``: the parameter's unit (e.g. ``(deg/s)*sqrt(s)``), or the datasheet unit;
+    - with `truth`: ``truth``, ``ratio`` = value / truth (NaN if either is missing or truth is
+      0) and ``covered`` = lo <= truth <= hi (for an upper limit: truth <= hi; False where
+      there is no interval).
+    """
+    if not results:
+        raise ValueError("compare needs at least one result (an Estimate or a Posterior)")
+    for k, r in enumerate(results):
+        missing = [a for a in _REQUIRED if not hasattr(r, a)]
+        if missing:
+            raise TypeError(f"compare: result {k} ({type(r).__name__}) has no {', '.join(missing)}; "
+                            "pass the outputs of slope_fit, lsq_fit, avar_posterior or "
+                            "kalman_posterior")
+    units = _common_units(results)
+    if datasheet and units is None:
+        raise ValueError("compare(datasheet=True) needs the results' rate units; these have "
+                         "units=None (give units= to allan_variance)")
+    truth_d = _truth_dict(truth)
+    methods = _method_names(results)
+    rows = []
+    for name in NAMES:
+        for r, method in zip(results, methods):
+            rows.append(_row(name, r, method, units, truth_d, datasheet))
+    df = pd.DataFrame(rows).set_index(["parameter", "method"])
+    return df
+
+
+def _row(name, r, method, units, truth_d, datasheet) -> dict:
+    from noisefit.classic import datasheet_values
+
+    value = _num(getattr(r.params, name))
+    iv = (r.intervals or {}).get(name)
+    lo, hi = (math.nan, math.nan) if iv is None else (_num(iv[0]), _num(iv[1]))
+    upper = bool((getattr(r, "upper_limits", None) or {}).get(name, False))
+    if upper and iv is not None:
+        lo = 0.0
+    t = None if truth_d is None else _num(truth_d.get(name, 0.0))
+    covered = None
+    if t is not None:
+        if math.isnan(hi):
+            covered = False
+        elif upper:
+            covered = t <= hi
+        else:
+            covered = lo <= t <= hi
+    if datasheet:
+        quantity, value_s, lo_s, hi_s, unit = datasheet_values(name, value, lo, hi, units)
+        t_s = None if t is None else datasheet_values(name, t, None, None, units)[1]
+        value, lo, hi = (_num(v) for v in (value_s, lo_s, hi_s))
+        t = None if t is None else _num(t_s)
+    else:
+        unit = _units.param_unit(name, units) if units else "-"
+    row = {"parameter": name, "method": method, "value": value, "lo": lo, "hi": hi,
+           "level": _num(getattr(r, "level", None)), "upper_limit": upper,
+           "identified": not math.isnan(value), "unit": unit}
+    if t is not None:
+        row["truth"] = t
+        row["ratio"] = value / t if t > 0 and not math.isnan(value) else math.nan
+        row["covered"] = bool(covered)
+    return row
+
+
+def _num(v) -> float:
+    if v is None:
+        return math.nan
+    return float(np.asarray(v))
+
+
+def _common_units(results):
+    found = {getattr(r, "units", None) for r in results} - {None}
+    if len(found) > 1:
+        raise ValueError(f"compare: the results are in different units {sorted(found)}; convert "
+                         "them to one rate unit first")
+    return found.pop() if found else None
+
+
+def _truth_dict(truth):
+    if truth is None:
+        return None
+    if isinstance(truth, NoiseParams):
+        return truth.filled().as_dict()
+    if isinstance(truth, dict):
+        bad = [k for k in truth if k not in NAMES]
+        if bad:
+            raise ValueError(f"truth has unknown parameter(s) {bad}; use names of {NAMES}")
+        return dict(truth)
+    raise TypeError(f"truth must be a NoiseParams or a dict name -> value, not {type(truth).__name__}")
+
+
+def _method_names(results) -> list[str]:
+    names, seen = [], {}
+    for r in results:
+        m = str(r.method)
+        seen[m] = seen.get(m, 0) + 1
+        names.append(m if seen[m] == 1 else f"{m} #{seen[m]}")
+    return names

@@ -1,0 +1,809 @@
+"""The noise components as one linear Gaussian state-space model; the exact Kalman likelihood.
+
+Data convention (design.md): ``y[k]``, k = 0..n-1, is the mean rate over ``[k dt, (k+1) dt]``
+in rate units ``u``. Every component of eq. (14) (Siraya 2020; IEEE Std 952-1997 Annex C) is
+written as a state-space term of these interval means:
+
+* **N** (white rate, two-sided PSD N^2): measurement noise of variance ``r = N^2 / dt``.
+* **Q** (white noise of std Q in the integrated signal, differenced): ``(e[k+1] - e[k]) / dt``,
+  an MA(1) carried in two states ``(e[k+1], e[k])``: ``A = [[0, 0], [1, 0]]``, process noise
+  ``diag(Q^2, 0)``, loading ``(1/dt, -1/dt)``, start ``Q^2 I``.
+* **K** (Wiener rate w, increments of variance K^2 dt): the sample is the exact interval mean
+  ``w_k + u_k`` with ``w_k`` the rate at the interval start and
+  ``u_k = (1/dt) int_0^dt (w(k dt + s) - w_k) ds``. For a Brownian motion of variance K^2
+  per second, ``Var u = K^2 dt / 3``, ``Cov(dW, u) = K^2 dt / 2`` (``u = dW/2 + bridge``,
+  ``Var bridge = K^2 dt / 12``). The increment given u is ``dW = (3/2) u + eps`` with
+  ``Var eps = K^2 dt (1 - 3/4) = K^2 dt / 4``, independent of the next interval's u. So the
+  two states ``(w_k, u_k)`` evolve with ``A = [[1, 3/2], [0, 0]]``, process noise
+  ``diag(K^2 dt / 4, K^2 dt / 3)``, loading ``(1, 1)``; ``Var(w_{k+1} - w_k) = K^2 dt`` and
+  the AVAR is ``K^2 tau / 3`` exactly (no point-sampling term). ``w_0 = 0``: the unknown
+  initial rate is the constant bias below.
+* **B** (flicker, PSD B^2 / (2 pi f)): a sum of J first-order Gauss-Markov (AR(1)) states with
+  log-spaced correlation times ``T_j`` from below dt to beyond the record, stationary
+  variances ``B^2 v_j`` (:func:`flicker_basis`): the AVAR of the sum matches
+  ``(2 ln2/pi) B^2`` within :data:`FLICKER_TOLERANCE` for every ``m = tau/dt`` from 1 to
+  half the record (the fit and the error achieved are in :class:`FlickerBasis`).
+* **bias** (unknown constant) and **R** (drift ``R t``): deterministic, so they are a
+  regression ``X beta`` with a diffuse (flat) prior on beta, never states of a Riccati
+  equation (design.md's trap). The likelihood is the restricted (REML, de Jong 1991 "The
+  likelihood for a state space model", Biometrika 75:165) density of the series with the
+  regression removed::
+
+      l = -1/2 [ (n - p) log 2 pi + log|Sigma| + log|X' Sigma^-1 X| - log|X' X|
+                 + y' (Sigma^-1 - Sigma^-1 X (X' Sigma^-1 X)^-1 X' Sigma^-1) y ]
+
+  (the density of ``A' y`` for any orthonormal basis A of the contrasts, ``A' X = 0``); it
+  equals ``lim_{kappa -> inf} [l_kappa + (p/2) log(2 pi kappa)] + (1/2) log|X'X|`` for a
+  ``N(0, kappa I)`` prior on beta, and Durbin & Koopman's exact diffuse log-likelihood plus
+  the same constant. It does not depend on R (nor on the bias): R's estimate is the GLS
+  (smoothed diffuse state) slope, :meth:`KalmanLikelihood.trend`.
+
+Two evaluations of the same number:
+
+* ``method="exact"``: the textbook time-varying Kalman filter (``lax.scan`` over the samples),
+  the regression columns filtered alongside the data (de Jong's augmented filter); NaN samples
+  are gaps (prediction without update). O(n s^3).
+* ``method="fast"`` (what ``"auto"`` picks when N is in the model and the record has at most
+  :data:`MAX_SEGMENTS` runs of samples between gaps): exact to rounding, not to a tolerance.
+  The steady-state filter (gain from the DARE, solved by the structure-preserving doubling
+  algorithm, Chu, Fan & Lin 2005) is exactly the Kalman filter for the prior ``N(m, P_ss)``
+  on the state at the start of a run; the true prior ``N(m, P)`` differs by ``D = P - P_ss``,
+  a rank-s random effect whose filtered design is ``Gamma_k = H Acl^k``. By Woodbury and the
+  determinant lemma (``M = sum_k Gamma_k' Gamma_k / F``, ``b = sum_k Gamma_k' v_k / F``,
+  ``Sigma_2 = D (I + M D)^-1``)::
+
+      sum_k log F_k = n log F_ss + log det(I + M D),   S = S_ss - b' Sigma_2 b,
+
+  and the state after the run is ``N(x_ss + Acl^n Sigma_2 b, P_ss + Acl^n Sigma_2 Acl^n')``;
+  a gap of g samples is g predictions, in closed form by doubling. So the transient after the
+  start and after each gap is handled exactly (the steady-state gain from the first sample
+  would bias K by +95%, design.md), and the steady-state recursion, a linear time-invariant
+  filter, is evaluated in blocks of :data:`BLOCK` samples by matrix products: within a block
+  a Toeplitz product with the impulse response, between blocks a scan over n / BLOCK steps.
+  The cost is O(n BLOCK) flops in large matrix products, about 40x faster than the scan.
+
+Everything is JAX in float64 (``import noisefit`` enables it), jit-, grad- and vmap-able in
+the parameters; inputs are validated in Python before tracing; a value that cannot be
+evaluated is ``-inf``, never NaN.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+from collections.abc import Iterable
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from noisefit.params import NAMES, NoiseParams, parse_components
+
+__all__ = [
+    "BLOCK", "FLICKER_TOLERANCE", "MAX_SEGMENTS", "FlickerBasis", "KalmanLikelihood",
+    "StateSpaceMatrices", "StateSpaceModel", "TrendEstimate", "block_means", "build_loglik",
+    "build_model", "filter_loglik", "flicker_basis", "kalman_loglik",
+]
+
+FLICKER_COEF = 2.0 * math.log(2.0) / math.pi
+FLICKER_TOLERANCE = 0.01
+"""Largest relative error allowed of the flicker approximation's AVAR against eq. (14)."""
+BLOCK = 64
+"""Block length of the fast path's blocked linear filter (samples)."""
+MAX_SEGMENTS = 64
+"""The fast path handles records with at most this many runs of samples between gaps."""
+_SDA_ITERATIONS = 40       # doubling steps of the DARE solver: horizon 2^40 samples
+_LOG2PI = math.log(2.0 * math.pi)
+
+
+# ============================================================================ flicker basis
+
+
+class FlickerBasis(NamedTuple):
+    """First-order Gauss-Markov terms whose sum approximates flicker noise of coefficient B.
+
+    ``T`` (J,) correlation times in units of dt; ``variance`` (J,) stationary variances per
+    B^2; ``max_error``: largest relative error of the sum's AVAR against (2 ln2/pi) B^2 over
+    every m = 1..``m_max`` (AR(1) sequences ``x[k+1] = exp(-1/T) x[k] + w``, design.md);
+    ``per_decade``: corners per decade of the log-spaced base grid.
+    """
+
+    T: tuple
+    variance: tuple
+    max_error: float
+    m_max: int
+    per_decade: float
+
+
+def _ar1_avar_exact(T_dt: float, m: np.ndarray) -> np.ndarray:
+    """AVAR per unit variance of m-sample means of an AR(1) with phi = exp(-1/T_dt), from
+    design.md's closed form evaluated in 40-digit arithmetic (mpmath): the float64 form loses
+    everything to cancellation when T >> dt."""
+    import mpmath
+
+    with mpmath.workdps(40):
+        phi = mpmath.exp(-1 / mpmath.mpf(T_dt))
+        one = mpmath.mpf(1)
+        out = []
+        for mi in m:
+            mm = mpmath.mpf(int(mi))
+            num = mm * (one - phi**2) - 3 * phi + 4 * phi ** (mm + 1) - phi ** (2 * mm + 1)
+            out.append(float(num / (mm**2 * (one - phi) ** 2)))
+    return np.array(out)
+
+
+def _fit_grid(m_max: int) -> np.ndarray:
+    small = np.arange(1, min(m_max, 32) + 1)
+    big = np.round(np.logspace(np.log10(32), np.log10(max(m_max, 32)), 160)).astype(np.int64)
+    m = np.unique(np.concatenate([small, big, [m_max]]))
+    return m[(m >= 1) & (m <= m_max)]
+
+
+@functools.lru_cache(maxsize=32)
+def flicker_basis(n_span: int, per_decade: float = 2.0) -> FlickerBasis:
+    """Gauss-Markov sum for flicker noise over a record of `n_span` samples.
+
+    Corners: `per_decade` log-spaced correlation times per decade from 10^-0.5 dt to
+    10^0.5 n_span dt, plus four more in the first decade (10^-0.5 .. 10 dt, where the
+    discrete AVAR at m = 1, 2, 3 is hardest to flatten). Weights: the minimax (linear
+    program) fit of the sum's exact discrete AVAR to (2 ln2/pi) on every m from 1 to
+    n_span/2 (160 log-spaced m above 32, all m below), non-negative. Design.md's equal
+    weights ``A_i = ln10 B^2/(pi^2 p f_i)`` are the continuous-limit start; the discrete fit
+    is what makes m = 1..4 and the ends of the record flat.
+
+    Achieved (per_decade = 2, checked on every m in the tests): 0.6-0.8% max error, 17-21 terms
+    for n_span = 2^10 .. 2^20 (the error is largest at m = 1..3 and near n/2; it is below
+    0.3% in the interior). per_decade = 3: a few more terms for 0.5%.
+    """
+    from scipy.optimize import linprog
+
+    n_span = int(n_span)
+    if n_span < 8:
+        raise ValueError(f"n_span={n_span}: the flicker basis needs a record of >= 8 samples")
+    m_max = max(2, n_span // 2)
+    p = float(per_decade)
+    if not (0.5 <= p <= 8):
+        raise ValueError(f"flicker_per_decade={per_decade}: use 1 to 8 corners per decade (2 is "
+                         "the default: <1% AVAR error)")
+    j_lo = math.floor(-0.5 * p)
+    j_hi = math.ceil((math.log10(n_span) + 0.5) * p)
+    base = 10.0 ** (np.arange(j_lo, j_hi + 1) / p)
+    extra = 10.0 ** np.linspace(-0.5, 1.0, 6)
+    T = np.unique(np.round(np.concatenate([base, extra]), 12))
+    m = _fit_grid(m_max)
+    G = np.stack([_ar1_avar_exact(t, m) for t in T], axis=1) / FLICKER_COEF
+    k = len(T)
+    ones = np.ones((len(m), 1))
+    res = linprog(np.r_[np.zeros(k), 1.0],
+                  A_ub=np.block([[G, -ones], [-G, -ones]]),
+                  b_ub=np.r_[np.ones(len(m)), -np.ones(len(m))],
+                  bounds=[(0, None)] * (k + 1), method="highs")
+    if not res.success:  # pragma: no cover - highs solves this small LP
+        raise RuntimeError(f"flicker basis fit failed: {res.message}")
+    w = res.x[:k]
+    keep = w > 1e-12 * w.max()
+    err = float(np.max(np.abs(G[:, keep] @ w[keep] - 1.0)))
+    return FlickerBasis(T=tuple(float(t) for t in T[keep]), variance=tuple(float(v) for v in w[keep]),
+                        max_error=err, m_max=m_max, per_decade=p)
+
+
+def flicker_span(n: int) -> int:
+    """Record length used to design the flicker basis: n rounded up to a power of two (>= 64),
+    so records of similar length share one compiled model."""
+    return 1 << max(6, int(math.ceil(math.log2(max(int(n), 2)))))
+
+
+# ============================================================================ the model
+
+
+class StateSpaceMatrices(NamedTuple):
+    """Time-invariant model ``x[k+1] = A x[k] + w``, ``y[k] = H x[k] + v`` (predicted form).
+
+    ``A`` (s, s), ``H`` (s,), ``Qs`` (s, s) covariance of w, ``r`` variance of v (u^2),
+    ``P0`` (s, s) covariance of x[0] (mean zero). With ``trend_variance`` the last two
+    states are the level ``c`` and slope ``b`` of the bias and drift (``c[k+1] = c[k] + dt b``,
+    ``c[0] ~ N(0, kappa)``, ``b ~ N(0, kappa)``), for peer filters that have no regression.
+    """
+
+    A: Any
+    H: Any
+    Qs: Any
+    r: Any
+    P0: Any
+
+
+@dataclasses.dataclass(frozen=True)
+class StateSpaceModel:
+    """Static configuration (hashable): which components, dt, the flicker basis.
+
+    Parameters are separate (a NoiseParams pytree, traced); :meth:`matrices` maps them to the
+    state-space matrices. State order: Q ``(e[k+1], e[k])``, K ``(w_k, u_k)``, B (J GM
+    states). The bias (always) and the drift (when R is a component) are the regression.
+    """
+
+    components: tuple
+    dt: float
+    flicker: FlickerBasis | None = None
+
+    @property
+    def n_states(self) -> int:
+        return (2 * ("Q" in self.components) + 2 * ("K" in self.components)
+                + (len(self.flicker.T) if "B" in self.components else 0))
+
+    @property
+    def n_regressors(self) -> int:
+        return 2 if "R" in self.components else 1
+
+    @property
+    def has_white(self) -> bool:
+        return "N" in self.components
+
+    def matrices(self, params: NoiseParams, *, trend_variance: float | None = None
+                 ) -> StateSpaceMatrices:
+        """State-space matrices for `params` (Q u s, N u s^1/2, B u, K u s^-1/2; R unused).
+
+        `trend_variance`: add the bias and drift as states with that prior variance (for
+        comparing with filters that have no diffuse regression).
+        """
+        dt = self.dt
+        f64 = jnp.float64
+        blocks_A, blocks_Q, blocks_P, loads = [], [], [], []
+        if "Q" in self.components:
+            q2 = jnp.asarray(params.Q, f64) ** 2
+            blocks_A.append(jnp.array([[0.0, 0.0], [1.0, 0.0]]))
+            blocks_Q.append(jnp.array([[1.0, 0.0], [0.0, 0.0]]) * q2)
+            blocks_P.append(jnp.eye(2) * q2)
+            loads.append(jnp.array([1.0 / dt, -1.0 / dt]))
+        if "K" in self.components:
+            k2 = jnp.asarray(params.K, f64) ** 2 * dt
+            blocks_A.append(jnp.array([[1.0, 1.5], [0.0, 0.0]]))
+            blocks_Q.append(jnp.diag(jnp.array([0.25, 1.0 / 3.0])) * k2)
+            blocks_P.append(jnp.diag(jnp.array([0.0, 1.0 / 3.0])) * k2)
+            loads.append(jnp.ones(2))
+        if "B" in self.components:
+            b2 = jnp.asarray(params.B, f64) ** 2
+            T = np.asarray(self.flicker.T)
+            v = np.asarray(self.flicker.variance)
+            blocks_A.append(jnp.diag(jnp.asarray(np.exp(-1.0 / T))))
+            blocks_Q.append(jnp.diag(jnp.asarray(-np.expm1(-2.0 / T) * v)) * b2)
+            blocks_P.append(jnp.diag(jnp.asarray(v)) * b2)
+            loads.append(jnp.ones(len(T)))
+        if trend_variance is not None:
+            kappa = float(trend_variance)
+            blocks_A.append(jnp.array([[1.0, dt], [0.0, 1.0]]))
+            blocks_Q.append(jnp.zeros((2, 2)))
+            blocks_P.append(jnp.eye(2) * kappa)
+            loads.append(jnp.array([1.0, 0.0]))
+        if not blocks_A:
+            raise ValueError(f"components={''.join(self.components)!r} has no stochastic term: "
+                             "add N, Q, B or K")
+        A = jax.scipy.linalg.block_diag(*blocks_A)
+        Qs = jax.scipy.linalg.block_diag(*blocks_Q)
+        P0 = jax.scipy.linalg.block_diag(*blocks_P)
+        H = jnp.concatenate(loads)
+        r = jnp.asarray(params.N, f64) ** 2 / dt if "N" in self.components else jnp.zeros((), f64)
+        return StateSpaceMatrices(A=A, H=H, Qs=Qs, r=r, P0=P0)
+
+    def regressors(self, n: int) -> np.ndarray:
+        """(n, p) regression columns: 1 and, with R, the scaled time ``((k + 1/2) - n/2) / n``
+        (interval midpoints; the scaling only conditions the numbers, the REML value does not
+        depend on the basis)."""
+        cols = [np.ones(n)]
+        if "R" in self.components:
+            cols.append((np.arange(n) + 0.5 - 0.5 * n) / n)
+        return np.stack(cols, axis=1)
+
+
+@functools.lru_cache(maxsize=64)
+def build_model(components="QNBKR", dt: float = 1.0, n: int = 1024, *,
+                flicker_per_decade: float = 2.0) -> StateSpaceModel:
+    """The StateSpaceModel for `components`, sample interval `dt` (s) and a record of `n`
+    samples (the flicker basis spans ``flicker_span(n)`` samples). Cached."""
+    comps = parse_components(components)
+    dt = _check_dt(dt)
+    basis = flicker_basis(flicker_span(n), float(flicker_per_decade)) if "B" in comps else None
+    return StateSpaceModel(components=comps, dt=dt, flicker=basis)
+
+
+# ============================================================================ linear algebra
+
+
+def _dare(A, H, Qs, r):
+    """Stabilising solution of the filter DARE P = A P A' - A P H'(H P H' + r)^-1 H P A' + Qs
+    by the structure-preserving doubling algorithm (Chu, Fan & Lin 2005, for
+    X = A_c' X (I + G X)^-1 A_c + Q with A_c = A', G = H'H/r, Q = Qs). Needs r > 0."""
+    s = A.shape[0]
+    eye = jnp.eye(s)
+
+    def body(_, c):
+        Ak, Gk, Hk = c
+        W = eye + Gk @ Hk
+        WAG = jnp.linalg.solve(W, jnp.concatenate([Ak, Gk], axis=1))
+        WA, WG = WAG[:, :s], WAG[:, s:]
+        A1 = Ak @ WA
+        G1 = Gk + Ak @ WG @ Ak.T
+        H1 = Hk + Ak.T @ Hk @ WA
+        return A1, 0.5 * (G1 + G1.T), 0.5 * (H1 + H1.T)
+
+    init = (A.T, jnp.outer(H, H) / r, Qs)
+    _, _, P = jax.lax.fori_loop(0, _SDA_ITERATIONS, body, init)
+    return P
+
+
+def _stein_partial(Phi, C, n: int):
+    """(Phi^n, sum_{k<n} Phi'^k C Phi^k) by binary doubling; n a static int >= 0."""
+    s = Phi.shape[0]
+    acc_P, acc_S = jnp.eye(s), jnp.zeros_like(C)
+    pw_P, pw_S = Phi, C
+    first = True
+    while n:
+        if n & 1:
+            if first:
+                acc_P, acc_S = pw_P, pw_S
+                first = False
+            else:
+                acc_S = acc_S + acc_P.T @ pw_S @ acc_P
+                acc_P = pw_P @ acc_P
+        n >>= 1
+        if n:
+            pw_S = pw_S + pw_P.T @ pw_S @ pw_P
+            pw_P = pw_P @ pw_P
+    return acc_P, acc_S
+
+
+def _predict_gap(A, Qs, x, P, g: int):
+    """g steps of prediction without update (a gap of g samples)."""
+    if g == 0:
+        return x, P
+    At_g, W = _stein_partial(A.T, Qs, g)
+    Ag = At_g.T
+    P = Ag @ P @ Ag.T + W
+    return Ag @ x, 0.5 * (P + P.T)
+
+
+class _Sums(NamedTuple):
+    logdet: Any       # sum of log F_k over observed samples
+    S: Any            # (c, c) sum of v_k v_k' / F_k over observed samples (c = 1 + p columns)
+
+
+# ---------------------------------------------------------------------------- exact filter
+
+
+def _exact_sums(mats: StateSpaceMatrices, Y, ok) -> _Sums:
+    """Time-varying Kalman filter over all samples (gaps: predict only), columns of Y filtered
+    with the same gains (de Jong's augmented filter). Y (n, c) with zeros at gaps, ok (n,)."""
+    A, H, Qs, r, P0 = mats
+    s = A.shape[0]
+    c = Y.shape[1]
+
+    def step(carry, inp):
+        x, P, logdet, S = carry
+        yk, okk = inp
+        v = yk - H @ x
+        PH = P @ H
+        F = H @ PH + r
+        Kg = PH / F
+        x_u = x + Kg[:, None] * v[None, :]
+        P_u = P - jnp.outer(Kg, PH)
+        x = jnp.where(okk, x_u, x)
+        P = jnp.where(okk, P_u, P)
+        logdet = logdet + jnp.where(okk, jnp.log(F), 0.0)
+        S = S + jnp.where(okk, jnp.outer(v, v) / F, 0.0)
+        x = A @ x
+        P = A @ P @ A.T + Qs
+        return (x, 0.5 * (P + P.T), logdet, S), None
+
+    init = (jnp.zeros((s, c)), P0, jnp.zeros(()), jnp.zeros((c, c)))
+    (_, _, logdet, S), _ = jax.lax.scan(step, init, (Y, ok))
+    return _Sums(logdet, S)
+
+
+def filter_loglik(mats: StateSpaceMatrices, y) -> jax.Array:
+    """Plain Kalman log-likelihood (known start ``x[0] ~ N(0, P0)``, no regression) of a 1-D
+    series `y` (NaN = gap), summed over the observed samples:
+    ``-1/2 sum (log 2 pi + log F_k + v_k^2 / F_k)``. The reference that filterpy and
+    statsmodels are checked against (tests); `mats` from :meth:`StateSpaceModel.matrices`."""
+    y = np.asarray(y, dtype=np.float64)
+    ok = ~np.isnan(y)
+    sums = _exact_sums(mats, jnp.asarray(np.where(ok, y, 0.0))[:, None], jnp.asarray(ok))
+    return -0.5 * (ok.sum() * _LOG2PI + sums.logdet + sums.S[0, 0])
+
+
+# ---------------------------------------------------------------------------- fast path
+
+
+class _Steady(NamedTuple):
+    P: Any        # steady-state predicted covariance
+    F: Any        # innovation variance
+    Acl: Any      # A - A K H
+    AK: Any       # A K
+    Apow: Any     # (BLOCK + 1, s, s) Acl^0 .. Acl^BLOCK
+    Cpow: Any     # (BLOCK, s) H Acl^i
+    Gm: Any       # (s, BLOCK) Acl^(BLOCK-1-j) A K
+    T: Any        # (BLOCK, BLOCK) strictly lower Toeplitz of h_i = H Acl^i A K
+
+
+def _steady(mats: StateSpaceMatrices, L: int) -> _Steady:
+    A, H, Qs, r, _ = mats
+    s = A.shape[0]
+    P = _dare(A, H, Qs, r)
+    F = H @ P @ H + r
+    Kg = P @ H / F
+    AK = A @ Kg
+    Acl = A - jnp.outer(AK, H)
+
+    def pw(Pk, _):
+        return Pk @ Acl, Pk
+
+    last, pows = jax.lax.scan(pw, jnp.eye(s), None, length=L)
+    Apow = jnp.concatenate([pows, last[None]], axis=0)
+    Cpow = jnp.einsum("s,lst->lt", H, pows)                 # (L, s): H Acl^i
+    gcols = pows @ AK                                # (L, s): Acl^i A K
+    Gm = gcols[::-1].T                               # (s, L): column j = Acl^(L-1-j) A K
+    h = Cpow @ AK                                    # (L,): H Acl^i A K
+    i = np.arange(L)[:, None]
+    j = np.arange(L)[None, :]
+    idx = i - 1 - j
+    T = jnp.where(jnp.asarray(idx >= 0), h[np.clip(idx, 0, L - 1)], 0.0)
+    return _Steady(P=P, F=F, Acl=Acl, AK=AK, Apow=Apow, Cpow=Cpow, Gm=Gm, T=T)
+
+
+def _lti_block(st: _Steady, x0, Y):
+    """Steady-state filter over one short block Y (l, c), l <= BLOCK, from predicted mean x0
+    (s, c): innovations (l, c) and the predicted mean after the block."""
+    l = Y.shape[0]
+    L = st.T.shape[0]
+    V = Y - st.Cpow[:l] @ x0 - st.T[:l, :l] @ Y
+    x1 = st.Apow[l] @ x0 + st.Gm[:, L - l:] @ Y
+    return V, x1
+
+
+def _segment(st: _Steady, H, x0, P_in, Y):
+    """Exact filter over a run Y (n_s, c) of observed samples, prior N(x0, P_in) on the first
+    state: (_Sums, mean after, covariance after), via the steady-state filter and the
+    Woodbury correction for D = P_in - P_ss (module docstring)."""
+    n_s, c = Y.shape
+    L = st.T.shape[0]
+    s = st.P.shape[0]
+    nb, rem = divmod(n_s, L)
+    S = jnp.zeros((c, c))
+    B = jnp.zeros((s, c))
+    x = x0
+    if nb:
+        Yb = Y[: nb * L].reshape(nb, L, c)
+        Yt = jnp.transpose(Yb, (2, 0, 1)).reshape(c * nb, L)            # (c nb, L)
+        U = jnp.einsum("sl,blc->bsc", st.Gm, Yb)                          # (nb, s, c)
+        PL = st.Apow[L]
+
+        def fwd(xb, u):
+            return PL @ xb + u, xb
+
+        x, xs = jax.lax.scan(fwd, x0, U)                                  # xs: block starts
+        TY = (Yt @ st.T.T).reshape(c, nb, L).transpose(1, 2, 0)          # (nb, L, c)
+        V = Yb - jnp.einsum("ls,bsc->blc", st.Cpow, xs) - TY
+        Vf = V.reshape(nb * L, c)
+        S = S + Vf.T @ Vf
+        W = jnp.einsum("ls,blc->bsc", st.Cpow, V)                         # (nb, s, c)
+    if rem:
+        Vr, x = _lti_block(st, x, Y[nb * L:])
+        S = S + Vr.T @ Vr
+        Wr = st.Cpow[:rem].T @ Vr
+    # b = sum_k Gamma_k' v_k with Gamma_{bL+i} = H Acl^i (Acl^L)^b: Horner from the last block
+    if rem:
+        acc = Wr
+    else:
+        acc = jnp.zeros((s, c))
+    if nb:
+        PLt = st.Apow[L].T
+
+        def bwd(a, w):
+            return w + PLt @ a, None
+
+        if rem:
+            acc, _ = jax.lax.scan(bwd, acc, W, reverse=True)
+        else:
+            acc, _ = jax.lax.scan(bwd, W[-1], W[:-1], reverse=True)
+    B = acc / st.F
+    S = S / st.F
+    An, M = _stein_partial(st.Acl, jnp.outer(H, H) / st.F, n_s)
+    D = P_in - st.P
+    IDM = jnp.eye(s) + D @ M
+    sign, logdet_c = jnp.linalg.slogdet(IDM)
+    Sig2 = jnp.linalg.solve(IDM, D)
+    Sig2 = 0.5 * (Sig2 + Sig2.T)
+    S = S - B.T @ Sig2 @ B
+    logdet = n_s * jnp.log(st.F) + jnp.where(sign > 0, logdet_c, jnp.nan)
+    x_end = x + An @ (Sig2 @ B)
+    P_end = st.P + An @ Sig2 @ An.T
+    return _Sums(logdet, S), x_end, 0.5 * (P_end + P_end.T)
+
+
+def _fast_sums(mats: StateSpaceMatrices, segments, gaps, L: int) -> _Sums:
+    """Fast exact path: `segments` a tuple of (n_s, c) arrays of observed runs, `gaps` the
+    static number of missing samples before each run."""
+    A, H, Qs, _, P0 = mats
+    st = _steady(mats, L)
+    c = segments[0].shape[1]
+    x = jnp.zeros((A.shape[0], c))
+    P = P0
+    logdet = jnp.zeros(())
+    S = jnp.zeros((c, c))
+    for g, Y in zip(gaps, segments):
+        x, P = _predict_gap(A, Qs, x, P, g)
+        sums, x, P = _segment(st, H, x, P, Y)
+        logdet = logdet + sums.logdet
+        S = S + sums.S
+        # the predicted mean after a run is for the sample right after it: one step is done
+    return _Sums(logdet, S)
+
+
+# ============================================================================ likelihood
+
+
+class _Structure(NamedTuple):
+    """Static (hashable) description of the data: what the compiled function depends on."""
+
+    model: StateSpaceModel
+    method: str
+    n: int
+    n_obs: int
+    p: int
+    logdet_xtx: float
+    gaps: tuple       # fast: missing samples before each run
+    lengths: tuple    # fast: run lengths
+    block: int
+
+
+class TrendEstimate(NamedTuple):
+    """GLS (= smoothed diffuse state) estimate of the bias and the drift slope.
+
+    ``bias`` (u) at the middle of the record and its standard deviation; ``drift`` (u/s) the
+    slope of ``R t`` (signed) and its standard deviation (None without R in the model)."""
+
+    bias: float
+    bias_sd: float
+    drift: float | None
+    drift_sd: float | None
+
+
+def _reml(sums: _Sums, st: _Structure):
+    S = sums.S
+    p = st.p
+    Syy = S[0, 0]
+    SXy = S[1:, 0]
+    SXX = S[1:, 1:]
+    Lc = jnp.linalg.cholesky(SXX)
+    logdet_sxx = 2.0 * jnp.sum(jnp.log(jnp.diag(Lc)))
+    z = jax.scipy.linalg.solve_triangular(Lc, SXy, lower=True)
+    ll = -0.5 * ((st.n_obs - p) * _LOG2PI + sums.logdet + logdet_sxx - st.logdet_xtx
+                 + Syy - z @ z)
+    return jnp.where(jnp.isfinite(ll), ll, -jnp.inf)
+
+
+def _sums_for(st: _Structure, params: NoiseParams, data) -> _Sums:
+    mats = st.model.matrices(params)
+    if st.method == "exact":
+        Y, ok = data
+        return _exact_sums(mats, Y, ok)
+    return _fast_sums(mats, data, st.gaps, st.block)
+
+
+@functools.lru_cache(maxsize=64)
+def _compiled(st: _Structure):
+    def loglik(params, data):
+        return _reml(_sums_for(st, params, data), st)
+
+    def trend(params, data):
+        S = _sums_for(st, params, data).S
+        SXX = S[1:, 1:]
+        cov = jnp.linalg.inv(SXX)
+        beta = cov @ S[1:, 0]
+        return beta, cov
+
+    return jax.jit(loglik), jax.jit(trend)
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class KalmanLikelihood:
+    """The restricted Kalman log-likelihood of one series, as a pure function of the params.
+
+    Build with :func:`build_loglik`. Calling it with a NoiseParams (float or traced fields:
+    jit, grad, vmap) returns the log-likelihood (a JAX scalar); :meth:`trend` gives the GLS
+    bias and drift. ``model`` and ``structure`` are static; ``data`` the arrays.
+    """
+
+    structure: _Structure
+    data: Any
+
+    @property
+    def model(self) -> StateSpaceModel:
+        return self.structure.model
+
+    @property
+    def method(self) -> str:
+        return self.structure.method
+
+    def __call__(self, params: NoiseParams) -> jax.Array:
+        theta = _check_params(params, self.model.components)
+        return _compiled(self.structure)[0](theta, self.data)
+
+    def trend(self, params: NoiseParams) -> TrendEstimate:
+        """GLS estimate of the bias (u, at mid-record) and drift slope (u/s) at `params`:
+        the smoothed estimate of the diffuse regression states, with its standard deviation
+        (``(X' Sigma^-1 X)^-1``)."""
+        theta = _check_params(params, self.model.components)
+        beta, cov = _compiled(self.structure)[1](theta, self.data)
+        beta = np.asarray(beta)
+        sd = np.sqrt(np.diag(np.asarray(cov)))
+        if self.structure.p == 1:
+            return TrendEstimate(float(beta[0]), float(sd[0]), None, None)
+        scale = 1.0 / (self.structure.n * self.model.dt)   # column 2 is t / (n dt) - 1/2
+        return TrendEstimate(float(beta[0]), float(sd[0]), float(beta[1] * scale),
+                             float(sd[1] * scale))
+
+
+def build_loglik(y, dt: float, *, components="QNBKR", method: str = "auto",
+                 flicker_per_decade: float = 2.0, n_span: int | None = None,
+                 block: int = BLOCK) -> KalmanLikelihood:
+    """Validate a series and build its Kalman likelihood (:class:`KalmanLikelihood`).
+
+    `y` (n,) rate samples in ``u`` (interval means, design.md), NaN = missing sample (gap);
+    `dt` (s); `components` as in :func:`kalman_loglik`; `method` "auto" | "exact" | "fast";
+    `n_span`: record length the flicker basis is designed for (default: len(y)); `block`:
+    block length of the fast path.
+    """
+    comps = parse_components(components)
+    dt = _check_dt(dt)
+    y = _check_series(y, "y")
+    n = y.shape[0]
+    if method not in ("auto", "exact", "fast"):
+        raise ValueError(f"method={method!r}: use 'auto', 'exact' or 'fast'")
+    block = int(block)
+    if block < 2:
+        raise ValueError(f"block={block}: use a block length >= 2 (64 is the default)")
+    model = build_model(comps, dt, n if n_span is None else int(n_span),
+                        flicker_per_decade=float(flicker_per_decade))
+    if model.n_states == 0:
+        raise ValueError(f"components={''.join(comps)!r}: the Kalman model needs at least one "
+                         "stochastic term (N, Q, B or K)")
+    ok = ~np.isnan(y)
+    X = model.regressors(n)
+    p = X.shape[1]
+    n_obs = int(ok.sum())
+    if n_obs < p + 2:
+        raise ValueError(f"y has {n_obs} finite samples; the Kalman likelihood needs at least "
+                         f"{p + 2} (bias{' and drift' if p == 2 else ''} are estimated)")
+    Xo = X[ok]
+    sign, logdet_xtx = np.linalg.slogdet(Xo.T @ Xo)
+    if sign <= 0:  # pragma: no cover - only for p = 2 with all samples at one time
+        raise ValueError("y: the observed samples cannot separate bias and drift")
+    Yfull = np.concatenate([np.where(ok, y, 0.0)[:, None], X], axis=1)
+    starts, lengths, gaps = _runs(ok)
+    if method == "auto":
+        method = "fast" if (model.has_white and len(lengths) <= MAX_SEGMENTS) else "exact"
+    if method == "fast" and not model.has_white:
+        raise ValueError("method='fast' needs N (white rate noise) in components: the steady-state "
+                         "solver divides by its variance; use method='exact'")
+    if method == "fast":
+        data = tuple(jnp.asarray(Yfull[s0:s0 + ln]) for s0, ln in zip(starts, lengths))
+        st = _Structure(model, "fast", n, n_obs, p, float(logdet_xtx), tuple(gaps), tuple(lengths),
+                        block)
+    else:
+        data = (jnp.asarray(Yfull), jnp.asarray(ok))
+        st = _Structure(model, "exact", n, n_obs, p, float(logdet_xtx), (), (), block)
+    return KalmanLikelihood(structure=st, data=data)
+
+
+def kalman_loglik(params: NoiseParams, y, dt: float, *, components="QNBKR", method: str = "auto",
+                  flicker_per_decade: float = 2.0, n_span: int | None = None) -> jax.Array:
+    """Exact log-likelihood of interval-mean rate samples under the five-term noise model.
+
+    Parameters
+    ----------
+    params : NoiseParams
+        Q [u s], N [u s^1/2], B [u], K [u s^-1/2] (floats, or JAX tracers under jit/grad/vmap).
+        Components not in `components` are ignored (fixed at zero); R does not enter (the
+        drift is a diffuse regression, see the module docstring).
+    y : array (n,), u
+        ``y[k]`` = mean rate over ``[k dt, (k+1) dt]``; NaN marks a missing sample (a gap:
+        prediction without update). inf is an error.
+    dt : float, s
+    components : str
+        Letters of "QNBKR". The unknown bias is always estimated (diffuse); with R a drift
+        slope too.
+    method : "auto" | "exact" | "fast"
+        See the module docstring; both give the same value (to ~1e-10 relative).
+    flicker_per_decade, n_span : the flicker basis (:func:`flicker_basis`).
+
+    Returns
+    -------
+    JAX float64 scalar: the restricted (diffuse, de Jong 1991) log-likelihood, ``-inf`` where it
+    cannot be evaluated. Differences between parameter values equal those of the dense
+    multivariate normal density of the regression-free contrasts of `y`.
+
+    For repeated calls on one series (optimisers, samplers) use :func:`build_loglik` once.
+    """
+    return build_loglik(y, dt, components=components, method=method,
+                        flicker_per_decade=flicker_per_decade, n_span=n_span)(params)
+
+
+# ============================================================================ helpers
+
+
+def block_means(y, m: int) -> np.ndarray:
+    """Means of consecutive blocks of `m` samples (the tail that does not fill a block is
+    dropped; a block with any NaN is NaN, a gap). The block means are again interval means,
+    of length m dt, so the same model applies with ``dt -> m dt``: exactly for Q, N, K, R,
+    and for B with its basis refitted. Taus below m dt are then no longer seen."""
+    y = np.asarray(y, dtype=np.float64)
+    m = int(m)
+    if m < 1:
+        raise ValueError(f"m={m}: the block length must be a positive integer")
+    nb = y.shape[0] // m
+    return y[: nb * m].reshape(nb, m).mean(axis=1)
+
+
+def _runs(ok: np.ndarray):
+    """Starts and lengths of runs of True in ok, and the number of False before each run."""
+    d = np.diff(np.concatenate([[0], ok.astype(np.int8), [0]]))
+    starts = np.flatnonzero(d == 1)
+    ends = np.flatnonzero(d == -1)
+    lengths = ends - starts
+    prev_end = np.concatenate([[0], ends[:-1]])
+    gaps = starts - prev_end
+    return [int(v) for v in starts], [int(v) for v in lengths], [int(v) for v in gaps]
+
+
+def _check_dt(dt) -> float:
+    if isinstance(dt, jax.core.Tracer):
+        raise TypeError("dt must be a concrete number (seconds), not a traced value")
+    try:
+        dt = float(dt)
+    except (TypeError, ValueError):
+        raise TypeError(f"dt must be a number of seconds, not {type(dt).__name__}") from None
+    if not (math.isfinite(dt) and dt > 0):
+        raise ValueError(f"dt={dt}: the sample interval must be a positive finite number of seconds")
+    return dt
+
+
+def _check_series(y, name: str) -> np.ndarray:
+    if isinstance(y, jax.core.Tracer):
+        raise TypeError(f"{name} must be a concrete array (numpy), not a traced value: build "
+                        "the likelihood once with build_loglik(y, dt) and trace the parameters")
+    try:
+        arr = np.asarray(y, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise TypeError(f"{name} must be a 1-D array of numbers") from None
+    if arr.ndim == 2 and arr.shape[1] == 1:
+        arr = arr[:, 0]
+    if arr.ndim != 1:
+        raise ValueError(f"{name} has shape {arr.shape}: the Kalman likelihood is per channel; pass "
+                         f"a 1-D series (for several channels: y[:, i] for each i)")
+    bad = np.isinf(arr)
+    if bad.any():
+        where = np.flatnonzero(bad)[:5].tolist()
+        raise ValueError(f"{name} has {int(bad.sum())} infinite samples (first at indices {where}); "
+                         "remove them or replace them by NaN to mark gaps")
+    return arr
+
+
+def _check_params(params, components: Iterable[str]) -> NoiseParams:
+    if not isinstance(params, NoiseParams):
+        raise TypeError(f"params must be a NoiseParams, not {type(params).__name__}")
+    vals = {}
+    for name in NAMES:
+        v = getattr(params, name)
+        if name not in components or name == "R":
+            vals[name] = 0.0
+            continue
+        if v is None:
+            raise ValueError(f"params.{name} is None but {name} is in components: give a number "
+                             f"or drop {name} from components")
+        if not isinstance(v, jax.core.Tracer) and np.ndim(v) != 0:
+            raise ValueError(f"params.{name} has shape {np.shape(v)}: kalman_loglik takes scalar "
+                             "parameters; use jax.vmap over a batch")
+        vals[name] = v
+    # one dtype for every call (strong float64): Python floats and arrays share a trace
+    return NoiseParams(**{k: jnp.asarray(v, dtype=jnp.float64) for k, v in vals.items()})

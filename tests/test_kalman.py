@@ -1,0 +1,89 @@
+"""kalman_posterior and the maximum-likelihood start, on short simulated records.
+
+Tolerances come from the Cramer-Rao bound in design.md: for white plus rate random walk the
+relative sd of N is about 1/sqrt(2n) and of K about 1.075 sqrt(tau_c/T), tau_c = sqrt(3) N/K.
+"""
+
+import math
+import warnings
+
+import numpy as np
+import pytest
+
+import noisefit as nf
+from noisefit import kalman
+from noisefit import statespace as ss
+from noisefit.bayes import ConvergenceWarning, LogUniformPrior
+from noisefit.params import NoiseParams
+
+DT = 0.01
+TRUTH = NoiseParams(N=3e-3, K=1e-3, R=2e-4)
+
+
+@pytest.fixture(scope="module")
+def record():
+    return nf.simulate(TRUTH, 20000, DT, seed=21)
+
+
+def test_maximum_likelihood_near_truth(record):
+    lik = ss.build_loglik(record, DT, components="NK")
+    bounds = np.log10([[1e-4, 1e-1], [1e-6, 1e-2]])
+    ml = kalman.maximum_likelihood(lik, ("N", "K"), bounds, np.log10([[1e-3, 1e-4]]))
+    n = len(record)
+    T = n * DT
+    tau_c = math.sqrt(3) * TRUTH.N / TRUTH.K
+    sd_n = 1 / math.sqrt(2 * n)                     # relative, CRLB
+    sd_k = 1.075 * math.sqrt(tau_c / T)
+    assert ml.success
+    assert abs(ml.params.N / TRUTH.N - 1) < 4 * sd_n
+    assert abs(math.log(ml.params.K / TRUTH.K)) < 4 * sd_k
+    # the optimum: the gradient-based point beats nearby points
+    for dx in ([0.01, 0], [-0.01, 0], [0, 0.01], [0, -0.01]):
+        x = ml.x + np.array(dx)
+        assert float(lik(NoiseParams(N=10 ** x[0], K=10 ** x[1]))) <= ml.loglik + 1e-6
+
+
+def test_kalman_posterior_short_record(record):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        post = nf.kalman_posterior(record, DT, components="NKR", walkers=16, steps=400, seed=3, block=1,
+                                   units="deg/s")
+    assert post.method == "kalman"
+    assert post.names == ("N", "K", "R")
+    assert post.chains.shape[2] == 3
+    assert set(post.samples) >= set(NoiseParams.NAMES)
+    assert np.all(post.samples["Q"] == 0) and np.all(post.samples["B"] == 0)
+    d = post.diagnostics
+    assert d["block"] == 1 and d["likelihood_method"] == "fast"
+    iv = post.interval(0.9)
+    # N is pinned to ~1% (CRLB 1/sqrt(2n) = 0.9%): the 90% interval holds the truth
+    assert iv["N"][0] < TRUTH.N < iv["N"][1]
+    assert iv["K"][0] < TRUTH.K < iv["K"][1]
+    # R: GLS drift at the ML point, |drift + sd z|; truth within 4 sd of the estimate
+    tr = d["trend"]
+    assert abs(tr["drift"] - TRUTH.R) < 4 * tr["drift_sd"]
+    assert post.samples["R"].shape == post.samples["N"].shape
+    assert np.all(post.samples["R"] > 0)
+
+
+def test_block_means_default_for_long_records(record):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        post = nf.kalman_posterior(record, DT, components="NK", walkers=8, steps=60, seed=4,
+                                   max_samples=8000)
+    d = post.diagnostics
+    assert d["block"] == 3 and d["dt_used"] == pytest.approx(3 * DT)
+    assert d["n_used"] == 6666 and d["informative_tau_min"] == pytest.approx(0.03)
+
+
+def test_prior_and_argument_checks(record):
+    with pytest.raises(ValueError, match="no bounds"):
+        nf.kalman_posterior(record, DT, components="NK", prior=LogUniformPrior({"N": (1e-4, 1e-2)}))
+    with pytest.raises(TypeError, match="LogUniformPrior"):
+        nf.kalman_posterior(record, DT, components="NK", prior={"N": (1e-4, 1e-2)})
+    with pytest.raises(ValueError, match="block"):
+        nf.kalman_posterior(record, DT, components="NK", block=0)
+    with pytest.raises(ValueError, match="R alone"):
+        nf.kalman_posterior(record, DT, components="R")
+    with pytest.raises(ValueError, match="at least 16"):
+        nf.kalman_posterior(record[:40], DT, components="NK", block=4)
