@@ -4,7 +4,9 @@ For each of --n sensors drawn by `_grades.draw_sensor` (consumer MEMS to tactica
 in benchmarks/_grades.py), one hour at 100 Hz (360,000 samples, deg/s) is simulated with
 noisefit.simulate, its overlapping AVAR computed on octave taus, and the parameters estimated by
 
-    slope_fit          IEEE Std 952 Annex C slope reading (noisefit)
+    slope_fit          IEEE Std 952 Annex C slope reading (noisefit), each line read after
+                       subtracting the other identified lines (refine=True, the default)
+    slope_fit[plain]   the same regions, each line read as it is (refine=False)
     lsq_fit[edf]       NNLS of eq. (14) weighted by the chi-square variance (noisefit default)
     lsq_fit[relative]  NNLS with relative residuals (noisefit, = the package on the same curve)
     allan-variance     the peer's own pipeline: compute_avar (100 log-spaced clusters up to
@@ -36,7 +38,7 @@ from noisefit.classic import lsq_fit, slope_fit
 from noisefit.params import NAMES
 from noisefit.simulate import simulate
 
-METHODS = ("slope_fit", "lsq_fit[edf]", "lsq_fit[relative]", "allan-variance")
+METHODS = ("slope_fit", "slope_fit[plain]", "lsq_fit[edf]", "lsq_fit[relative]", "allan-variance")
 _PEER_NAMES = {"quantization": "Q", "white": "N", "flicker": "B", "walk": "K", "ramp": "R"}
 LOG2 = math.log10(2.0)
 
@@ -47,6 +49,7 @@ def run_one(params, seed: int) -> dict:
     av = allan_variance(y, DT, taus="octave", units=UNITS)
     out = {"_dominates": dominates(params, av.tau)}
     for method, fit in (("slope_fit", lambda: slope_fit(av)),
+                        ("slope_fit[plain]", lambda: slope_fit(av, refine=False)),
                         ("lsq_fit[edf]", lambda: lsq_fit(av, weights="edf")),
                         ("lsq_fit[relative]", lambda: lsq_fit(av, weights="relative"))):
         est = fit()
@@ -86,8 +89,21 @@ def summarise(truths, results) -> pd.DataFrame:
             })
     df = pd.DataFrame(rows)
     peer_err = df[df.method == "allan-variance"].set_index("param")["median |log10 err|"]
-    df["err / peer"] = df["median |log10 err|"] / df["param"].map(peer_err)
+    peer_col = df["param"].map(peer_err).where(lambda v: np.isfinite(v) & (v > 0))
+    df["err / peer"] = df["median |log10 err|"] / peer_col  # NaN where the peer's median is inf
     return df
+
+
+def false_regions(truths, results) -> pd.DataFrame:
+    """How often the slope reading claims a term that is nowhere >= 50% of the AVAR."""
+    rows = []
+    for name in NAMES:
+        idx = [i for i, r in enumerate(results) if not r["_dominates"][name]]
+        for method in ("slope_fit", "slope_fit[plain]"):
+            claimed = [results[i][method][name][0] is not None for i in idx]
+            rows.append({"param": name, "method": method, "datasets": len(idx),
+                         "claimed": float(np.mean(claimed)) if claimed else math.nan})
+    return pd.DataFrame(rows)
 
 
 def main(argv=None) -> None:
@@ -106,6 +122,10 @@ def main(argv=None) -> None:
     print("datasets per parameter = those where the term is >= 50% of the AVAR at some tau\n")
     with pd.option_context("display.width", 140, "display.max_columns", 20):
         print(df.to_string(index=False, float_format=lambda v: f"{v:.3f}"))
+        print("\nslope reading on datasets where the term dominates nowhere (a claimed term is a "
+              "false region there, unless it is a small but real contribution):")
+        print(false_regions(truths, results).to_string(index=False,
+                                                        float_format=lambda v: f"{v:.3f}"))
 
 
 if __name__ == "__main__":

@@ -192,7 +192,7 @@ class AllanVariance:
             raise TypeError(f"n_samples must be an int (the number of rate samples), not "
                             f"{type(n_samples).__name__}")
         n_samples = int(n_samples)
-        m = _explicit_factors(tau, n_samples, dt, overlapping)
+        m = _explicit_factors(tau, n_samples, dt, overlapping, name="tau")
         avar = _as_float_array(avar, "avar")
         if avar.ndim not in (1, 2) or avar.shape[0] != m.size:
             raise ValueError(f"avar has shape {avar.shape}; it must be ({m.size},) or ({m.size}, "
@@ -339,6 +339,8 @@ def greenhall_edf(alpha: int, m: int, n_samples: int, *, overlapping: bool = Tru
     ``d`` = 1, 2, 3 gives the first-difference, Allan and Hadamard variances.
     """
     alpha = int(alpha)
+    if d not in (1, 2, 3):
+        raise ValueError(f"d = {d} must be 1 (first difference), 2 (Allan) or 3 (Hadamard)")
     if alpha not in ALPHAS or alpha + 2 * d <= 1:
         raise ValueError(f"alpha = {alpha} is not a supported noise type for d = {d}; use one of "
                          f"{[a for a in ALPHAS if a + 2 * d > 1]}")
@@ -414,10 +416,33 @@ def _sw(t: np.ndarray, alpha: int) -> np.ndarray:
 
 
 def _sx(t, F, alpha: int):
-    """Eq. (8)."""
+    """Eq. (8): F^2 (2 sw(t) - sw(t - 1/F) - sw(t + 1/F))."""
     if math.isinf(F):
         return _sw(t, alpha + 2)
+    if alpha == 1 and F >= _SX_SERIES_F:
+        return _sx_flicker_pm_series(t, F)
     return F * F * (2 * _sw(t, alpha) - _sw(t - 1 / F, alpha) - _sw(t + 1 / F, alpha))
+
+
+_SX_SERIES_F = 1000.0
+
+
+def _sx_flicker_pm_series(t, F):
+    """Eq. (8) for alpha = 1 and large F, where the second difference with step h = 1/F of
+    f(t) = t^2 ln|t| loses eps F^2 of accuracy (5e-5 at F = 1e6: the non-overlapping case 3.1
+    at long taus). At t = 0 it is exactly 2 ln F; for |t| >= 1 (t a multiple of 1/S, S = 1
+    there) the Taylor series -(f2 + h^2 f4 / 12 + h^4 f6 / 360) with the derivatives
+    f2 = 2 ln|t| + 3, f4 = -2 / t^2, f6 = -12 / t^4 is exact to order h^6."""
+    t = np.asarray(t, dtype=np.float64)
+    a = np.abs(t)
+    if np.any((a > 0) & (a < 1)):
+        # not reached by greenhall_edf (S = 1 whenever F = m is large); stay with eq. (8)
+        return F * F * (2 * _sw(t, 1) - _sw(t - 1 / F, 1) - _sw(t + 1 / F, 1))
+    h2 = 1.0 / (F * F)
+    safe = np.where(a > 0, a, 1.0)
+    series = -(2 * np.log(safe) + 3) + h2 / (6 * safe**2) + h2 * h2 / (30 * safe**4)
+    out = np.where(a > 0, series, 2 * math.log(F))
+    return out if out.ndim else float(out)
 
 
 def _sz(t, F, alpha: int, d: int):
@@ -532,37 +557,38 @@ def _n_terms(n: int, m: np.ndarray, overlapping: bool) -> np.ndarray:
     return n - 2 * m + 1 if overlapping else n // m - 1
 
 
-def _explicit_factors(taus, n: int, dt: float, overlapping: bool) -> np.ndarray:
+def _explicit_factors(taus, n: int, dt: float, overlapping: bool, name: str = "taus") -> np.ndarray:
     if isinstance(taus, str):
-        raise ValueError(f"taus = {taus!r} is not a grid name; use one of {TAU_GRIDS}")
+        raise ValueError(f"{name} = {taus!r} is not a grid name; use one of {TAU_GRIDS}")
     tau = np.asarray(taus)
     if tau.dtype.kind not in "iuf":
-        raise TypeError(f"taus must be a grid name {TAU_GRIDS} or an array of taus in s, not dtype "
+        raise TypeError(f"{name} must be a grid name {TAU_GRIDS} or an array of taus in s, not dtype "
                         f"{tau.dtype}")
     tau = np.atleast_1d(tau.astype(np.float64))
     if tau.ndim != 1 or tau.size == 0:
-        raise ValueError(f"taus has shape {tau.shape}; pass a non-empty 1-D array of taus in s")
+        raise ValueError(f"{name} has shape {tau.shape}; pass a non-empty 1-D array of taus in s")
     if not np.all(np.isfinite(tau)) or np.any(tau <= 0):
-        raise ValueError("taus must be positive and finite (in s); got "
+        raise ValueError(f"{name} must be positive and finite (in s); got "
                          f"{tau[~(np.isfinite(tau) & (tau > 0))][:3]}")
     ratio = tau / dt
     m = np.round(ratio).astype(np.int64)
     off = (m < 1) | (np.abs(ratio - m) > _REL_TAU_TOL * np.maximum(ratio, 1.0))
     if off.any():
         bad = float(tau[off][0])
-        raise ValueError(f"taus: tau = {bad!r} s is not a positive integer multiple of dt = {dt!r} s; "
+        raise ValueError(f"{name}: tau = {bad!r} s is not a positive integer multiple of dt = {dt!r} s; "
                          "use taus = m * dt with integer m >= 1 (e.g. np.array([1, 2, 5, 10]) * dt)")
     if np.any(np.diff(m) <= 0):
-        raise ValueError("taus must be strictly increasing with distinct multiples of dt; "
-                         "sort them and drop duplicates (np.unique(taus))")
+        raise ValueError(f"{name} must be strictly increasing with distinct multiples of dt; "
+                         f"sort them and drop duplicates (np.unique({name}))")
     m_max = _max_factor(n, overlapping)
     if m[-1] > m_max:
         last = int(m[-1])
         need = 2 * last + 1 if overlapping else 3 * last
         kind = "overlapping" if overlapping else "non-overlapping"
         longest = f"{m_max * dt!r} s (m = {m_max})" if m_max >= 1 else "none"
-        raise ValueError(f"taus: tau = {last * dt!r} s (m = {last}) needs at least {need} samples for "
-                         f"the {kind} estimator but y has {n}; the longest tau possible is {longest}")
+        raise ValueError(f"{name}: tau = {last * dt!r} s (m = {last}) needs at least {need} samples "
+                         f"for the {kind} estimator but the record has {n}; the longest tau "
+                         f"possible is {longest}")
     return m
 
 
@@ -701,93 +727,134 @@ def _avar_from_phase(x: np.ndarray, m: np.ndarray, overlapping: bool) -> np.ndar
     return sums / (2.0 * mf * mf * _n_terms(n, m, overlapping))
 
 
-@njit(fastmath=_FM, cache=True)
+@njit(inline="always", cache=True)
+def _resid(xs, i, a, b):  # pragma: no cover - compiled
+    """r_i = w_i - (a + b i): the detrended group sum i."""
+    return xs[i + 1] - xs[i] - (a + b * i)
+
+
+@njit(cache=True)
 def _lag1_deltas(xs):  # pragma: no cover - compiled
     """delta_d = r1 / (1 + r1) for d = 0, 1, 2 differences of the detrended m-group means.
 
     ``xs = x[::m]`` (a view; contiguous for m = 1, so that case vectorizes): the group sums
     w_j = xs[j+1] - xs[j] (j < K; m times the group means, and r1 is scale-free). The
-    least-squares line a + b j is removed (residuals r_j); D1 = diff(r), D2 = diff(D1); r1 is
-    the lag-1 autocorrelation of each series about its mean (Riley & Greenhall 2004, eq. (2);
-    allantools.autocorr_noise_id). D1 and D2 do not depend on the line (its slope is their
-    mean's), so one pass gives their sums directly and the raw sums from which the residual
-    sums follow; where the line carries nearly all the power a second pass redoes d = 0 exactly.
+    least-squares line a + b j is removed (residuals r_j), the result differenced d times
+    (g_j = sum_u c_u r_{j+u}, c = (1), (-1, 1), (1, -2, 1)), and r1 is the lag-1
+    autocorrelation of g about its mean (Riley & Greenhall 2004, eq. (2), as
+    allantools.autocorr_noise_id). Two passes: a strided sum for the line, then the lag 0..3
+    sums of r, from which every d follows with a few edge terms.
     """
     K = xs.shape[0] - 1
-    w_first = xs[1] - xs[0]
-    w_second = xs[2] - xs[1]
-    w_last = xs[K] - xs[K - 1]
-    w_last2 = xs[K - 1] - xs[K - 2]
-    mu1 = (w_last - w_first) / (K - 1)
-    mu2 = ((w_last - w_last2) - (w_second - w_first)) / (K - 2)
-    sww = 0.0
-    sw1 = 0.0
-    sjw = 0.0
-    s10 = 0.0
-    s11 = 0.0
-    s20 = 0.0
-    s21 = 0.0
-    for j in range(K - 3):
-        w0 = xs[j + 1] - xs[j]
-        w1 = xs[j + 2] - xs[j + 1]
-        w2 = xs[j + 3] - xs[j + 2]
-        w3 = xs[j + 4] - xs[j + 3]
-        e0 = w1 - w0 - mu1
-        e1 = w2 - w1 - mu1
-        f0 = (w2 - w1) - (w1 - w0) - mu2
-        f1 = (w3 - w2) - (w2 - w1) - mu2
-        sww += w0 * w0
-        sw1 += w0 * w1
-        sjw += j * w0
-        s10 += e0 * e0
-        s11 += e0 * e1
-        s20 += f0 * f0
-        s21 += f0 * f1
-    # the last three group sums, which have no full window of four
-    wa = xs[K - 2] - xs[K - 3]
-    wb = w_last2
-    wc = w_last
-    sww += wa * wa + wb * wb + wc * wc
-    sw1 += wa * wb + wb * wc
-    sjw += (K - 3) * wa + (K - 2) * wb + (K - 1) * wc
-    e0 = wb - wa - mu1
-    e1 = wc - wb - mu1
-    s10 += e0 * e0 + e1 * e1
-    s11 += e0 * e1
-    f0 = (wc - wb) - (wb - wa) - mu2
-    s20 += f0 * f0
-    # least-squares line a + b j through the w_j, and the residual sums from the raw ones
-    sw = xs[K] - xs[0]
+    # least squares through (j, w_j): sum_j j w_j = (K - 1) xs[K] - sum_{i=1}^{K-1} xs[i] + 0 xs[0]
+    sx = _strided_sum(xs, 1, K)
     kf = float(K)
+    sw = xs[K] - xs[0]
+    sjw = (kf - 1.0) * xs[K] - sx
     sj = kf * (kf - 1.0) / 2.0
     sjj = (kf - 1.0) * kf * (2.0 * kf - 1.0) / 6.0
     b = (sjw - sj / kf * sw) / (sjj - sj * sj / kf)
     a = (sw - b * sj) / kf
-    s00 = sww - 2.0 * (a * sw + b * sjw) + kf * a * a + 2.0 * a * b * sj + b * b * sjj
-    # sum_{j<K-1} (w_j - c_j)(w_{j+1} - c_{j+1}) with c_j = a + b j
-    k1 = kf - 1.0
-    sj1 = k1 * (k1 - 1.0) / 2.0  # sum_{j<K-1} j
-    sjj1 = (k1 - 1.0) * k1 * (2.0 * k1 - 1.0) / 6.0
-    cross_a = a * (sw - w_last) + b * (sjw - (K - 1) * w_last + sw - w_last)  # sum w_j c_{j+1}
-    cross_b = a * (sw - w_first) + b * (sjw - (sw - w_first))  # sum w_{j+1} c_j
-    cc = k1 * a * a + a * b * (2.0 * sj1 + k1) + b * b * (sjj1 + sj1)  # sum c_j c_{j+1}
-    s01 = sw1 - cross_a - cross_b + cc
-    if s00 <= 1e-6 * sww:
-        # the line carries nearly all the power: the expansion above has lost digits
-        s00 = 0.0
-        s01 = 0.0
-        for j in range(K - 1):
-            r0 = xs[j + 1] - xs[j] - (a + b * j)
-            r1 = xs[j + 2] - xs[j + 1] - (a + b * (j + 1))
-            s00 += r0 * r0
-            s01 += r0 * r1
-        r_last = w_last - (a + b * (K - 1))
-        s00 += r_last * r_last
+    rs, lag = _resid_lag_sums(xs, a, b)
     out = np.empty(3)
-    out[0] = s01 / (s00 + s01)
-    out[1] = s11 / (s10 + s11)
-    out[2] = s21 / (s20 + s21)
+    for d in range(3):
+        c = np.zeros(3)
+        if d == 0:
+            c[0] = 1.0
+        elif d == 1:
+            c[0] = -1.0
+            c[1] = 1.0
+        else:
+            c[0] = 1.0
+            c[1] = -2.0
+            c[2] = 1.0
+        L = K - d  # length of the d-times differenced series
+        g0sq = 0.0  # sum_{j<L} g_j^2
+        g01 = 0.0  # sum_{j<L-1} g_j g_{j+1}
+        gsum = 0.0  # sum_{j<L} g_j
+        for u in range(d + 1):
+            gsum += c[u] * _range_sum(xs, a, b, K, rs, u, L - 1 + u)
+            for v in range(d + 1):
+                g0sq += c[u] * c[v] * _range_lag_sum(xs, a, b, K, lag, u, v, 0, L - 1)
+                g01 += c[u] * c[v] * _range_lag_sum(xs, a, b, K, lag, u, v + 1, 0, L - 2)
+        g_first = 0.0
+        g_last = 0.0
+        for u in range(d + 1):
+            g_first += c[u] * _resid(xs, u, a, b)
+            g_last += c[u] * _resid(xs, L - 1 + u, a, b)
+        mu = gsum / L
+        c0 = g0sq - L * mu * mu
+        c1 = g01 - mu * ((gsum - g_last) + (gsum - g_first)) + (L - 1) * mu * mu
+        out[d] = c1 / (c0 + c1)
     return out
+
+
+@njit(fastmath=_FM, cache=True)
+def _strided_sum(xs, lo, hi):  # pragma: no cover - compiled
+    s = 0.0
+    for i in range(lo, hi):
+        s += xs[i]
+    return s
+
+
+@njit(fastmath=_FM, cache=True)
+def _resid_lag_sums(xs, a, b):  # pragma: no cover - compiled
+    """sum_i r_i and lag[l] = sum_{i=0}^{K-1-l} r_i r_{i+l} for l = 0..3 (one pass)."""
+    K = xs.shape[0] - 1
+    s = 0.0
+    l0 = 0.0
+    l1 = 0.0
+    l2 = 0.0
+    l3 = 0.0
+    for j in range(K - 3):
+        c = a + b * j
+        r0 = xs[j + 1] - xs[j] - c
+        r1 = xs[j + 2] - xs[j + 1] - (c + b)
+        r2 = xs[j + 3] - xs[j + 2] - (c + 2.0 * b)
+        r3 = xs[j + 4] - xs[j + 3] - (c + 3.0 * b)
+        s += r0
+        l0 += r0 * r0
+        l1 += r0 * r1
+        l2 += r0 * r2
+        l3 += r0 * r3
+    for j in range(K - 3, K):  # the last three, without a full window
+        r0 = _resid(xs, j, a, b)
+        s += r0
+        l0 += r0 * r0
+        if j + 1 < K:
+            l1 += r0 * _resid(xs, j + 1, a, b)
+        if j + 2 < K:
+            l2 += r0 * _resid(xs, j + 2, a, b)
+    lag = np.empty(4)
+    lag[0] = l0
+    lag[1] = l1
+    lag[2] = l2
+    lag[3] = l3
+    return s, lag
+
+
+@njit(cache=True)
+def _range_sum(xs, a, b, K, total, lo, hi):  # pragma: no cover - compiled
+    """sum_{i=lo}^{hi} r_i from the full sum by removing the few edge terms."""
+    s = total
+    for i in range(0, lo):
+        s -= _resid(xs, i, a, b)
+    for i in range(hi + 1, K):
+        s -= _resid(xs, i, a, b)
+    return s
+
+
+@njit(cache=True)
+def _range_lag_sum(xs, a, b, K, lag, u, v, p, q):  # pragma: no cover - compiled
+    """sum_{j=p}^{q} r_{j+u} r_{j+v} from lag[|u - v|] by removing the few edge products."""
+    l = abs(v - u)
+    lo = min(u, v)
+    s = lag[l]
+    for i in range(0, p + lo):
+        s -= _resid(xs, i, a, b) * _resid(xs, i + l, a, b)
+    for i in range(q + lo + 1, K - l):
+        s -= _resid(xs, i, a, b) * _resid(xs, i + l, a, b)
+    return s
 
 
 @njit(parallel=True, cache=True)

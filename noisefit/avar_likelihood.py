@@ -419,7 +419,7 @@ def _gamma_pq(a, x):
         return term, total + term
 
     t0 = 1.0 / a
-    _, ssum = jax.lax.fori_loop(1, _SERIES_TERMS, series_body, (t0, t0), unroll=8)
+    _, ssum = jax.lax.fori_loop(1, _SERIES_TERMS, series_body, (t0, t0), unroll=4)
     p_series = jnp.exp(lead) * ssum
     tiny = 1e-300
     b0 = x + 1.0 - a
@@ -437,7 +437,7 @@ def _gamma_pq(a, x):
         return b, c, d, h * d * c
 
     _, _, _, h = jax.lax.fori_loop(1, _CF_TERMS, cf_body, (b0, jnp.full_like(x, 1.0 / tiny), d0, d0),
-                                  unroll=8)
+                                  unroll=4)
     q_cf = jnp.exp(lead) * h
     p = jnp.where(use_series, p_series, 1.0 - q_cf)
     q = jnp.where(use_series, 1.0 - p_series, q_cf)

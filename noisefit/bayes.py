@@ -318,14 +318,16 @@ class Posterior:
                         "r_hat": float(st["r_hat"])})
             row["note"] = (f"upper limit ({level:g} one-sided)" if row["upper_limit"] else "")
             rows.append(row)
-        df = pd.DataFrame(rows).set_index("parameter")
+        chk = None
         if self.av is not None and np.ndim(self.av.avar) == 1 and self._can_predict():
             chk = self.predictive_check()
             bad = chk[chk["misfit"]]
-            note = ("model explains every tau (p >= %g)" % MISFIT_P if bad.empty else
+            note = (f"model explains every tau (p >= {MISFIT_P:g})" if bad.empty else
                     "misfit at tau = " + ", ".join(f"{t:.4g}" for t in bad["tau"]) + " s "
                     f"(p < {MISFIT_P:g}: see predictive_check())")
-            df.loc["predictive_check", "note"] = note
+            rows.append({"parameter": "predictive_check", "note": note})
+        df = pd.DataFrame(rows).set_index("parameter")
+        if chk is not None:
             df.attrs["predictive_check"] = chk
         if not self.diagnostics.get("converged", True):
             df.attrs["warning"] = self.diagnostics.get("message", "not converged")
@@ -460,9 +462,9 @@ def sample_posterior(log_likelihood: Callable[[np.ndarray], np.ndarray], names: 
 
     `log_likelihood`: vectorised callable, (W, d) array of log10 parameters (column order
     `names`) -> (W,) array; it must return -inf (not NaN) where it cannot be evaluated.
-    It is called with the whole ensemble every step (always the same shape, so a jitted
-    JAX function compiles once); rows outside the prior box are clipped into it before the
-    call and get -inf afterwards. `prior`: LogUniformPrior over the same names.
+    It is always called with W = `walkers` rows (emcee's half-ensemble batches are padded),
+    so a jitted JAX function compiles once; rows outside the prior box are clipped into it
+    before the call and get -inf afterwards. `prior`: LogUniformPrior over the same names.
     `x0`: (d,) log10 start; the walkers start in a ball of `ball` decades around it,
     clipped into the prior.
 
@@ -514,8 +516,14 @@ def sample_posterior(log_likelihood: Callable[[np.ndarray], np.ndarray], names: 
     lp_in = float(-np.sum(np.log(hi_b - lo_b)))
 
     def log_prob(x):
+        # emcee asks for half ensembles; padding every call to `walkers` rows keeps one
+        # input shape, so a jitted likelihood compiles exactly once
+        k = x.shape[0]
         inside = np.all((x >= lo_b) & (x <= hi_b), axis=1)
-        ll = np.asarray(log_likelihood(np.clip(x, lo_b, hi_b)), dtype=float)
+        xc = np.clip(x, lo_b, hi_b)
+        if k < walkers:
+            xc = np.concatenate([xc, np.repeat(xc[:1], walkers - k, axis=0)])
+        ll = np.asarray(log_likelihood(xc), dtype=float)[:k]
         return np.where(inside & ~np.isnan(ll), ll + lp_in, -np.inf)
 
     # Start: a ball around x0 inside the prior; walkers with -inf probability are moved to

@@ -47,7 +47,6 @@ WEIGHTS = ("edf", "relative")
 _MIN_POINTS = {"Q": 2, "N": 2, "B": 3, "K": 2, "R": 2}  # taus a region needs (a flat floor: 3)
 _REGION_LEVEL = 0.95  # chi-square level of the consistency / distinguishability tests
 _LINE_TOL = 0.02  # log10 ADEV: how far a region may bend from a pure power law (about 5%)
-_CORE_TOL = 0.01  # log10 ADEV: line taus lie within this (plus noise) of the lowest point
 _MAX_REFINE = 100
 _MIN_LEFT = 0.5  # refine: a line is fitted only where the other lines leave >= half the AVAR
 _REGION_PENALTY = 0.5  # per region in the assignment score: prefer fewer, longer regions
@@ -119,12 +118,16 @@ class Estimate:
                  f"{self.units or '(not given)'}"]
         rate = self.to_frame()
         sheet = self.to_frame(datasheet=True) if self.units is not None else None
+        fitted = self.details.get("components", NAMES)
         for name in NAMES:
+            if name not in fitted:
+                lines.append(f"  {name}  fixed at 0 (not in components)")
+                continue
             r = rate.loc[name]
-            text = f"  {name}  {_fmt(r['value'], r['lo'], r['hi'])} {r['unit']}"
+            text = f"  {name}  {_fmt(r['value'], r['lo'], r['hi'], r['unit'])}"
             if sheet is not None:
                 s = sheet.loc[name]
-                text += f"   | {s['quantity']} {_fmt(s['value'], s['lo'], s['hi'])} {s['unit']}"
+                text += f"   | {s['quantity']} {_fmt(s['value'], s['lo'], s['hi'], s['unit'])}"
             reason = self.details.get("reasons", {}).get(name)
             if getattr(self.params, name) is None and reason:
                 text += f"   ({reason})"
@@ -157,13 +160,13 @@ _DATASHEET_KEYS = {"quantization": "Q", "arw": "N", "vrw": "N", "bias_instabilit
                    "rrw": "K", "rate_ramp": "R"}
 
 
-def _fmt(value, lo, hi) -> str:
+def _fmt(value, lo, hi, unit) -> str:
     if value is None or (isinstance(value, float) and math.isnan(value)):
         return "not identified"
     text = f"{value:.4g}"
     if lo is not None and hi is not None and not (isinstance(lo, float) and math.isnan(lo)):
         text += f" [{lo:.4g}, {hi:.4g}]"
-    return text
+    return f"{text} {unit}"
 
 
 # ----------------------------------------------------------------------------- slope reading
@@ -177,41 +180,53 @@ def slope_fit(av, *, components="QNBKR", level: float = 0.9, refine: bool = True
     av : AllanVariance
         One channel (use ``av.channel(i)``), at least 3 taus; AVAR in ``u^2``.
     components : str or iterable
-        Terms to look for (others are fixed at 0).
+        Terms to look for; the others are fixed at 0.
     level : float
         Confidence level of the intervals.
+    refine : bool
+        Subtract the other identified terms' lines before fitting each line (default). Plain
+        reading (``False``) leaves each line raised by its neighbours, by up to
+        ``1/sqrt(share)`` where the term is only that share of the AVAR.
 
     Method
     ------
     With ``x = log10 tau``, ``y = log10 ADEV`` and the 68.3% chi-square interval of each point
-    (``av.ci()``, Greenhall-Riley edf) giving ``s_i`` = half its width in log10:
+    (``av.ci()``, Greenhall-Riley edf), ``s_i`` = half its width in log10, and weights
+    ``w_i = 1 / (s_i^2 + 0.02^2)`` (about the edf, with a floor: a region may bend from a
+    pure power law by some 5% in ADEV before it stops being one):
 
-    1. A *region* of term T (slope ``p``) is a run of consecutive taus (at least 2; 3 for the
-       flat floor of B) where a line of slope ``p`` fits the points (chi-square of the
-       residuals over ``s_i`` below its 95% point) and lines of the neighbouring slopes
-       ``p -+ 1/2`` do not, so that noise alone cannot make a region (at large tau, where the
-       intervals are wide, every slope fits and nothing is claimed).
+    1. A *region* of term T (ADEV slope ``p``: -1 Q, -1/2 N, 0 B, +1/2 K, +1 R) is a run of
+       consecutive taus (at least 2; 3 for the flat floor of B) where a line of slope ``p``
+       fits (chi-square below its 95% point) and the lines of the neighbouring slopes
+       ``p -+ 1/2`` do not; for B also the best non-negative ``N^2/tau + K^2 tau/3`` must not,
+       the V that white noise plus random walk make at their crossing (the classic false
+       floor). So the confidence intervals decide: where they are wide, every slope fits and
+       no region is claimed; noise alone does not make one.
     2. Terms dominate in the order Q, N, B, K, R of increasing tau, so regions are chosen
        disjoint and in that order, covering as many taus as possible with as few regions as
        possible (a small dynamic programme).
-    3. In each region the intercept of the fixed-slope line is the mean of
-       ``y - p x`` weighted by ``1/s_i^2`` (proportional to the edf), and the line is read at
-       the standard tau (:data:`READ_TAU`); B is the floor over 0.664.
-    4. Interval: the same weighted mean of the bounds of the points' intervals at `level` (as
-       if the AVAR errors over the region were fully correlated, which neighbouring taus
-       nearly are).
+    3. In each region the intercept of the fixed-slope line is the ``w``-weighted mean of
+       ``y - p x`` (with ``refine``, of the ADEV left after subtracting the other lines,
+       iterated to convergence; points that the other lines explain for the most part are
+       left out), and the line is read at the standard tau (:data:`READ_TAU`); B is the floor
+       divided by ``sqrt(2 ln2/pi) = 0.664``.
+    4. Interval: the same weighted mean of the bounds of the points' intervals at `level`, as
+       if the AVAR errors over the region were fully correlated (neighbouring taus nearly
+       are). It does not include the bias of a line that its neighbours still raise.
 
-    A requested term without a region is ``None`` with a reason in ``details["reasons"]``,
+    A requested term without a region is ``None`` with the reason in ``details["reasons"]``,
     never 0. ``details["regions"][name]`` holds the taus used and ``details["lines"][name]``
-    the slope, log10 intercept, read-off tau and value, for plotting.
+    the slope, log10 intercept, taus, read-off tau and read-off ADEV, for plotting.
 
     Returns
     -------
-    Estimate with method ``"slope_fit"``.
+    Estimate with method ``"slope_fit"`` (``"slope_fit[plain]"`` without refine).
     """
     av = _check_av(av, "slope_fit", min_taus=3)
     comps = parse_components(components)
     level = _check_level(level)
+    if not isinstance(refine, (bool, np.bool_)):
+        raise TypeError(f"refine must be True or False, not {refine!r}")
     x = np.log10(av.tau)
     y = np.log10(av.adev)
     lo68, hi68 = av.ci(0.683)
@@ -223,7 +238,7 @@ def slope_fit(av, *, components="QNBKR", level: float = 0.9, refine: bool = True
     candidates = {name: _regions(x, y, w, name, _MIN_POINTS[name]) for name in comps}
     chosen = _assign_regions(candidates, comps)
 
-    intercepts, cores = _read_lines(x, y, sig, w, chosen, refine)
+    intercepts, cores = _read_lines(x, y, w, chosen, refine)
     values: dict[str, Any] = {n: 0.0 for n in NAMES}
     intervals: dict[str, Any] = {n: None for n in NAMES}
     regions, windows, lines, reasons = {}, {}, {}, {}
@@ -258,12 +273,14 @@ def slope_fit(av, *, components="QNBKR", level: float = 0.9, refine: bool = True
     details = {"regions": regions, "windows": windows, "lines": lines, "reasons": reasons,
                "components": comps,
                "level": level}
-    return Estimate(params=NoiseParams(**values), intervals=intervals, method="slope_fit",
+    method = "slope_fit" if refine else "slope_fit[plain]"
+    return Estimate(params=NoiseParams(**values), intervals=intervals, method=method,
                     details=details, units=av.units, level=level)
 
 
-def _read_lines(x, y, sig, w, chosen, refine) -> tuple[dict, dict]:
-    """log10 intercepts and core indices of the fixed-slope lines of the chosen regions.
+def _read_lines(x, y, w, chosen, refine) -> tuple[dict, dict]:
+    """log10 intercepts of the fixed-slope lines of the chosen regions, and the taus (indices)
+    each was fitted on.
 
     ``refine``: the other identified terms' lines are subtracted from the AVAR before each
     line is fitted, repeated until the intercepts settle (Gauss-Seidel; each term is still
@@ -278,7 +295,7 @@ def _read_lines(x, y, sig, w, chosen, refine) -> tuple[dict, dict]:
             others = sum((10.0 ** (2 * (intercepts[o] + SLOPES[o] * x)) for o in intercepts
                           if o != name and refine), np.zeros_like(x))
             yc = 0.5 * np.log10(np.maximum(avar - others, _MIN_LEFT * avar))
-            core = _core(x, yc, sig, p, i, j)
+            core = np.arange(i, j + 1)
             # a point that the other lines explain for the most part is not where this term
             # dominates (by their own account): leave it out, keeping the least corrected one
             mine = others[core] <= (1.0 - _MIN_LEFT) * avar[core]
@@ -289,18 +306,6 @@ def _read_lines(x, y, sig, w, chosen, refine) -> tuple[dict, dict]:
         if old and all(abs(intercepts[n] - old[n]) < 1e-9 for n in intercepts):
             break
     return intercepts, cores
-
-
-def _core(x, y, sig, p, i, j) -> np.ndarray:
-    """Indices of the window [i, j] whose ``y - p x`` is within ``_CORE_TOL`` plus twice the
-    combined noise of the lowest one. Every other term only adds to the AVAR, so the term's
-    asymptote lies below the curve and is touched where the term dominates most: the line is
-    fitted there rather than over the whole window, whose ends bend towards the neighbours."""
-    idx = np.arange(i, j + 1)
-    r = y[idx] - p * x[idx]
-    k = int(np.argmin(r))
-    keep = r - r[k] <= _CORE_TOL + 2.0 * np.sqrt(sig[idx] ** 2 + sig[idx[k]] ** 2)
-    return idx[keep]
 
 
 def _read_line(name: str, c: float) -> float:
@@ -327,19 +332,19 @@ def _regions(x, y, w, name, min_points) -> list[tuple[int, int, float]]:
     p = SLOPES[name]
     neighbours = [q for q in (p - 0.5, p + 0.5) if -1.0 <= q <= 1.0]
     n = x.size
+    crits = scipy.stats.chi2.ppf(_REGION_LEVEL, np.maximum(np.arange(n + 1), 1))  # by dof
     out = []
     for i in range(n):
         for j in range(i + min_points - 1, n):
             sl = slice(i, j + 1)
             k = j - i + 1
-            crit = scipy.stats.chi2.ppf(_REGION_LEVEL, k - 1)
+            crit = crits[k - 1]
             chi = _fixed_slope_chi2(x[sl], y[sl], w[sl], p)
             if chi > crit:
                 continue
             if any(_fixed_slope_chi2(x[sl], y[sl], w[sl], q) <= crit for q in neighbours):
                 continue
-            if name == "B" and _neighbours_chi2(x[sl], y[sl], w[sl], neighbours) <= \
-                    scipy.stats.chi2.ppf(_REGION_LEVEL, k - 2):
+            if name == "B" and _neighbours_chi2(x[sl], y[sl], w[sl], neighbours) <= crits[k - 2]:
                 continue
             out.append((i, j, chi))
     return out
@@ -399,7 +404,8 @@ def lsq_fit(av, *, components="QNBKR", weights: str = "edf", bootstrap: int = 0,
         ``"relative"``: minimise ``sum ((model - avar)/avar)^2``, the allan-variance package's
         ``estimate_parameters`` (same numbers). ``"edf"``: minimise
         ``sum (model - avar)^2 / var`` with the chi-square variance of each estimate,
-        ``var = 2 model^2 / edf`` (NIST SP 1065 sec. 5.2.3), evaluated at the model and
+        ``var = 2 model^2 / edf`` (the chi-square law of AVAR estimates with the Greenhall-Riley
+        edf, NIST SP 1065; Greenhall & Riley, PTTI 2003), evaluated at the model and
         iterated to convergence (iteratively reweighted; weighting at the data would favour
         the points that happened to come out low).
     bootstrap : int

@@ -142,7 +142,7 @@ def _fit_channel(name, y, dt, units, methods, *, components, seed, quick, progre
     results = []
     post_kw = dict(seed=seed, progress=progress, components=components)
     if quick:
-        post_kw["steps"] = 1500
+        post_kw["max_steps"] = 3000
     for m in methods:
         log(f"{name}: {m}")
         if m == "slope":
@@ -183,12 +183,28 @@ def _print_channel(ch, truth=None) -> None:
     with pd.option_context("display.width", 200, "display.max_columns", 20, "display.max_colwidth", 40):
         print(f"\n== {ch.name} ({ch.units or 'units not given'}) ==")
         print(table.to_string())
-        for check in ch.checks:
-            cols = [c for c in ("claim", "method", "estimate", "p_holds", "verdict") if c in check]
-            print()
-            print(check[cols].to_string(float_format=lambda v: f"{v:.4g}"))
+        if ch.checks:
+            print("\ndatasheet claims (posteriors: p = P(claim holds | data), consistent if p >= 0.95, "
+                  "inconsistent if p <= 0.05; classic fits: from their intervals)")
+            print(claims_table(ch.checks).to_string())
         for note in ch.notes:
             print(f"note: {note}")
+
+
+def claims_table(checks):
+    """check_datasheet tables of several results side by side: one row per claim, one column per
+    method with the verdict (and p for posteriors)."""
+    import pandas as pd
+
+    rows = {}
+    for check in checks:
+        for quantity, r in check.iterrows():
+            row = rows.setdefault(quantity, {"claim": r["claim"]})
+            p = r["p_holds"]
+            row[r["method"]] = r["verdict"] + ("" if pd.isna(p) else f" (p={p:.2f})")
+    frame = pd.DataFrame.from_dict(rows, orient="index")
+    frame.index.name = "quantity"
+    return frame
 
 
 def _check_out(out: Path) -> Path:

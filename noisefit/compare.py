@@ -47,8 +47,8 @@ def compare(*results, truth=None, datasheet: bool = False) -> pd.DataFrame:
     - ``identified``: the method gave a value;
     - ``unit``: the parameter's unit (e.g. ``(deg/s)*sqrt(s)``), or the datasheet unit;
     - with `truth`: ``truth``, ``ratio`` = value / truth (NaN if either is missing or truth is
-      0) and ``covered`` = lo <= truth <= hi (for an upper limit: truth <= hi; False where
-      there is no interval).
+      0) and ``covered`` = lo <= truth <= hi (for an upper limit: truth <= hi; where there is
+      no interval, value == truth, so a term fixed at 0 covers a truth of 0 and nothing else).
     """
     if not results:
         raise ValueError("compare needs at least one result (an Estimate or a Posterior)")
@@ -85,7 +85,7 @@ def _row(name, r, method, units, truth_d, datasheet) -> dict:
     covered = None
     if t is not None:
         if math.isnan(hi):
-            covered = False
+            covered = value == t  # no interval: only an exact value (a term fixed at 0) covers
         elif upper:
             covered = t <= hi
         else:

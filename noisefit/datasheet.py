@@ -276,10 +276,10 @@ def _kalibr_block(results, kind: str, quantile: float, units: str | None) -> tup
         lines.append(f"{prefix}_{key}: {max(values):.6e}   # {target}; {comment}; "
                      f"{', '.join(sorted(how))}{axes}")
     for r in seq:
-        b, _ = _param_value(r, "B", quantile)
+        b, h = _param_value(r, "B", quantile)
         if b:
-            notes.append(f"# {prefix}: bias instability B = {b:.3e} {_units_of(r, units)} ({r.method}) "
-                         "is not representable in this model and is left out")
+            notes.append(f"# {prefix}: bias instability B = {b:.3e} {_units_of(r, units)} ({r.method}, {h}) "
+                         "is not part of this model and is left out")
             break
     return lines, notes
 

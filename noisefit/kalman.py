@@ -211,7 +211,8 @@ def kalman_posterior(y, dt: float, *, components="QNBKR", prior=None, walkers: i
         prior = bayes.LogUniformPrior({c: prior.bounds[c] for c in names})
     lik = build_loglik(yb, dt_b, components=comps, flicker_per_decade=flicker_per_decade)
     walkers = int(walkers)
-    evaluate, _ = _vectorised(lik, names, walkers)
+    # emcee's stretch move evaluates half of the ensemble at a time: compile for that size
+    evaluate, _ = _vectorised(lik, names, max(1, walkers // 2))
     bounds = prior.log10_bounds
     rng = as_generator(seed)
     starts = np.vstack([_avar_start(av, comps, names, bounds), prior.sample(2 * walkers - 1, rng)])

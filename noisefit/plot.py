@@ -210,6 +210,10 @@ def corner(posterior, *points, names=None, bins: int = 30, fig=None):
                 ax.set_xticklabels([])
             if j == 0 and i > 0:
                 ax.set_ylabel(_axis_label(ni, units, upper))
+    for j in range(d):  # one x range per column
+        _share_limits([axes[i, j] for i in range(j, d)], "x")
+    for i in range(1, d):  # one y range per row, off the diagonal
+        _share_limits([axes[i, j] for j in range(i)], "y")
     if marks:
         handles, labels = axes[0, 0].get_legend_handles_labels()
         fig.legend(handles, labels, loc="upper right", fontsize="small")
@@ -217,6 +221,16 @@ def corner(posterior, *points, names=None, bins: int = 30, fig=None):
     if title:
         fig.suptitle(str(title))
     return fig
+
+
+def _share_limits(axes, which) -> None:
+    if not axes:
+        return
+    get = "get_xlim" if which == "x" else "get_ylim"
+    lims = np.array([getattr(ax, get)() for ax in axes])
+    lo, hi = lims[:, 0].min(), lims[:, 1].max()
+    for ax in axes:
+        (ax.set_xlim if which == "x" else ax.set_ylim)(lo, hi)
 
 
 def _axis_label(name, units, upper) -> str:

@@ -171,21 +171,33 @@ def _close(fig) -> None:
         plt.close(fig)
 
 
-def _adev_figure(ch: ChannelReport):
+def _adev_figure(ch: ChannelReport, results, *, components: bool, title: str):
     from noisefit import plot
 
-    fig = _figure()
+    fig = _figure(9.5, 5.5)
     ax = fig.subplots()
-    plot.adev(ch.av, *ch.results, ax=ax)
+    plot.adev(ch.av, *results, ax=ax, components=components)
     if ch.truth is not None:
         from noisefit import theory
 
         tau = np.asarray(ch.av.tau)
-        ax.plot(tau, np.sqrt(np.asarray(theory.avar(ch.truth.filled(), tau, dt=ch.av.dt))), "k:", lw=1.2,
+        ax.plot(tau, np.sqrt(np.asarray(theory.avar(ch.truth.filled(), tau, dt=ch.av.dt))), "k:", lw=1.5,
                 label="truth")
-        ax.legend(fontsize="small")
-    ax.set_title(f"{ch.name}: Allan deviation")
+    if components:  # the small terms would stretch the axis over many decades
+        adev = np.asarray(ch.av.adev, dtype=float)
+        ax.set_ylim(bottom=float(np.nanmin(adev[adev > 0])) / 30)
+    ax.legend(fontsize="x-small", loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
+    ax.set_title(title)
     return fig
+
+
+class _Truth:
+    """The truth as a point for plot.corner (labelled "truth")."""
+
+    method = "truth"
+
+    def __init__(self, params):
+        self.params = params
 
 
 def _corner_figure(post, ch: ChannelReport):
@@ -193,7 +205,7 @@ def _corner_figure(post, ch: ChannelReport):
 
     points = [r for r in ch.results if r is not post and not _is_posterior(r)]
     if ch.truth is not None:
-        points = [ch.truth, *points]
+        points = [_Truth(ch.truth), *points]
     try:
         out = plot.corner(post, *points)
     except TypeError:  # a plot.corner that takes no extra points
@@ -325,8 +337,14 @@ def write_report(out_dir, channels: Sequence[ChannelReport], *, title: str = "no
                     f"({av.n_samples * av.dt / 3600:.3g} h), units {html.escape(str(ch.units))}.</p>")
         for note in ch.notes:
             body.append(f'<p class="note">{html.escape(note)}</p>')
-        fig = _adev_figure(ch)
+        fig = _adev_figure(ch, ch.results, components=False, title=f"{ch.name}: Allan deviation and fits")
         body.append(_img(_save(fig, out / f"adev_{slug}.png"), f"adev_{slug}.png", "Allan deviation"))
+        main = _results_for_export(ch.results) or (ch.results[-1] if ch.results else None)
+        if main is not None:
+            fig = _adev_figure(ch, [main], components=True,
+                               title=f"{ch.name}: the terms of eq. (14), {getattr(main, 'method', '')}")
+            name = f"adev_{slug}_components.png"
+            body.append(_img(_save(fig, out / name), name, "Allan deviation by component"))
         if ch.results:
             if ch.units is not None:
                 body.append("<h3>Comparison in datasheet units</h3>")

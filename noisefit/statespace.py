@@ -94,7 +94,7 @@ BLOCK = 64
 """Block length of the fast path's blocked linear filter (samples)."""
 MAX_SEGMENTS = 64
 """The fast path handles records with at most this many runs of samples between gaps."""
-_SDA_ITERATIONS = 40       # doubling steps of the DARE solver: horizon 2^40 samples
+_SDA_ITERATIONS = 28       # doubling steps of the DARE solver: horizon 2^40 samples
 _LOG2PI = math.log(2.0 * math.pi)
 
 
@@ -353,16 +353,6 @@ def _stein_partial(Phi, C, n: int):
     return acc_P, acc_S
 
 
-def _predict_gap(A, Qs, x, P, g: int):
-    """g steps of prediction without update (a gap of g samples)."""
-    if g == 0:
-        return x, P
-    At_g, W = _stein_partial(A.T, Qs, g)
-    Ag = At_g.T
-    P = Ag @ P @ Ag.T + W
-    return Ag @ x, 0.5 * (P + P.T)
-
-
 class _Sums(NamedTuple):
     logdet: Any       # sum of log F_k over observed samples
     S: Any            # (c, c) sum of v_k v_k' / F_k over observed samples (c = 1 + p columns)
@@ -423,6 +413,9 @@ class _Steady(NamedTuple):
     Cpow: Any     # (BLOCK, s) H Acl^i
     Gm: Any       # (s, BLOCK) Acl^(BLOCK-1-j) A K
     T: Any        # (BLOCK, BLOCK) strictly lower Toeplitz of h_i = H Acl^i A K
+    Phi: Any      # (s+2, s+2) generator of the regression columns' filter (see _segment)
+    Cphi: Any     # (BLOCK, s+2) rows c' Phi^i
+    PhiL: Any     # Phi^BLOCK
 
 
 def _steady(mats: StateSpaceMatrices, L: int) -> _Steady:
@@ -439,7 +432,7 @@ def _steady(mats: StateSpaceMatrices, L: int) -> _Steady:
 
     last, pows = jax.lax.scan(pw, jnp.eye(s), None, length=L)
     Apow = jnp.concatenate([pows, last[None]], axis=0)
-    Cpow = jnp.einsum("s,lst->lt", H, pows)                 # (L, s): H Acl^i
+    Cpow = jnp.einsum("s,lst->lt", H, pows)         # (L, s): H Acl^i
     gcols = pows @ AK                                # (L, s): Acl^i A K
     Gm = gcols[::-1].T                               # (s, L): column j = Acl^(L-1-j) A K
     h = Cpow @ AK                                    # (L,): H Acl^i A K
@@ -447,95 +440,117 @@ def _steady(mats: StateSpaceMatrices, L: int) -> _Steady:
     j = np.arange(L)[None, :]
     idx = i - 1 - j
     T = jnp.where(jnp.asarray(idx >= 0), h[np.clip(idx, 0, L - 1)], 0.0)
-    return _Steady(P=P, F=F, Acl=Acl, AK=AK, Apow=Apow, Cpow=Cpow, Gm=Gm, T=T)
+    # regression columns X_j = c0 + c1 j: xi_j = (xhat_j, c0 + c1 j, c1), xi_{j+1} = Phi xi_j,
+    # innovation c' xi_j with c = (-H, 1, 0)
+    top = jnp.concatenate([Acl, AK[:, None], jnp.zeros((s, 1))], axis=1)
+    Phi = jnp.concatenate([top, jnp.asarray(np.eye(s + 2)[s:])
+                           + jnp.asarray(np.eye(s + 2, k=1)[s:])], axis=0)
+    cvec = jnp.concatenate([-H, jnp.array([1.0, 0.0])])
+
+    def cp(row, _):
+        return row @ Phi, row
+
+    _, Cphi = jax.lax.scan(cp, cvec, None, length=L)
+    PhiL, _ = _stein_partial(Phi, jnp.zeros((s + 2, s + 2)), L)
+    return _Steady(P=P, F=F, Acl=Acl, AK=AK, Apow=Apow, Cpow=Cpow, Gm=Gm, T=T, Phi=Phi,
+                   Cphi=Cphi, PhiL=PhiL)
 
 
-def _lti_block(st: _Steady, x0, Y):
-    """Steady-state filter over one short block Y (l, c), l <= BLOCK, from predicted mean x0
-    (s, c): innovations (l, c) and the predicted mean after the block."""
-    l = Y.shape[0]
-    L = st.T.shape[0]
-    V = Y - st.Cpow[:l] @ x0 - st.T[:l, :l] @ Y
-    x1 = st.Apow[l] @ x0 + st.Gm[:, L - l:] @ Y
-    return V, x1
+def _segment(st: _Steady, xy, xX, P_in, y, c0, c1):
+    """Exact filter over a run y (n_s,) of observed samples, prior N(x, P_in) on the first
+    state (x = xy for the data, xX (s, p) for the regression columns, whose values in the run
+    are ``c0 + c1 j``): (_Sums, xy after, xX after, covariance after).
 
-
-def _segment(st: _Steady, H, x0, P_in, Y):
-    """Exact filter over a run Y (n_s, c) of observed samples, prior N(x0, P_in) on the first
-    state: (_Sums, mean after, covariance after), via the steady-state filter and the
-    Woodbury correction for D = P_in - P_ss (module docstring)."""
-    n_s, c = Y.shape
+    The data go through the steady-state filter in blocks; the regression columns, affine in
+    j, are the outputs of the autonomous system Phi and need no pass over the samples: their
+    sums are Stein sums of Phi (doubling), and their cross products with the data come from
+    omega = sum_j Phi'^j c v_j, one more product per block. The start correction D = P_in -
+    P_ss enters by Woodbury (module docstring)."""
+    n_s = y.shape[0]
     L = st.T.shape[0]
     s = st.P.shape[0]
     nb, rem = divmod(n_s, L)
-    S = jnp.zeros((c, c))
-    B = jnp.zeros((s, c))
-    x = x0
+    Syy = jnp.zeros(())
+    omega = jnp.zeros(s + 2)
+    x = xy
     if nb:
-        Yb = Y[: nb * L].reshape(nb, L, c)
-        Yt = jnp.transpose(Yb, (2, 0, 1)).reshape(c * nb, L)            # (c nb, L)
-        U = jnp.einsum("sl,blc->bsc", st.Gm, Yb)                          # (nb, s, c)
+        Yb = y[: nb * L].reshape(nb, L)
+        U = Yb @ st.Gm.T                                                  # (nb, s)
         PL = st.Apow[L]
 
         def fwd(xb, u):
             return PL @ xb + u, xb
 
-        x, xs = jax.lax.scan(fwd, x0, U)                                  # xs: block starts
-        TY = (Yt @ st.T.T).reshape(c, nb, L).transpose(1, 2, 0)          # (nb, L, c)
-        V = Yb - jnp.einsum("ls,bsc->blc", st.Cpow, xs) - TY
-        Vf = V.reshape(nb * L, c)
-        S = S + Vf.T @ Vf
-        W = jnp.einsum("ls,blc->bsc", st.Cpow, V)                         # (nb, s, c)
+        x, xs = jax.lax.scan(fwd, x, U)                                   # xs: block starts
+        V = Yb - xs @ st.Cpow.T - Yb @ st.T.T                            # (nb, L)
+        Syy = Syy + jnp.sum(V * V)
+        Wphi = V @ st.Cphi                                                # (nb, s+2)
     if rem:
-        Vr, x = _lti_block(st, x, Y[nb * L:])
-        S = S + Vr.T @ Vr
-        Wr = st.Cpow[:rem].T @ Vr
-    # b = sum_k Gamma_k' v_k with Gamma_{bL+i} = H Acl^i (Acl^L)^b: Horner from the last block
-    if rem:
-        acc = Wr
-    else:
-        acc = jnp.zeros((s, c))
+        yr = y[nb * L:]
+        Vr = yr - st.Cpow[:rem] @ x - st.T[:rem, :rem] @ yr
+        x = st.Apow[rem] @ x + st.Gm[:, L - rem:] @ yr
+        Syy = Syy + Vr @ Vr
+        Wr = Vr @ st.Cphi[:rem]
+    # omega = sum_b (Phi^L)'^b Wphi_b (+ the remainder as block nb): Horner from the end
     if nb:
-        PLt = st.Apow[L].T
+        PhiLt = st.PhiL.T
 
         def bwd(a, w):
-            return w + PLt @ a, None
+            return w + PhiLt @ a, None
 
-        if rem:
-            acc, _ = jax.lax.scan(bwd, acc, W, reverse=True)
-        else:
-            acc, _ = jax.lax.scan(bwd, W[-1], W[:-1], reverse=True)
-    B = acc / st.F
-    S = S / st.F
-    An, M = _stein_partial(st.Acl, jnp.outer(H, H) / st.F, n_s)
+        init = Wr if rem else Wphi[-1]
+        rest = Wphi if rem else Wphi[:-1]
+        omega, _ = jax.lax.scan(bwd, init, rest, reverse=True)
+    else:
+        omega = Wr
+    cvec = st.Cphi[0]
+    Phin, Mphi = _stein_partial(st.Phi, jnp.outer(cvec, cvec), n_s)
+    Xi0 = jnp.concatenate([xX, jnp.asarray(c0)[None, :], jnp.asarray(c1)[None, :]], axis=0)
+    F = st.F
+    M = Mphi[:s, :s] / F                         # sum Gamma' Gamma / F, Gamma_j = H Acl^j
+    SXX = Xi0.T @ Mphi @ Xi0
+    SyX = omega @ Xi0
+    By = -omega[:s]                              # sum Gamma_j' v_j
+    BX = -Mphi[:s, :] @ Xi0                      # sum Gamma_j' v^X_j
+    S = jnp.block([[Syy[None, None], SyX[None, :]], [SyX[:, None], SXX]]) / F
+    B = jnp.concatenate([By[:, None], BX], axis=1) / F
+    An = Phin[:s, :s]
     D = P_in - st.P
     IDM = jnp.eye(s) + D @ M
     sign, logdet_c = jnp.linalg.slogdet(IDM)
     Sig2 = jnp.linalg.solve(IDM, D)
     Sig2 = 0.5 * (Sig2 + Sig2.T)
     S = S - B.T @ Sig2 @ B
-    logdet = n_s * jnp.log(st.F) + jnp.where(sign > 0, logdet_c, jnp.nan)
-    x_end = x + An @ (Sig2 @ B)
+    logdet = n_s * jnp.log(F) + jnp.where(sign > 0, logdet_c, jnp.nan)
+    corr = An @ (Sig2 @ B)
+    xy_end = x + corr[:, 0]
+    xX_end = Phin[:s, :] @ Xi0 + corr[:, 1:]
     P_end = st.P + An @ Sig2 @ An.T
-    return _Sums(logdet, S), x_end, 0.5 * (P_end + P_end.T)
+    return _Sums(logdet, S), xy_end, xX_end, 0.5 * (P_end + P_end.T)
 
 
-def _fast_sums(mats: StateSpaceMatrices, segments, gaps, L: int) -> _Sums:
-    """Fast exact path: `segments` a tuple of (n_s, c) arrays of observed runs, `gaps` the
-    static number of missing samples before each run."""
-    A, H, Qs, _, P0 = mats
-    st = _steady(mats, L)
-    c = segments[0].shape[1]
-    x = jnp.zeros((A.shape[0], c))
+def _fast_sums(mats: StateSpaceMatrices, segments, structure) -> _Sums:
+    """Fast exact path: `segments` a tuple of (n_s,) arrays of observed runs; the static
+    `structure` holds the gaps before each run and the regression columns' coefficients."""
+    A, _, Qs, _, P0 = mats
+    st = _steady(mats, structure.block)
+    s = A.shape[0]
+    p = structure.p
+    xy = jnp.zeros(s)
+    xX = jnp.zeros((s, p))
     P = P0
     logdet = jnp.zeros(())
-    S = jnp.zeros((c, c))
-    for g, Y in zip(gaps, segments):
-        x, P = _predict_gap(A, Qs, x, P, g)
-        sums, x, P = _segment(st, H, x, P, Y)
+    S = jnp.zeros((1 + p, 1 + p))
+    for g, y, (c0, c1) in zip(structure.gaps, segments, structure.columns):
+        if g:
+            At_g, W = _stein_partial(A.T, Qs, g)
+            Ag = At_g.T
+            xy, xX = Ag @ xy, Ag @ xX
+            P = Ag @ P @ Ag.T + W
+            P = 0.5 * (P + P.T)
+        sums, xy, xX, P = _segment(st, xy, xX, P, y, np.asarray(c0), np.asarray(c1))
         logdet = logdet + sums.logdet
         S = S + sums.S
-        # the predicted mean after a run is for the sample right after it: one step is done
     return _Sums(logdet, S)
 
 
@@ -553,6 +568,7 @@ class _Structure(NamedTuple):
     logdet_xtx: float
     gaps: tuple       # fast: missing samples before each run
     lengths: tuple    # fast: run lengths
+    columns: tuple    # fast: per run, (c0, c1) of the regression columns c0 + c1 j
     block: int
 
 
@@ -587,7 +603,7 @@ def _sums_for(st: _Structure, params: NoiseParams, data) -> _Sums:
     if st.method == "exact":
         Y, ok = data
         return _exact_sums(mats, Y, ok)
-    return _fast_sums(mats, data, st.gaps, st.block)
+    return _fast_sums(mats, data, st)
 
 
 @functools.lru_cache(maxsize=64)
@@ -687,12 +703,13 @@ def build_loglik(y, dt: float, *, components="QNBKR", method: str = "auto",
         raise ValueError("method='fast' needs N (white rate noise) in components: the steady-state "
                          "solver divides by its variance; use method='exact'")
     if method == "fast":
-        data = tuple(jnp.asarray(Yfull[s0:s0 + ln]) for s0, ln in zip(starts, lengths))
+        data = tuple(jnp.asarray(Yfull[s0:s0 + ln, 0]) for s0, ln in zip(starts, lengths))
+        columns = tuple(_columns(model, n, s0) for s0 in starts)
         st = _Structure(model, "fast", n, n_obs, p, float(logdet_xtx), tuple(gaps), tuple(lengths),
-                        block)
+                        columns, block)
     else:
         data = (jnp.asarray(Yfull), jnp.asarray(ok))
-        st = _Structure(model, "exact", n, n_obs, p, float(logdet_xtx), (), (), block)
+        st = _Structure(model, "exact", n, n_obs, p, float(logdet_xtx), (), (), (), block)
     return KalmanLikelihood(structure=st, data=data)
 
 
@@ -743,6 +760,16 @@ def block_means(y, m: int) -> np.ndarray:
         raise ValueError(f"m={m}: the block length must be a positive integer")
     nb = y.shape[0] // m
     return y[: nb * m].reshape(nb, m).mean(axis=1)
+
+
+def _columns(model: StateSpaceModel, n: int, k0: int) -> tuple:
+    """Regression columns in a run starting at sample k0, as ``c0 + c1 j`` (j = k - k0):
+    the constant (1, 0) and, with R, the scaled time ((k0 + 1/2 - n/2)/n, 1/n)."""
+    c0, c1 = [1.0], [0.0]
+    if "R" in model.components:
+        c0.append((k0 + 0.5 - 0.5 * n) / n)
+        c1.append(1.0 / n)
+    return tuple(c0), tuple(c1)
 
 
 def _runs(ok: np.ndarray):

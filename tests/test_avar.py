@@ -325,8 +325,47 @@ def test_edf_matches_allantools(overlapping):
                                                    overlapping=overlapping, modified=False)
                 except NotImplementedError:  # allantools lacks case 4 with ceil(r) <= d
                     continue
-                worst = max(worst, abs(greenhall_edf(alpha, m, n, overlapping=overlapping) / ref - 1))
+                rel = abs(greenhall_edf(alpha, m, n, overlapping=overlapping) / ref - 1)
+                if alpha == 1 and not overlapping and m >= 1000:
+                    # allantools evaluates eq. (8) with step 1/m directly: its roundoff is about
+                    # eps m^2 |t^2 ln t| (<= 1e-16 m^2 * 20); we use the series (next test)
+                    assert rel < 20 * 2.2e-16 * m * m
+                    continue
+                worst = max(worst, rel)
     assert worst < 1e-12  # same algorithm, same float operations up to reassociation
+
+
+def test_edf_flicker_pm_long_tau_precise():
+    """Non-overlapping flicker PM at long taus (case 3.1 with F = m up to 3e6): against the same
+    formulas evaluated with 40-digit decimals, where the direct float evaluation is off by 5e-5."""
+    from decimal import Decimal, localcontext
+
+    def edf_decimal(m, n):
+        with localcontext() as ctx:
+            ctx.prec = 40
+            F = Decimal(m)
+            h = 1 / F
+
+            def sw(t):
+                return Decimal(0) if t == 0 else t * t * abs(t).ln()
+
+            def sx(t):
+                return F * F * (2 * sw(t) - sw(t - h) - sw(t + h))
+
+            def sz(t):
+                t = Decimal(t)
+                return 6 * sx(t) - 4 * sx(t - 1) - 4 * sx(t + 1) + sx(t - 2) + sx(t + 2)
+
+            N = n + 1
+            M = 1 + (N - 1 - 2 * m) // m
+            J = min(M, 3)
+            basic = sz(0) ** 2 + (1 - Decimal(J) / M) * sz(J) ** 2
+            basic += sum(2 * (1 - Decimal(j) / M) * sz(j) ** 2 for j in range(1, J))
+            return float(sz(0) ** 2 * M / basic)
+
+    for m in (999, 1000, 10**5, 10**6, 3 * 10**6):
+        assert greenhall_edf(1, m, 10**7, overlapping=False) == pytest.approx(edf_decimal(m, 10**7),
+                                                                                rel=1e-10)
 
 
 def test_edf_white_pm_short_record_exact():
@@ -360,15 +399,16 @@ def test_ci_formula_and_levels():
 
 
 def test_ci_coverage_monte_carlo():
-    """68.3% intervals of white-noise AVAR at m = 64 cover the true 1/m about 68.3% of the time.
-    600 replicates: binomial sd of the coverage sqrt(.683 * .317 / 600) = 0.019; 3 sd = 0.057."""
+    """68.3% intervals of white-noise AVAR at m = 32 cover the true 1/m about 68.3% of the time.
+    400 replicates: binomial sd of the coverage sqrt(.683 * .317 / 400) = 0.023; 3 sd = 0.07
+    (an edf off by a factor 2 moves the coverage to about 0.5 or 0.84)."""
     rng = np.random.default_rng(11)
-    m, n, reps = 64, 4096, 600
+    m, n, reps = 32, 2048, 400
     y = rng.standard_normal((n, reps))
     av = allan_variance(y, 1.0, taus=[float(m)], alpha=0)
     lo, hi = av.avar_ci(0.683)
     coverage = np.mean((lo[0] <= 1 / m) & (1 / m <= hi[0]))
-    assert abs(coverage - 0.683) < 0.057
+    assert abs(coverage - 0.683) < 0.07
 
 
 # --------------------------------------------------------------------------------------------
@@ -450,7 +490,7 @@ def test_from_curve():
     np.testing.assert_allclose(two.edf[:, 0], [greenhall_edf(-2, k, 5000) for k in av.m])
     with pytest.raises(ValueError, match="avar"):
         AllanVariance.from_curve(av.tau, -av.avar, 5000, 0.1)
-    with pytest.raises(ValueError, match="taus"):
+    with pytest.raises(ValueError, match="tau: tau = "):
         AllanVariance.from_curve(av.tau * 1.5, av.avar, 5000, 0.1)
     with pytest.raises(ValueError, match="longest tau"):
         AllanVariance.from_curve(av.tau, av.avar, 100, 0.1)

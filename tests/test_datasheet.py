@@ -100,9 +100,6 @@ def sensor():
 
 @pytest.fixture(scope="module")
 def posterior(sensor):
-    import noisefit.bayes
-    if not hasattr(noisefit.bayes, "avar_posterior"):
-        pytest.skip("bayes.avar_posterior not available yet")
     return nf.avar_posterior(sensor, components="NK", seed=3)
 
 

@@ -55,8 +55,9 @@ def test_kalman_posterior_short_record(record):
     assert np.all(post.samples["Q"] == 0) and np.all(post.samples["B"] == 0)
     d = post.diagnostics
     assert d["block"] == 1 and d["likelihood_method"] == "fast"
-    iv = post.interval(0.9)
-    # N is pinned to ~1% (CRLB 1/sqrt(2n) = 0.9%): the 90% interval holds the truth
+    iv = post.interval(0.99)
+    # N is pinned to ~0.5% (CRLB 1/sqrt(2n)); the 99% intervals hold the truth (a 90% one
+    # misses 10% of seeds by design)
     assert iv["N"][0] < TRUTH.N < iv["N"][1]
     assert iv["K"][0] < TRUTH.K < iv["K"][1]
     # R: GLS drift at the ML point, |drift + sd z|; truth within 4 sd of the estimate

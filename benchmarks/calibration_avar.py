@@ -1,0 +1,219 @@
+"""Calibration of the AVAR posterior (issue 4): coverage, SBC ranks, point errors.
+
+Datasets: one hour at 100 Hz each, parameters drawn from the sensor grades of the
+estimator benchmark (benchmarks/_grades.py, draw_sensor: log-uniform boxes; Q and R present
+in half of the sensors). Each dataset is analysed
+
+* ``matched``: avar_posterior with the prior equal to the distribution the truths are drawn
+  from, conditional on which terms are present (components = the present terms, bounds =
+  _grades.BOUNDS). Simulation-based calibration is valid conditionally on the discrete
+  indicator, so this isolates the likelihood: coverage must be nominal.
+* ``default``: avar_posterior(av) with components="QNBKR" and the default prior (what users
+  get); upper-limit terms report (0, q) intervals, which cover when the truth is below q.
+* slope_fit and lsq_fit (edf weights) on the same AVAR, for the point errors.
+
+Rows (one per dataset, run and parameter) are appended to a CSV as they are computed, so
+the run is resumable (datasets already in the file are skipped) and can be split across
+processes with --shard k/K. ``--report`` prints the tables from the CSV.
+
+    python benchmarks/calibration_avar.py --n 200 --seed 0          # run (hours)
+    python benchmarks/calibration_avar.py --report                  # tables
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+import os
+import sys
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+sys.path.insert(0, str(HERE.parent))
+
+import _grades  # noqa: E402
+
+import noisefit as nf  # noqa: E402
+from noisefit import bayes  # noqa: E402
+from noisefit.params import NAMES  # noqa: E402
+
+DEFAULT_OUT = HERE / "results" / "calibration_avar.csv"
+FIELDS = ["dataset", "seed", "run", "param", "truth", "present", "median", "q05", "q25", "q75",
+          "q95", "lo90", "hi90", "lo50", "hi50", "upper_limit", "rank", "n_rank", "converged",
+          "n_steps", "seconds", "tau_min"]
+N_RANK = 99  # SBC: rank of the truth among 99 posterior draws -> 100 possible ranks
+
+
+def analyse(dataset: int, seed: int) -> list[dict]:
+    rng = np.random.default_rng([seed, dataset])
+    truth = _grades.draw_sensor(rng)
+    y = nf.simulate(truth, _grades.N_SAMPLES, _grades.DT, seed=rng)
+    av = nf.allan_variance(y, _grades.DT, units=_grades.UNITS)
+    rows = []
+    present = [n for n in NAMES if getattr(truth, n) > 0]
+    base = {"dataset": dataset, "seed": seed}
+    # classic estimators
+    for run, fn in (("slope_fit", nf.slope_fit), ("lsq_fit", nf.lsq_fit)):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            t0 = time.perf_counter()
+            est = fn(av)
+            sec = time.perf_counter() - t0
+        for n in NAMES:
+            v = getattr(est.params, n)
+            iv = est.intervals.get(n)
+            rows.append({**base, "run": run, "param": n, "truth": getattr(truth, n),
+                         "present": n in present, "median": np.nan if v is None else v,
+                         "lo90": iv[0] if iv else np.nan, "hi90": iv[1] if iv else np.nan,
+                         "seconds": sec})
+    # posteriors
+    matched_prior = bayes.LogUniformPrior({n: _grades.BOUNDS[n] for n in present})
+    for run, kw in (("matched", {"components": "".join(present), "prior": matched_prior}),
+                    ("default", {})):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", bayes.ConvergenceWarning)
+            t0 = time.perf_counter()
+            post = nf.avar_posterior(av, seed=int(rng.integers(2**31)), **kw)
+            sec = time.perf_counter() - t0
+        iv90, iv50 = post.interval(0.9), post.interval(0.5)
+        pick = rng.choice(post.n_draws, size=N_RANK, replace=post.n_draws < N_RANK)
+        for n in post.names:
+            s = post.samples[n]
+            q = np.quantile(s, [0.05, 0.25, 0.5, 0.75, 0.95])
+            t = getattr(truth, n)
+            rows.append({**base, "run": run, "param": n, "truth": t, "present": n in present,
+                         "median": q[2], "q05": q[0], "q25": q[1], "q75": q[3], "q95": q[4],
+                         "lo90": iv90[n][0], "hi90": iv90[n][1], "lo50": iv50[n][0],
+                         "hi50": iv50[n][1], "upper_limit": post.upper_limits[n],
+                         "rank": int(np.sum(s[pick] < t)), "n_rank": N_RANK,
+                         "converged": post.diagnostics["converged"],
+                         "n_steps": post.diagnostics["n_steps"], "seconds": sec,
+                         "tau_min": post.diagnostics["tau_range"][0]})
+    return rows
+
+
+def run(n: int, seed: int, out: Path, shard: tuple[int, int]) -> None:
+    out.parent.mkdir(parents=True, exist_ok=True)
+    done = set()
+    if out.exists():
+        with out.open() as f:
+            done = {(int(r["dataset"]), int(r["seed"])) for r in csv.DictReader(f)}
+    new = not out.exists()
+    k, K = shard
+    with out.open("a", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=FIELDS)
+        if new:
+            w.writeheader()
+        for i in range(n):
+            if i % K != k or (i, seed) in done:
+                continue
+            t0 = time.perf_counter()
+            rows = analyse(i, seed)
+            for r in rows:
+                w.writerow({key: r.get(key, "") for key in FIELDS})
+            f.flush()
+            os.fsync(f.fileno())
+            print(f"dataset {i}: {time.perf_counter() - t0:.1f} s", flush=True)
+
+
+def _chi2_uniform(ranks: np.ndarray, n_rank: int, bins: int = 10) -> tuple[float, float]:
+    """Chi-square test of uniform SBC ranks (0..n_rank) in `bins` equal bins: (stat, p)."""
+    import scipy.stats
+
+    counts = np.histogram(ranks, bins=bins, range=(-0.5, n_rank + 0.5))[0]
+    exp = len(ranks) / bins
+    stat = float(np.sum((counts - exp) ** 2 / exp))
+    return stat, float(scipy.stats.chi2.sf(stat, bins - 1))
+
+
+def report(out: Path) -> None:
+    import pandas as pd
+
+    df = pd.read_csv(out)
+    df["present"] = df["present"].astype(str) == "True"
+    n_sets = df["dataset"].nunique()
+    print(f"{out.name}: {n_sets} datasets (one hour at 100 Hz, sensor grades of _grades.py)\n")
+    print("Coverage of the 90% / 50% intervals (an upper limit (0, q) covers when truth < q)")
+    print(f"{'run':9s} {'param':5s} {'n':>4s} {'cov90':>6s} {'cov50':>6s} {'upper':>6s} "
+          f"{'SBC chi2 p':>10s}  rank histogram (10 bins)")
+    for runname in ("matched", "default"):
+        sub = df[df["run"] == runname]
+        for n in NAMES:
+            s = sub[sub["param"] == n]
+            if runname == "default":
+                s_cov = s
+            else:
+                s_cov = s[s["present"]]
+            if s_cov.empty:
+                continue
+            t = s_cov["truth"].to_numpy()
+            c90 = np.mean((s_cov["lo90"] <= t) & (t <= s_cov["hi90"]))
+            c50 = np.mean((s_cov["lo50"] <= t) & (t <= s_cov["hi50"]))
+            up = np.mean(s_cov["upper_limit"].astype(str) == "True")
+            p_txt, hist = "", ""
+            if runname == "matched":
+                ranks = s_cov["rank"].to_numpy(int)
+                _, p = _chi2_uniform(ranks, N_RANK)
+                hist = " ".join(str(c) for c in np.histogram(ranks, 10, (-0.5, N_RANK + 0.5))[0])
+                p_txt = f"{p:10.3f}"
+            print(f"{runname:9s} {n:5s} {len(s_cov):4d} {c90:6.3f} {c50:6.3f} {up:6.3f} "
+                  f"{p_txt:>10s}  {hist}")
+    print("\nPoint error: median |log10(estimate / truth)| over datasets where the term is "
+          "present (estimate 0 or None counts as a miss: error 1 decade); and for K the "
+          "fraction off by more than 2x")
+    runs = ("slope_fit", "lsq_fit", "matched", "default")
+    print(f"{'param':5s} " + " ".join(f"{r:>10s}" for r in runs))
+    for n in NAMES:
+        vals = []
+        for r in runs:
+            s = df[(df["run"] == r) & (df["param"] == n) & df["present"]]
+            if s.empty:
+                vals.append("-")
+                continue
+            est = s["median"].to_numpy(float)
+            err = np.where(np.isfinite(est) & (est > 0),
+                           np.abs(np.log10(np.where(est > 0, est, 1.0) / s["truth"])), 1.0)
+            vals.append(f"{np.median(err):10.3f}")
+        print(f"{n:5s} " + " ".join(f"{v:>10s}" for v in vals))
+    row = []
+    for r in runs:
+        s = df[(df["run"] == r) & (df["param"] == "K") & df["present"]]
+        est = s["median"].to_numpy(float)
+        off = np.where(np.isfinite(est) & (est > 0),
+                       np.abs(np.log10(np.where(est > 0, est, 1.0) / s["truth"])) > math.log10(2),
+                       True)
+        row.append(f"{np.mean(off):10.3f}")
+    print(f"{'K>2x':5s} " + " ".join(row))
+    post = df[df["run"].isin(["matched", "default"])]
+    per = post.groupby(["run", "dataset"]).first()
+    for r in ("matched", "default"):
+        p = per.loc[r]
+        print(f"\n{r}: converged {np.mean(p['converged'].astype(str) == 'True'):.3f}, "
+              f"median {np.median(p['n_steps']):.0f} steps, median {np.median(p['seconds']):.1f} s"
+              f" per posterior, tau_min > dt in {np.mean(p['tau_min'] > _grades.DT * 1.5):.3f}")
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--n", type=int, default=200, help="number of datasets (default 200)")
+    ap.add_argument("--seed", type=int, default=0, help="base seed")
+    ap.add_argument("--out", type=Path, default=DEFAULT_OUT, help="CSV file (appended)")
+    ap.add_argument("--shard", default="0/1", help="k/K: process datasets i with i %% K == k")
+    ap.add_argument("--report", action="store_true", help="print the tables from --out")
+    a = ap.parse_args(argv)
+    if a.report:
+        report(a.out)
+        return
+    k, K = (int(v) for v in a.shard.split("/"))
+    run(a.n, a.seed, a.out, (k, K))
+    report(a.out)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,186 @@
+"""Priors, the emcee driver, Posterior and avar_posterior (noisefit.bayes).
+
+Oracles: the simulation truth (fixed seeds), the scaling of the AVAR information with the
+record length (x4 samples -> x2 narrower interval for N), a white-noise line fitted by
+weighted least squares on a real recording, arviz's own netCDF writer/reader.
+"""
+
+import warnings
+
+import numpy as np
+import pandas as pd
+import pytest
+
+import noisefit as nf
+from noisefit import bayes
+from noisefit.params import NAMES
+
+DT = 0.01
+TAUS = DT * 2.0 ** np.arange(15)  # one octave grid for the N-only posteriors: one jit compile
+
+
+@pytest.fixture(scope="module")
+def white_posteriors():
+    """N-only posteriors of white noise of n and 4n samples (same N)."""
+    out = {}
+    for n in (2**16, 2**18):
+        y = nf.simulate(nf.NoiseParams(N=0.01), n, DT, seed=7)
+        out[n] = nf.avar_posterior(nf.allan_variance(y, DT, taus=TAUS, units="deg/s"),
+                                   components="N", seed=1)
+    return out
+
+
+@pytest.fixture(scope="module")
+def multi_posterior():
+    # Q 12% of the AVAR at m = 1, B and K crossing over at ~10-100 s. One fixed dataset:
+    # each 90% interval misses its truth with probability 0.1 (so a seed fails the test
+    # below with probability 1 - 0.9^4 = 0.34); posterior PITs over 12 seeds were
+    # uniform-looking (N: 0.14 ... 0.95), this seed's are Q .53 N .78 B .47 K .62.
+    truth = nf.NoiseParams(Q=2e-4, N=0.01, B=2e-3, K=2e-4)
+    y = nf.simulate(truth, 2**18, DT, seed=101)
+    av = nf.allan_variance(y, DT, units="deg/s")
+    return truth, nf.avar_posterior(av, components="QNBK", seed=3)
+
+
+def test_single_component_posterior_covers_truth(white_posteriors):
+    post = white_posteriors[2**18]
+    lo, hi = post.interval(0.9)["N"]
+    assert lo < 0.01 < hi
+    assert post.diagnostics["converged"]
+    assert set(post.samples) >= set(NAMES)
+    assert np.all(post.samples["K"] == 0.0)          # fixed component
+    assert post.median().K == 0.0
+
+
+def test_interval_narrows_with_record_length(white_posteriors):
+    # Width of the 90% interval of N scales as 1/sqrt(n): ratio 2 for 4x the samples. The
+    # tolerance: each width is estimated from the draws with relative sd ~2.4% (sd of a 5%
+    # quantile with ESS ~1500 is 0.055 sigma, width 3.29 sigma), the ratio's ~3.4%, the
+    # chi-square spread of N_hat (which scales the width) <0.5% here: 4 sd -> [1.72, 2.28].
+    w = {n: np.subtract(*post.interval(0.9)["N"][::-1]) for n, post in white_posteriors.items()}
+    ratio = w[2**16] / w[2**18]
+    assert 1.72 < ratio < 2.28, ratio
+
+
+def test_multi_component_posterior_covers_truth(multi_posterior):
+    truth, post = multi_posterior
+    iv = post.interval(0.9)
+    for name in "QNBK":
+        lo, hi = iv[name]
+        assert lo <= getattr(truth, name) <= hi, (name, lo, hi, getattr(truth, name))
+    assert iv["R"] is None
+    # the posterior median also lies in its interval, with N pinned to ~1%
+    assert abs(post.median().N / truth.N - 1) < 0.02
+
+
+def test_to_arviz_round_trips(multi_posterior, tmp_path):
+    import arviz as az
+
+    _, post = multi_posterior
+    idata = post.to_arviz()
+    np.testing.assert_array_equal(idata.posterior["log10_N"].values, post.chains[:, :, 1])
+    np.testing.assert_allclose(idata.posterior["N"].values.ravel(), post.samples["N"])
+    assert idata.posterior.sizes["chain"] == post.chains.shape[0]
+    np.testing.assert_array_equal(idata.observed_data["avar"].values, post.av.avar)
+    np.testing.assert_array_equal(idata.observed_data["tau"].values, post.av.tau)
+    assert idata.sample_stats["lp"].shape == post.chains.shape[:2]
+    path = tmp_path / "post.nc"
+    try:
+        idata.to_netcdf(str(path))
+    except (ImportError, ValueError) as exc:  # no netCDF backend installed
+        pytest.skip(f"no netCDF backend: {exc}")
+    back = az.from_netcdf(str(path))
+    np.testing.assert_array_equal(back.posterior["N"].values, idata.posterior["N"].values)
+    np.testing.assert_array_equal(back.observed_data["avar"].values, post.av.avar)
+
+
+def test_summary_has_units_datasheet_and_predictive_rows(multi_posterior):
+    _, post = multi_posterior
+    df = post.summary()
+    assert list(df.index[:4]) == ["Q", "N", "B", "K"]
+    assert df.loc["N", "datasheet"] == "arw"
+    assert df.loc["N", "ds_median"] == pytest.approx(60 * df.loc["N", "median"])
+    assert "predictive_check" in df.index
+    assert {"ess_bulk", "r_hat", "upper_limit"} <= set(df.columns)
+    chk = post.predictive_check()
+    assert list(chk.columns[:3]) == ["tau", "avar", "lo"]
+    assert not chk["misfit"].any()            # simulated from the model: nothing to flag
+    band = post.predictive_avar(levels=(0.05, 0.5, 0.95))
+    assert band.model.shape == band.replicated.shape == (3, post.av.tau.size)
+    assert np.all(band.replicated[0] <= band.replicated[2])
+    assert "Posterior (avar" in str(post)
+
+
+def test_short_chain_warns_with_the_numbers():
+    y = nf.simulate(nf.NoiseParams(N=0.01), 2**16, DT, seed=4)
+    with pytest.warns(bayes.ConvergenceWarning, match=r"autocorrelation times .*tau = N"):
+        post = nf.avar_posterior(nf.allan_variance(y, DT, taus=TAUS), components="N", steps=20)
+    assert not post.diagnostics["converged"]
+    assert post.diagnostics["n_steps"] == 20
+
+
+def test_driver_on_a_known_gaussian():
+    # sample_posterior alone (the Kalman path uses it): a Gaussian in log10 space with
+    # known mean and sd; the posterior mean within 5 MC standard errors (ESS from the
+    # autocorrelation time) and the sd within 10%.
+    prior = bayes.LogUniformPrior({"N": (1e-4, 1.0), "K": (1e-7, 1e-1)})
+    mu, sd = np.array([-2.0, -4.0]), np.array([0.01, 0.2])
+    post = bayes.sample_posterior(lambda x: -0.5 * np.sum(((x - mu) / sd) ** 2, axis=1),
+                                  ("N", "K"), prior, mu + 0.05, seed=2, method="test")
+    flat = post.chains.reshape(-1, 2)
+    ess = min(post.diagnostics["ess"].values())
+    assert np.all(np.abs(flat.mean(0) - mu) < 5 * sd / np.sqrt(ess))
+    np.testing.assert_allclose(flat.std(0), sd, rtol=0.1)
+    assert post.method == "test" and post.diagnostics["converged"]
+
+
+def test_prior_and_driver_validation():
+    with pytest.raises(ValueError, match="0 < lo < hi"):
+        bayes.LogUniformPrior({"N": (1.0, 0.5)})
+    with pytest.raises(TypeError, match="dict"):
+        bayes.LogUniformPrior([(1, 2)])
+    prior = bayes.LogUniformPrior({"N": (1e-3, 1e-1)})
+    x = prior.sample(100, seed=0)
+    assert x.shape == (100, 1) and np.all(np.isfinite(prior.logpdf(x)))
+    assert prior.logpdf(np.array([[0.5]]))[0] == -np.inf
+    with pytest.raises(ValueError, match="walkers"):
+        bayes.sample_posterior(lambda x: np.zeros(len(x)), ("N",), prior, [-2.0], walkers=1)
+    y = nf.simulate(nf.NoiseParams(N=0.01), 4096, DT, seed=0, channels=2)
+    with pytest.raises(ValueError, match=r"channel\(i\)"):
+        nf.avar_posterior(nf.allan_variance(y, DT))
+    av = nf.allan_variance(y[:, 0], DT)
+    with pytest.raises(ValueError, match="no bounds"):
+        nf.avar_posterior(av, components="NK", prior=prior)
+
+
+def test_default_prior_brackets_the_lsq_fit():
+    y = nf.simulate(nf.NoiseParams(N=0.01, K=1e-4, B=1e-3), 2**16, DT, seed=9)
+    av = nf.allan_variance(y, DT)
+    prior = bayes.default_prior(av, "QNBKR")
+    fit = nf.lsq_fit(av, components="NBK").params
+    for name in [n for n in "NBK" if getattr(fit, n) > 0]:
+        lo, hi = prior.bounds[name]
+        assert lo < getattr(fit, name) < hi
+        assert hi / lo == pytest.approx(bayes.PRIOR_HI / bayes.PRIOR_LO)
+
+
+def test_adis16405_gyro_x(shared_data):
+    # Real recording (100 Hz, 1e6 samples): the internal filter makes the ADEV at m = 1
+    # about 0.78 of the white-noise line. Oracle: that line, N^2/tau fitted over
+    # 0.5-4 s by weighted least squares (weights edf, the chi-square precision). The
+    # default tau_min must skip the filtered start so the posterior N agrees within 5%, and
+    # the predictive check must flag the skipped short taus as misfit ("low").
+    df = pd.read_csv(shared_data / "imu" / "adis16405_imu1.csv.gz", usecols=["gyro_x_dps"])
+    av = nf.allan_variance(df["gyro_x_dps"].to_numpy(), DT, units="deg/s")
+    sel = (av.tau >= 0.5) & (av.tau <= 4.0)
+    n_line = np.sqrt(np.sum(av.avar[sel] * av.tau[sel] * av.edf[sel]) / np.sum(av.edf[sel]))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", bayes.ConvergenceWarning)
+        post = nf.avar_posterior(av, seed=0, max_steps=6000)
+    assert post.diagnostics["tau_range"][0] >= 0.16
+    assert abs(post.median().N / n_line - 1) < 0.05
+    chk = post.predictive_check()
+    short = chk[chk["tau"] <= 0.04]
+    assert short["misfit"].all() and (short["direction"] == "low").all()
+    note = post.summary().loc["predictive_check", "note"]
+    assert "misfit at tau = 0.01" in note

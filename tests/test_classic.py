@@ -1,0 +1,233 @@
+"""Tests of noisefit.classic: slope_fit (IEEE 952 Annex C), lsq_fit (NNLS of eq. (14)), Estimate.
+
+Oracles: the truth of simulations (noisefit.simulate), with the tolerance taken from the
+interval the estimator reports or from its standard error; the allan-variance package
+(``estimate_parameters``) for the relative-weight fit; eq. (14) itself for noiseless curves.
+"""
+
+import dataclasses
+import math
+
+import allan_variance as peer
+import numpy as np
+import pytest
+
+from noisefit.avar import AllanVariance, allan_variance
+from noisefit.classic import Estimate, lsq_fit, slope_fit
+from noisefit.params import BI_FACTOR, NAMES, NoiseParams
+from noisefit.simulate import simulate
+from noisefit.theory import avar as theory_avar
+
+DT = 0.1
+
+
+def _single(name, value):
+    return NoiseParams(**{n: (value if n == name else 0.0) for n in NAMES})
+
+
+# ----------------------------------------------------------------------------- slope_fit
+
+
+@pytest.mark.parametrize("name, value", [("Q", 1e-3), ("N", 1e-2), ("B", 1e-3), ("K", 1e-3),
+                                         ("R", 1e-4)])
+def test_slope_fit_single_component_within_its_interval(name, value):
+    # 2^18 samples of one component: the whole curve is that term's region. Tolerance: the
+    # 90% interval slope_fit reports (from the chi-square intervals over the region).
+    truth = _single(name, value)
+    av = allan_variance(simulate(truth, 2**18, DT, seed=11), DT)
+    if name == "B":
+        # the simulator's discrete flicker (Kasdin d = 1/2) exceeds eq. (14) by 44%, 15%, 5%
+        # and 1.5% at m = 1, 2, 4, 8 (design.md), which no flicker line can follow: read from m = 16
+        av = av.select(tau_min=16 * DT)
+    est = slope_fit(av)
+    lo, hi = est.intervals[name]
+    assert lo <= value <= hi
+    assert lo <= getattr(est.params, name) <= hi
+    assert est.details["regions"][name].size >= 5  # a line over many taus, not one point
+
+
+def test_slope_fit_five_well_separated_terms():
+    # Crossovers (AVAR of neighbours equal) at tau = 2^3, 2^7, 2^11.5, 2^14.5 s with dt = 1 s
+    # and 2^22 samples: every term has a region. Tolerance 20% (the issue's figure); over
+    # seeds 0-7 of this set-up 7 pass, the eighth misses R (the last octaves have edf < 10).
+    n = 2**22
+    t_qn, t_nb, t_bk, t_kr = 2**3, 2**7, 2**11.5, 2**14.5
+    N = 1.0
+    Q = N * math.sqrt(t_qn / 3)
+    B = N / math.sqrt(2 * math.log(2) / math.pi * t_nb)
+    K = B * math.sqrt(3 * 2 * math.log(2) / math.pi / t_bk)
+    R = K * math.sqrt(2 / (3 * t_kr))
+    truth = NoiseParams(Q=Q, N=N, B=B, K=K, R=R)
+    av = allan_variance(simulate(truth, n, 1.0, seed=0), 1.0)
+    est = slope_fit(av)
+    for name in NAMES:
+        value = getattr(est.params, name)
+        assert value is not None, (name, est.details["reasons"].get(name))
+        assert abs(value / getattr(truth, name) - 1) < 0.2, name
+    # the regions come in the order of the terms and do not overlap
+    ends = [(est.details["regions"][n].min(), est.details["regions"][n].max()) for n in NAMES]
+    assert all(a[1] < b[0] for a, b in zip(ends, ends[1:]))
+    # the slope lines are there for plotting and read off at the IEEE taus
+    assert est.details["lines"]["N"]["read_tau"] == 1.0
+    assert est.details["lines"]["K"]["read_tau"] == 3.0
+    assert est.details["lines"]["Q"]["read_tau"] == pytest.approx(math.sqrt(3))
+    assert est.details["lines"]["R"]["read_tau"] == pytest.approx(math.sqrt(2))
+
+
+def test_slope_fit_no_flat_region_means_b_not_identified():
+    # White noise plus random walk crossing at tau_c = sqrt(3) N / K = 2 s, where the 2^20-sample
+    # record's intervals are ~1%: the V at the crossing is no floor, so B is None (never 0)
+    # with a reason, while N and K are found (truth inside their 90% intervals).
+    N = 1e-2
+    K = math.sqrt(3) * N / 2.0
+    truth = NoiseParams(N=N, K=K)
+    av = allan_variance(simulate(truth, 2**20, 0.01, seed=5), 0.01)
+    est = slope_fit(av)
+    assert est.params.B is None
+    assert "slope" in est.details["reasons"]["B"]
+    assert est.intervals["B"] is None
+    for name in "NK":
+        lo, hi = est.intervals[name]
+        assert lo <= getattr(truth, name) <= hi, name
+    assert "not identified" in str(est)
+
+
+def test_slope_fit_plain_reading_is_raised_by_neighbours():
+    # On the noiseless eq. (14) curve of N + B the plain reading of N is raised by B; refine
+    # subtracts B's line. Oracle: eq. (14) itself (the exact curve), tolerance 1e-3.
+    truth = NoiseParams(N=1e-2, B=1e-3)
+    tau = 0.01 * 2.0 ** np.arange(22)
+    av = AllanVariance.from_curve(tau, np.asarray(theory_avar(truth, tau)), 2**26, 0.01)
+    plain = slope_fit(av, components="NB", refine=False)
+    refined = slope_fit(av, components="NB")
+    assert plain.method == "slope_fit[plain]" and refined.method == "slope_fit"
+    assert plain.params.N > 1.01 * truth.N
+    assert refined.params.N == pytest.approx(truth.N, rel=1e-3)
+    assert refined.params.B == pytest.approx(truth.B, rel=1e-3)
+    # components left out are fixed at 0, not "not identified"
+    assert refined.params.Q == 0.0 and refined.intervals["Q"] is None
+
+
+# ----------------------------------------------------------------------------- lsq_fit
+
+
+@pytest.fixture(scope="module")
+def av_five():
+    truth = NoiseParams(Q=3e-4, N=3e-3, B=1e-3, K=1e-4, R=1e-6)
+    return truth, allan_variance(simulate(truth, 2**18, 0.01, seed=3), 0.01, units="deg/s")
+
+
+@pytest.mark.parametrize("components, effects", [
+    ("QNBKR", None),
+    ("NBK", ["white", "flicker", "walk"]),
+    ("NK", ["white", "walk"]),
+])
+def test_lsq_relative_equals_allan_variance_package(av_five, components, effects):
+    # Oracle: allan_variance.estimate_parameters on the same curve; its parameters are ours
+    # (quantization = Q, white = N, flicker = B, walk = K, ramp = R, same eq. (14) coefficients).
+    _, av = av_five
+    est = lsq_fit(av, components=components, weights="relative")
+    ref, _ = peer.estimate_parameters(av.tau, av.avar, effects=effects)
+    names = {"quantization": "Q", "white": "N", "flicker": "B", "walk": "K", "ramp": "R"}
+    for key, value in ref.items():
+        ours = getattr(est.params, names[key])
+        if value == 0:
+            assert ours == 0
+        else:
+            assert ours == pytest.approx(float(value), rel=1e-6, abs=0)
+
+
+def test_lsq_exact_on_noiseless_curve():
+    # Oracle: eq. (14); NNLS of the exact curve must return the parameters for both weightings.
+    truth = NoiseParams(Q=2e-4, N=3e-3, B=1e-3, K=1e-4, R=2e-6)
+    tau = 0.01 * 2.0 ** np.arange(20)
+    av = AllanVariance.from_curve(tau, np.asarray(theory_avar(truth, tau)), 2**22, 0.01)
+    for weights in ("edf", "relative"):
+        est = lsq_fit(av, weights=weights)
+        for name in NAMES:
+            assert getattr(est.params, name) == pytest.approx(getattr(truth, name), rel=1e-7)
+
+
+def test_lsq_edf_recovers_truth(av_five):
+    # Tolerance: 4 linearised standard errors, inflated by 1.8 for the correlation between
+    # taus that the linearisation ignores (design.md); N and B are the well-measured terms.
+    truth, av = av_five
+    est = lsq_fit(av, weights="edf")
+    cov = est.details["covariance"]
+    comps = est.details["components"]
+    for name in "NB":
+        k = comps.index(name)
+        th2 = getattr(truth, name) ** 2
+        assert abs(est.details["theta2"][k] - th2) < 4 * 1.8 * math.sqrt(cov[k, k]), name
+    assert est.details["iterations"] < 50  # the reweighting at the model converged
+    lo, hi = est.intervals["N"]
+    assert lo < est.params.N < hi
+    assert est.upper_limits == dict.fromkeys(NAMES, False)
+
+
+def test_lsq_bootstrap_reproducible():
+    truth = NoiseParams(N=3e-3, K=1e-4)
+    av = allan_variance(simulate(truth, 2**13, 0.01, seed=2), 0.01)
+    a = lsq_fit(av, components="NK", bootstrap=12, seed=7)
+    b = lsq_fit(av, components="NK", bootstrap=12, seed=7)
+    assert a.method == "lsq_fit[edf]+bootstrap"
+    assert a.details["bootstrap"].shape == (12, 2)
+    np.testing.assert_array_equal(a.details["bootstrap"], b.details["bootstrap"])
+    # percentile interval of refits simulated from the fit: brackets the fitted N
+    lo, hi = a.intervals["N"]
+    assert lo < a.params.N < hi
+    assert a.intervals["Q"] is None and a.params.Q == 0.0
+
+
+# ----------------------------------------------------------------------------- Estimate
+
+
+def test_estimate_table_and_datasheet_units(av_five):
+    _, av = av_five
+    est = lsq_fit(av)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        est.method = "x"
+    assert isinstance(est, Estimate)
+    sheet = est.to_frame(datasheet=True)
+    # closed forms (design.md table): ARW = 60 N deg/sqrt(h); BI (ADEV floor) = 0.664 B deg/h
+    assert sheet.loc["N", "quantity"] == "arw"
+    assert sheet.loc["N", "value"] == pytest.approx(60 * est.params.N, rel=1e-12)
+    assert sheet.loc["N", "unit"] == "deg/sqrt(h)"
+    assert sheet.loc["B", "value"] == pytest.approx(3600 * BI_FACTOR * est.params.B, rel=1e-12)
+    assert sheet.loc["K", "value"] == pytest.approx(216000 * est.params.K, rel=1e-12)
+    rate = est.to_frame()
+    assert rate.loc["N", "unit"] == "(deg/s)*sqrt(s)"
+    text = str(est)
+    assert "lsq_fit[edf]" in text and "deg/sqrt(h)" in text and "bias_instability" in text
+
+
+# ----------------------------------------------------------------------------- bad input
+
+
+def test_bad_input():
+    truth = NoiseParams(N=1e-2)
+    av = allan_variance(simulate(truth, 4096, 0.1, seed=1), 0.1)
+    with pytest.raises(TypeError, match="AllanVariance"):
+        slope_fit(av.avar)
+    with pytest.raises(TypeError, match="AllanVariance"):
+        lsq_fit({"tau": av.tau, "avar": av.avar})
+    with pytest.raises(ValueError, match="unknown component"):
+        slope_fit(av, components="QNX")
+    with pytest.raises(ValueError, match="unknown component"):
+        lsq_fit(av, components="NZ")
+    short = AllanVariance.from_curve([0.1, 0.2], [1e-3, 5e-4], 1000, 0.1)
+    with pytest.raises(ValueError, match="at least 3"):
+        slope_fit(short)
+    with pytest.raises(ValueError, match="at least 6"):
+        lsq_fit(av.select(tau_max=0.8))
+    y2 = simulate(truth, 4096, 0.1, seed=1, channels=2)
+    with pytest.raises(ValueError, match="channel"):
+        lsq_fit(allan_variance(y2, 0.1))
+    with pytest.raises(ValueError, match="weights"):
+        lsq_fit(av, weights="chi2")
+    with pytest.raises(ValueError, match="bootstrap"):
+        lsq_fit(av, bootstrap=-1)
+    with pytest.raises(ValueError, match="level"):
+        slope_fit(av, level=1.5)
+    with pytest.raises(TypeError, match="refine"):
+        slope_fit(av, refine="yes")

@@ -1,0 +1,144 @@
+"""Tests of noisefit.plot under the Agg backend (tests/conftest.py): the figures draw, carry the
+expected labels and put the data where they belong. Oracles: the AllanVariance's own values
+and intervals, and eq. (14) for the model curves."""
+
+import dataclasses
+from typing import NamedTuple
+
+import matplotlib.pyplot as plt
+import numpy as np
+import pandas as pd
+import pytest
+
+from noisefit import plot
+from noisefit.avar import allan_variance
+from noisefit.classic import lsq_fit, slope_fit
+from noisefit.params import NoiseParams
+from noisefit.simulate import simulate
+from noisefit.theory import avar as theory_avar
+
+TRUTH = NoiseParams(N=3e-3, B=1e-3, K=1e-4)
+
+
+class PredictiveAVAR(NamedTuple):
+    tau: np.ndarray
+    levels: tuple
+    model: np.ndarray
+    replicated: np.ndarray
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class FakePosterior:
+    """A posterior as plot.adev / plot.corner see it (duck typing)."""
+
+    samples: dict
+    params: NoiseParams
+    method: str = "fake_posterior"
+    units: str = "deg/s"
+    misfit_tau: tuple = ()
+
+    @property
+    def upper_limits(self):
+        return {"Q": False, "N": False, "B": False, "K": True, "R": False}
+
+    def predictive_avar(self, tau, levels=(0.05, 0.5, 0.95)):
+        mid = np.asarray(theory_avar(self.params, np.asarray(tau)))
+        scale = np.array([0.8, 1.0, 1.25])[:, None]
+        return PredictiveAVAR(np.asarray(tau), tuple(levels), mid * scale, mid * scale**2)
+
+    def predictive_check(self):
+        tau = np.asarray(self.samples["tau"])
+        return pd.DataFrame({"tau": tau, "misfit": np.isin(tau, self.misfit_tau)})
+
+
+@pytest.fixture(scope="module")
+def av():
+    return allan_variance(simulate(TRUTH, 2**16, 0.01, seed=8), 0.01, units="deg/s")
+
+
+@pytest.fixture(autouse=True)
+def _close():
+    yield
+    plt.close("all")
+
+
+def _labels(ax):
+    return {h.get_label() for h in ax.get_lines() + ax.collections + ax.containers}
+
+
+def test_adev_classic_results(av):
+    slope = slope_fit(av, components="NBK")
+    lsq = lsq_fit(av, components="NBK")
+    ax = plot.adev(av, slope, lsq)
+    labels = _labels(ax)
+    assert "ADEV (68.3% CI)" in labels
+    assert {"lsq_fit[edf] model", "lsq_fit[edf] N", "lsq_fit[edf] B", "lsq_fit[edf] K"} <= labels
+    assert "N" in slope.details["lines"]
+    for name in slope.details["lines"]:
+        assert f"slope_fit slope {name}" in labels and f"slope_fit read {name}" in labels
+    assert ax.get_xscale() == "log" and ax.get_yscale() == "log"
+    assert "deg/s" in ax.get_ylabel() and "[s]" in ax.get_xlabel()
+    # the error bars are the AllanVariance's own 68.3% intervals at its taus
+    bars = next(c for c in ax.containers if c.get_label() == "ADEV (68.3% CI)")
+    np.testing.assert_allclose(bars.lines[0].get_xdata(), av.tau)
+    np.testing.assert_allclose(bars.lines[0].get_ydata(), av.adev)
+    segs = bars.lines[2][0].get_segments()
+    lo, hi = av.ci()
+    np.testing.assert_allclose([s[0][1] for s in segs], lo, rtol=1e-12)
+    np.testing.assert_allclose([s[1][1] for s in segs], hi, rtol=1e-12)
+    # the model line is eq. (14) at the fitted parameters
+    model = next(ln for ln in ax.get_lines() if ln.get_label() == "lsq_fit[edf] model")
+    expect = np.sqrt(np.asarray(theory_avar(lsq.params, model.get_xdata())))
+    np.testing.assert_allclose(model.get_ydata(), expect, rtol=1e-12)
+
+
+def test_adev_without_components_into_given_axes(av):
+    _, ax0 = plt.subplots()
+    ax = plot.adev(av, lsq_fit(av, components="NBK"), ax=ax0, components=False)
+    assert ax is ax0
+    labels = _labels(ax)
+    assert "lsq_fit[edf] model" in labels and "lsq_fit[edf] N" not in labels
+
+
+def test_adev_posterior_band_and_misfit(av):
+    post = FakePosterior(samples={"tau": av.tau}, params=TRUTH, misfit_tau=(av.tau[0], av.tau[1]))
+    ax = plot.adev(av, post)
+    labels = _labels(ax)
+    assert {"fake_posterior 90% band", "fake_posterior median", "fake_posterior replicated 90%",
+            "fake_posterior misfit"} <= labels
+    miss = next(ln for ln in ax.get_lines() if ln.get_label() == "fake_posterior misfit")
+    np.testing.assert_allclose(miss.get_xdata(), av.tau[:2])
+    np.testing.assert_allclose(miss.get_ydata(), av.adev[:2], rtol=1e-12)
+
+
+def test_corner_marks_points():
+    rng = np.random.default_rng(0)
+    draws = 400
+    samples = {"Q": np.zeros(draws), "N": 10 ** rng.normal(-2.5, 0.01, draws),
+               "B": 10 ** rng.normal(-3, 0.05, draws), "K": 10 ** rng.normal(-4, 0.3, draws),
+               "R": np.zeros(draws)}
+    post = FakePosterior(samples=samples, params=TRUTH)
+    slope = NoiseParams(N=10**-2.5, B=None, K=1e-4)
+    fig = plot.corner(post, slope, {"N": 10**-2.49, "B": 1e-3, "K": 0.0})
+    assert len(fig.axes) == 9  # N, B, K: the fixed Q and R (all draws 0) are left out
+    labels = [ax.get_xlabel() for ax in fig.axes if ax.get_xlabel()]
+    assert any(lbl.startswith("log10 K") and "upper limit" in lbl for lbl in labels)
+    diag = fig.axes[0]  # log10 N histogram with both points' N marked
+    marks = [ln for ln in diag.get_lines() if ln.get_label() in ("point 1", "point 2")]
+    assert sorted(ln.get_xdata()[0] for ln in marks) == pytest.approx([-2.5, -2.49])
+    legend_texts = {t.get_text() for leg in fig.legends for t in leg.get_texts()}
+    assert {"point 1", "point 2"} <= legend_texts
+
+
+def test_plot_bad_input(av):
+    with pytest.raises(TypeError, match="AllanVariance"):
+        plot.adev(av.avar)
+    y2 = simulate(TRUTH, 4096, 0.01, seed=1, channels=2)
+    with pytest.raises(ValueError, match="channel"):
+        plot.adev(allan_variance(y2, 0.01))
+    with pytest.raises(TypeError, match="params"):
+        plot.adev(av, object())
+    with pytest.raises(TypeError, match="samples"):
+        plot.corner(TRUTH)
+    with pytest.raises(ValueError, match="not in the posterior"):
+        plot.corner(FakePosterior(samples={"N": np.ones(3)}, params=TRUTH), names=["X"])
