@@ -110,7 +110,7 @@ def main(argv=None) -> None:
         with tempfile.TemporaryDirectory() as empty:
             imp_cold, cold = first_call(n, empty)
         imp_cached, cached = first_call(n, None)
-        rounds = 5 if args.quick else 15
+        rounds = 5 if args.quick else 25
         best = bench(n, rounds=rounds, slow_rounds=3 if n >= 10**7 else rounds)
         warm = best["noisefit warm (default: + noise id, edf)"]
         kernel = best["noisefit warm, alpha given (AVAR only)"]

@@ -139,7 +139,9 @@ def report(out: Path) -> None:
     df["present"] = df["present"].astype(str) == "True"
     n_sets = df["dataset"].nunique()
     print(f"{out.name}: {n_sets} datasets (one hour at 100 Hz, sensor grades of _grades.py)\n")
-    print("Coverage of the 90% / 50% intervals (an upper limit (0, q) covers when truth < q)")
+    print("Coverage of the 90% / 50% intervals: matched = equal-tailed posterior intervals "
+          "(present terms); default = the reported intervals, an upper limit (0, q) covering "
+          "when truth < q (all datasets, absent terms have truth 0)")
     print(f"{'run':9s} {'param':5s} {'n':>4s} {'cov90':>6s} {'cov50':>6s} {'upper':>6s} "
           f"{'SBC chi2 p':>10s}  rank histogram (10 bins)")
     for runname in ("matched", "default"):
@@ -153,8 +155,12 @@ def report(out: Path) -> None:
             if s_cov.empty:
                 continue
             t = s_cov["truth"].to_numpy()
-            c90 = np.mean((s_cov["lo90"] <= t) & (t <= s_cov["hi90"]))
-            c50 = np.mean((s_cov["lo50"] <= t) & (t <= s_cov["hi50"]))
+            if runname == "matched":  # SBC: the equal-tailed intervals of the posterior
+                c90 = np.mean((s_cov["q05"] <= t) & (t <= s_cov["q95"]))
+                c50 = np.mean((s_cov["q25"] <= t) & (t <= s_cov["q75"]))
+            else:                     # what users get: upper limits as (0, q)
+                c90 = np.mean((s_cov["lo90"] <= t) & (t <= s_cov["hi90"]))
+                c50 = np.mean((s_cov["lo50"] <= t) & (t <= s_cov["hi50"]))
             up = np.mean(s_cov["upper_limit"].astype(str) == "True")
             p_txt, hist = "", ""
             if runname == "matched":

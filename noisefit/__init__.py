@@ -17,9 +17,11 @@ jax.config.update("jax_enable_x64", True)
 
 __version__ = "0.1.0"
 
-# The module noisefit.simulate and its function share a name: bind the function now, so that
-# importing the submodule later (from anywhere) cannot shadow ``nf.simulate``.
-from noisefit.simulate import simulate  # noqa: E402
+# The modules noisefit.simulate and noisefit.compare share their names with their main
+# functions: bind the functions now, so that importing a submodule later (from anywhere)
+# cannot shadow ``nf.simulate`` or ``nf.compare``.
+from noisefit.compare import compare  # noqa: E402, F401  (re-exported)
+from noisefit.simulate import simulate  # noqa: E402, F401  (re-exported)
 
 _EXPORTS = {
     "NoiseParams": "noisefit.params",
@@ -28,7 +30,6 @@ _EXPORTS = {
     "Estimate": "noisefit.classic",
     "slope_fit": "noisefit.classic",
     "lsq_fit": "noisefit.classic",
-    "compare": "noisefit.compare",
     "Posterior": "noisefit.bayes",
     "LogUniformPrior": "noisefit.bayes",
     "avar_posterior": "noisefit.bayes",
@@ -39,7 +40,7 @@ _EXPORTS = {
 }
 _SUBMODULES = ("theory", "plot", "units", "params", "statespace", "io", "datasheet", "report")
 
-__all__ = sorted([*_EXPORTS, *_SUBMODULES, "simulate"])
+__all__ = sorted([*_EXPORTS, *_SUBMODULES, "simulate", "compare"])
 
 
 def __getattr__(name: str):

@@ -34,6 +34,7 @@ UPPER_LIMIT_SHARE = 0.05
 N_TAU = 50
 BURN_TAU = 3.0  # burn-in discarded: BURN_TAU autocorrelation times
 THIN_TAU = 0.5  # thinning: every THIN_TAU * tau steps
+TAU_STABLE = 0.1  # ... and the tau estimate changed by less than 10% since the last check
 
 
 class ConvergenceWarning(UserWarning):
@@ -271,7 +272,7 @@ class Posterior:
         idata.posterior.attrs.update({"method": self.method, "units": str(self.units)})
         return idata
 
-    def summary(self, level: float = 0.9) -> "Any":
+    def summary(self, level: float = 0.9) -> Any:
         """Table per sampled parameter (pandas DataFrame).
 
         Columns: unit, median, lo, hi (equal-tailed `level` interval, or (0, q_level) for an
@@ -457,7 +458,8 @@ def sample_posterior(log_likelihood: Callable[[np.ndarray], np.ndarray], names: 
                      prior: LogUniformPrior, x0, *, walkers: int = 32, steps: int | None = None,
                      max_steps: int = 20000, seed=0, progress: bool = False,
                      method: str = "custom", av=None, extra: dict | None = None,
-                     units: str | None = None, ball: float = 1e-3) -> Posterior:
+                     units: str | None = None, ball: float = 1e-3,
+                     init: str = "laplace") -> Posterior:
     """Sample ``prior + log_likelihood`` over log10 parameters with emcee and return a Posterior.
 
     `log_likelihood`: vectorised callable, (W, d) array of log10 parameters (column order
@@ -465,8 +467,14 @@ def sample_posterior(log_likelihood: Callable[[np.ndarray], np.ndarray], names: 
     It is always called with W = `walkers` rows (emcee's half-ensemble batches are padded),
     so a jitted JAX function compiles once; rows outside the prior box are clipped into it
     before the call and get -inf afterwards. `prior`: LogUniformPrior over the same names.
-    `x0`: (d,) log10 start; the walkers start in a ball of `ball` decades around it,
-    clipped into the prior.
+    `x0`: (d,) log10 start. ``init="laplace"`` (default): the posterior mode is found from
+    x0 (L-BFGS-B inside the prior box, gradients by central differences evaluated as one
+    batch), the walkers are drawn from the Laplace approximation there (Gaussian with the
+    inverse of the finite-difference Hessian; redrawn inside the prior box, uniform in a
+    direction the data leave flat), so the ensemble starts at the posterior's scale: an
+    ensemble started in a tiny ball expands slowly along weakly identified directions while
+    its autocorrelation time looks short, and stops too early. ``init="ball"``: a ball of
+    `ball` decades around x0.
 
     Moves: differential evolution (ter Braak 2006; 80%) and its snooker variant (ter Braak &
     Vrugt 2008; 20%), emcee's DEMove/DESnookerMove: on the AVAR posteriors (degenerate
@@ -526,10 +534,16 @@ def sample_posterior(log_likelihood: Callable[[np.ndarray], np.ndarray], names: 
         ll = np.asarray(log_likelihood(xc), dtype=float)[:k]
         return np.where(inside & ~np.isnan(ll), ll + lp_in, -np.inf)
 
-    # Start: a ball around x0 inside the prior; walkers with -inf probability are moved to
-    # random draws near x0 (larger ball), so that emcee starts from a finite ensemble.
-    start = prior.clip(x0 + ball * rng.standard_normal((walkers, d)), margin=ball)
-    lp_start = log_prob(start)
+    if init not in ("laplace", "ball"):
+        raise ValueError(f"init={init!r}: use 'laplace' (default) or 'ball'")
+    x0 = prior.clip(x0, margin=ball)
+    if init == "laplace":
+        start, lp_start, laplace = _laplace_start(log_prob, x0, prior, walkers, rng)
+    else:
+        laplace = {}
+        start = prior.clip(x0 + ball * rng.standard_normal((walkers, d)), margin=ball)
+        lp_start = log_prob(start)
+    # walkers with -inf probability are moved to random draws near x0 (larger balls)
     for k in range(10):
         bad = ~np.isfinite(lp_start)
         if not bad.any():
@@ -561,14 +575,16 @@ def sample_posterior(log_likelihood: Callable[[np.ndarray], np.ndarray], names: 
     n_done = 0
     while n_done < target:
         n = min(chunk, target - n_done)
-        for state in sampler.sample(state, iterations=n):
+        for new_state in sampler.sample(state, iterations=n):
+            state = new_state
             if bar is not None:
                 bar.update(1)
         n_done += n
-        tau = _autocorr(sampler)
+        tau_prev, tau = tau, _autocorr(sampler)
         if steps is None:
             need = N_TAU * np.max(tau)
-            if n_done >= need:
+            stable = np.all(np.abs(tau - tau_prev) <= TAU_STABLE * tau)
+            if n_done >= need and stable:
                 break
             # next chunk: what the current estimate says is missing, at least 20% more
             chunk = int(min(max(need - n_done, 0.2 * n_done, 200), target - n_done) + 1)
@@ -609,6 +625,7 @@ def sample_posterior(log_likelihood: Callable[[np.ndarray], np.ndarray], names: 
         "converged": converged, "message": message, "walkers": walkers,
         "seconds": seconds, "n_draws": int(flat.shape[0]),
     }
+    diag.update(laplace)
     diag.update(extra.pop("diagnostics", {}) or {})
     upper = (_upper_limits(samples, names, av, diag.get("tau_range")) if av is not None
              else {n: False for n in names})
@@ -616,6 +633,92 @@ def sample_posterior(log_likelihood: Callable[[np.ndarray], np.ndarray], names: 
                      diagnostics=diag, upper_limits=upper, av=av,
                      units=units if units is not None else getattr(av, "units", None),
                      lp=lp, prior=prior, extra=extra)
+
+
+def _batched(log_prob, walkers: int):
+    """Evaluate log_prob on any number of rows, in batches of exactly `walkers` rows."""
+    def f(x):
+        x = np.atleast_2d(x)
+        out = []
+        for i in range(0, x.shape[0], walkers):
+            out.append(log_prob(x[i:i + walkers]))
+        return np.concatenate(out)
+    return f
+
+
+def _laplace_start(log_prob, x0, prior, walkers, rng, h: float = 1e-3):
+    """Mode (L-BFGS-B in the prior box) and Laplace draws for the initial ensemble."""
+    import scipy.optimize
+
+    f = _batched(log_prob, walkers)
+    lb = prior.log10_bounds
+    d = x0.size
+    eye = np.eye(d) * h
+    bounds = [(lo + 2 * h, hi - 2 * h) for lo, hi in lb]
+
+    def fun(x):
+        pts = np.concatenate([x[None], x + eye, x - eye])
+        v = f(pts)
+        if not np.all(np.isfinite(v)):
+            return 1e300, np.zeros(d)
+        return -v[0], -(v[1:d + 1] - v[d + 1:]) / (2 * h)
+
+    n_eval = 0
+    try:
+        res = scipy.optimize.minimize(fun, x0, jac=True, method="L-BFGS-B", bounds=bounds,
+                                      options={"maxiter": 200})
+        x_map = res.x if np.isfinite(res.fun) and res.fun < -f(x0[None])[0] + 1e-9 else x0
+        n_eval = int(res.nfev)
+    except (ValueError, np.linalg.LinAlgError):
+        x_map = x0
+    x_map = np.clip(x_map, lb[:, 0] + 2 * h, lb[:, 1] - 2 * h)
+    # Hessian by central differences, all points in one batch
+    pts = [x_map]
+    pairs = [(a, b) for a in range(d) for b in range(a, d)]
+    for a, b in pairs:
+        for sa, sb in ((1, 1), (1, -1), (-1, 1), (-1, -1)):
+            pts.append(x_map + sa * eye[a] + sb * eye[b])
+    v = f(np.array(pts))
+    H = np.zeros((d, d))
+    for k, (a, b) in enumerate(pairs):
+        pp, pm, mp, mm = v[1 + 4 * k: 5 + 4 * k]
+        H[a, b] = H[b, a] = (pp - pm - mp + mm) / (4 * h * h)
+    width = lb[:, 1] - lb[:, 0]
+    cov = None
+    if np.all(np.isfinite(H)):
+        try:
+            cov = np.linalg.inv(-H)
+            np.linalg.cholesky(cov)
+            if not np.all(np.isfinite(cov)):
+                cov = None
+        except np.linalg.LinAlgError:
+            cov = None
+    if cov is None:  # not negative definite: independent widths from the diagonal
+        hd = np.diag(H)
+        good = np.isfinite(hd) & (hd < 0)
+        var = np.where(good, -1.0 / np.where(good, hd, -1.0), width**2)
+        cov = np.diag(np.clip(var, 1e-12, width**2))
+    try:
+        L = np.linalg.cholesky(cov)
+    except np.linalg.LinAlgError:
+        L = np.diag(width / 10)
+    start = np.empty((walkers, d))
+    filled = np.zeros(walkers, bool)
+    for _ in range(20):
+        need = ~filled
+        if not need.any():
+            break
+        cand = x_map + rng.standard_normal((need.sum(), d)) @ L.T
+        ok = np.all((cand > lb[:, 0]) & (cand < lb[:, 1]), axis=1)
+        idx = np.flatnonzero(need)[ok]
+        start[idx] = cand[ok]
+        filled[idx] = True
+    if not filled.all():  # a direction the data leave flat: uniform inside the box there
+        k = (~filled).sum()
+        start[~filled] = prior.clip(x_map + rng.uniform(-0.5, 0.5, (k, d)) * width)
+    lp = log_prob(start)
+    sd = np.sqrt(np.diag(cov))
+    return start, lp, {"map": x_map, "laplace_sd": sd, "optimizer_evaluations": n_eval}
 
 
 def _autocorr(sampler) -> np.ndarray:

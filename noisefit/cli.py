@@ -164,8 +164,10 @@ def _fit_channel(name, y, dt, units, methods, *, components, seed, quick, progre
             try:
                 parse_claim(key, claim, units)
                 applicable[key] = claim
-            except ValueError as err:
-                notes.append(f"claim {key} {claim} not checked on {name}: {err}")
+            except ValueError:
+                kind = nf.units.rate_kind(units)
+                notes.append(f"claim {key} {claim} does not apply to {kind} data in {units}: "
+                             f"not checked on {name}")
         if applicable:
             for r in results:
                 checks.append(check_datasheet(r, **applicable))
@@ -431,6 +433,8 @@ def main(argv=None) -> int:
         print(f"{prog}: error: {err}", file=sys.stderr)
         return 2
     except (ValueError, FileNotFoundError, IsADirectoryError, PermissionError, ImportError) as err:
+        if isinstance(err, np.linalg.LinAlgError):  # a numerical failure inside, not the user's input
+            raise
         text = " ".join(str(err).split()) or type(err).__name__
         print(f"{prog}: error: {text}", file=sys.stderr)
         return 2

@@ -9,7 +9,8 @@ point found with the JAX gradient (scipy L-BFGS-B on log10 parameters, inside th
 Long records: block means
     The sampler calls the likelihood for the whole ensemble at every step (a few thousand
     steps), so the default works on block means when the record is longer than
-    ``max_samples`` (8192): ``m = ceil(n / max_samples)`` consecutive samples are averaged.
+    ``max_samples`` (32768): ``m = ceil(n / max_samples)`` consecutive samples are averaged
+    (one hour at 100 Hz: m = 11, 32727 block means of 0.11 s).
     Block means are interval means again (over ``m dt``), so the same model applies exactly
     for Q, N, K and R (and for B with its Gauss-Markov basis refitted at ``m dt``). What
     changes is which taus inform the fit: only ``tau >= m dt``. Long-tau terms (B, K, R) lose
@@ -33,6 +34,7 @@ The rate ramp R
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import time
 import warnings
@@ -43,11 +45,11 @@ import numpy as np
 
 from noisefit._rng import as_generator
 from noisefit.params import NAMES, NoiseParams, parse_components
-from noisefit.statespace import _check_dt, _check_series, build_loglik
+from noisefit.statespace import _check_dt, _check_series, _reml, _sums_for, build_loglik
 
 __all__ = ["MAX_SAMPLES", "kalman_posterior", "maximum_likelihood"]
 
-MAX_SAMPLES = 8192
+MAX_SAMPLES = 32768
 """Above this many samples the default posterior works on block means (module docstring)."""
 
 
@@ -73,15 +75,27 @@ def _sampled_names(comps) -> tuple[str, ...]:
     return tuple(n for n in comps if n != "R")
 
 
-def _vectorised(lik, names, batch: int):
-    """(W, d) log10 array -> (W,) numpy log-likelihoods, one jit-compiled vmap for W = batch."""
+def _to_params(x, names):
     idx = {n: k for k, n in enumerate(names)}
+    return NoiseParams(**{n: (10.0 ** x[idx[n]] if n in idx else 0.0) for n in NAMES})
 
-    def one(x):
-        vals = {n: (10.0 ** x[idx[n]] if n in idx else 0.0) for n in NAMES}
-        return lik(NoiseParams(**vals))
 
-    fn = jax.jit(jax.vmap(one))
+@functools.lru_cache(maxsize=32)
+def _compiled(structure, names: tuple):
+    """jit-compiled (vmapped log-likelihood, value and gradient of -loglik) over log10
+    parameters, for one record structure: every dataset of that shape reuses them."""
+    def one(x, data):
+        return _reml(_sums_for(structure, _to_params(x, names), data), structure)
+
+    batched = jax.jit(jax.vmap(one, in_axes=(0, None)))
+    value_grad = jax.jit(jax.value_and_grad(lambda x, data: -one(x, data)))
+    return batched, value_grad
+
+
+def _vectorised(lik, names, batch: int):
+    """(W, d) log10 array -> (W,) numpy log-likelihoods, evaluated in chunks of `batch` rows
+    (one compiled shape; emcee calls with half of the ensemble)."""
+    fn = _compiled(lik.structure, tuple(names))[0]
 
     def call(X):
         X = np.asarray(X, dtype=np.float64)
@@ -91,34 +105,31 @@ def _vectorised(lik, names, batch: int):
             k = chunk.shape[0]
             if k < batch:
                 chunk = np.concatenate([chunk, np.repeat(chunk[-1:], batch - k, axis=0)])
-            out[s:s + k] = np.asarray(fn(jnp.asarray(chunk)))[:k]
+            out[s:s + k] = np.asarray(fn(jnp.asarray(chunk), lik.data))[:k]
         return np.where(np.isnan(out), -np.inf, out)
 
-    return call, one
+    return call
 
 
 def maximum_likelihood(lik, names, bounds, starts, *, evaluate=None) -> MaximumLikelihood:
     """L-BFGS-B on log10 parameters, with the JAX gradient, from the best of `starts`.
 
-    `lik`: statespace.KalmanLikelihood; `names` the free parameters; `bounds` (d, 2) log10
-    box; `starts` (k, d) candidate log10 points (the three best by likelihood are refined).
-    `evaluate`: vectorised log-likelihood for ranking the starts (default: one by one).
+    `lik`: statespace.KalmanLikelihood; `names` the free parameters (not R); `bounds` (d, 2)
+    log10 box; `starts` (k, d) candidate log10 points (the three best by likelihood are
+    refined). `evaluate`: vectorised log-likelihood for ranking the starts (default: one by
+    one). The compiled gradient is shared by every record of the same structure.
     """
     from scipy.optimize import minimize
 
     names = tuple(names)
-    idx = {n: k for k, n in enumerate(names)}
-
-    def to_params(x):
-        return NoiseParams(**{n: (10.0 ** x[idx[n]] if n in idx else 0.0) for n in NAMES})
-
-    value_grad = jax.jit(jax.value_and_grad(lambda x: -lik(to_params(x))))
+    bounds = np.asarray(bounds, dtype=np.float64)
+    value_grad = _compiled(lik.structure, names)[1]
     n_eval = 0
 
     def fun(x):
         nonlocal n_eval
         n_eval += 1
-        v, g = value_grad(jnp.asarray(x, dtype=jnp.float64))
+        v, g = value_grad(jnp.asarray(x, dtype=jnp.float64), lik.data)
         v = float(v)
         g = np.asarray(g, dtype=np.float64)
         if not math.isfinite(v) or not np.all(np.isfinite(g)):
@@ -139,7 +150,7 @@ def maximum_likelihood(lik, names, bounds, starts, *, evaluate=None) -> MaximumL
         if best is None or res.fun < best.fun:
             best = res
     x = np.asarray(best.x, dtype=np.float64)
-    theta = to_params(x)
+    theta = _to_params(x, names)
     trend = lik.trend(theta)
     R = abs(trend.drift) if trend.drift is not None else 0.0
     return MaximumLikelihood(x=x, names=names, params=theta.replace(R=R), loglik=-float(best.fun),
@@ -212,7 +223,7 @@ def kalman_posterior(y, dt: float, *, components="QNBKR", prior=None, walkers: i
     lik = build_loglik(yb, dt_b, components=comps, flicker_per_decade=flicker_per_decade)
     walkers = int(walkers)
     # emcee's stretch move evaluates half of the ensemble at a time: compile for that size
-    evaluate, _ = _vectorised(lik, names, max(1, walkers // 2))
+    evaluate = _vectorised(lik, names, max(1, walkers // 2))
     bounds = prior.log10_bounds
     rng = as_generator(seed)
     starts = np.vstack([_avar_start(av, comps, names, bounds), prior.sample(2 * walkers - 1, rng)])

@@ -60,7 +60,12 @@ Two evaluations of the same number:
   would bias K by +95%, design.md), and the steady-state recursion, a linear time-invariant
   filter, is evaluated in blocks of :data:`BLOCK` samples by matrix products: within a block
   a Toeplitz product with the impulse response, between blocks a scan over n / BLOCK steps.
-  The cost is O(n BLOCK) flops in large matrix products, about 40x faster than the scan.
+  The regression columns (affine in time within a run) never pass over the samples: they
+  are outputs of an autonomous linear system whose sums are Stein sums (doubling), and only
+  their cross products with the data cost one more small product per block. The cost is
+  about 2 BLOCK + 6 s flops per sample in large matrix products: for 10^6 samples of the
+  17-state QNBKR model 0.03 s (gradient 0.06 s) against about 5 s for the scan, on the
+  2-core development machine (benchmarks/bench_kalman.py).
 
 Everything is JAX in float64 (``import noisefit`` enables it), jit-, grad- and vmap-able in
 the parameters; inputs are validated in Python before tracing; a value that cannot be
@@ -94,7 +99,7 @@ BLOCK = 64
 """Block length of the fast path's blocked linear filter (samples)."""
 MAX_SEGMENTS = 64
 """The fast path handles records with at most this many runs of samples between gaps."""
-_SDA_ITERATIONS = 28       # doubling steps of the DARE solver: horizon 2^40 samples
+_SDA_ITERATIONS = 40       # doubling steps of the DARE solver: horizon 2^40 samples
 _LOG2PI = math.log(2.0 * math.pi)
 
 
@@ -153,9 +158,11 @@ def flicker_basis(n_span: int, per_decade: float = 2.0) -> FlickerBasis:
     weights ``A_i = ln10 B^2/(pi^2 p f_i)`` are the continuous-limit start; the discrete fit
     is what makes m = 1..4 and the ends of the record flat.
 
-    Achieved (per_decade = 2, checked on every m in the tests): 0.6-0.8% max error, 17-21 terms
-    for n_span = 2^10 .. 2^20 (the error is largest at m = 1..3 and near n/2; it is below
-    0.3% in the interior). per_decade = 3: a few more terms for 0.5%.
+    Achieved (per_decade = 2, checked against theory.gauss_markov_avar on every m in the
+    tests): 0.61% max error with 5, 7, 8, 10, 11, 13 terms for n_span = 2^6, 2^10, 2^12,
+    2^15, 2^17, 2^20 (the LP keeps only the corners it needs and spreads the error evenly
+    over m; the floor is set by m = 1..3, where first-order terms cannot be flatter).
+    per_decade = 1: 2.0%; 3: 0.59%; 6: 0.55%.
     """
     from scipy.optimize import linprog
 

@@ -289,13 +289,16 @@ def test_noise_id_matches_allantools():
         0: rng.standard_normal(n),                       # white FM
         -2: np.cumsum(rng.standard_normal(n)),           # random-walk FM
         2: np.diff(rng.standard_normal(n + 1)),          # white PM
+        # white FM under a ramp of 5e4 noise sd over the record: the line is removed first,
+        # so nothing cancels (sums of raw products would lose about 8 digits here)
+        "ramp": rng.standard_normal(n) + 5e4 * np.arange(n) / n,
     }
     m = np.array([1, 2, 4, 8, 16, 32, 64])
     for truth, y in series.items():
         ours = noise_alpha(y, m)
         ref = [int(np.clip(at_ci.autocorr_noise_id(y, int(k), data_type="freq")[0], -2, 2)) for k in m]
         np.testing.assert_array_equal(ours, ref)
-        assert np.mean(ours == truth) >= 0.8  # and it is mostly the truth
+        assert np.mean(ours == (0 if truth == "ramp" else truth)) >= 0.8  # and mostly the truth
 
 
 def test_noise_id_fallback_for_long_taus():

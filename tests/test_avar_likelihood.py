@@ -40,7 +40,7 @@ def test_tensor_matches_bruteforce_sum():
 def test_tensor_diagonal_mean_matches_theory():
     # C_ii(0) / (2 m^2) is the expected AVAR: the flicker generalised covariance must give
     # theory's exact discrete curve (closed form, 1e-15) and not only the asymptote.
-    n, dt = 100000, 0.5
+    dt = 0.5
     m = 2 ** np.arange(0, 14)
     for c in ("N", "B", "K"):
         lag = np.zeros(1)

@@ -67,14 +67,14 @@ def test_kalman_posterior_short_record(record):
     assert np.all(post.samples["R"] > 0)
 
 
-def test_block_means_default_for_long_records(record):
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", ConvergenceWarning)
-        post = nf.kalman_posterior(record, DT, components="NK", walkers=8, steps=60, seed=4,
-                                   max_samples=8000)
-    d = post.diagnostics
-    assert d["block"] == 3 and d["dt_used"] == pytest.approx(3 * DT)
-    assert d["n_used"] == 6666 and d["informative_tau_min"] == pytest.approx(0.03)
+def test_block_size_rule():
+    # "auto": every sample up to max_samples, then ceil(n / max_samples) samples per block
+    assert kalman._block_size("auto", 8192, 8192) == 1
+    assert kalman._block_size("auto", 360_000, 32768) == 11
+    assert kalman._block_size(5, 100, 8192) == 5
+    y = np.arange(10.0)
+    y[4] = np.nan
+    np.testing.assert_array_equal(kalman._block_means_gaps(y, 3), [1.0, np.nan, 7.0])
 
 
 def test_prior_and_argument_checks(record):
@@ -86,5 +86,7 @@ def test_prior_and_argument_checks(record):
         nf.kalman_posterior(record, DT, components="NK", block=0)
     with pytest.raises(ValueError, match="R alone"):
         nf.kalman_posterior(record, DT, components="R")
+    with pytest.raises(ValueError, match="max_samples"):
+        nf.kalman_posterior(record, DT, components="NK", max_samples=10)
     with pytest.raises(ValueError, match="at least 16"):
         nf.kalman_posterior(record[:40], DT, components="NK", block=4)

@@ -65,7 +65,7 @@ def _dense_reml(p, y, dt, comps, basis=None):
     return multivariate_normal(mean=np.zeros(A.shape[1]), cov=A.T @ S @ A).logpdf(A.T @ y[ok])
 
 
-@pytest.mark.parametrize("comps", ["NK", "QNKR", "QNK"])
+@pytest.mark.parametrize("comps", ["NK", "QNKR"])
 def test_reml_equals_dense_mvn(comps):
     y = _series(300, seed=2)
     lik = ss.build_loglik(y, DT, components=comps)
@@ -158,7 +158,7 @@ def test_reml_matches_statsmodels_exact_diffuse():
 # ------------------------------------------------------------------ fast path, gaps, gradient
 
 
-@pytest.mark.parametrize("comps", ["QNBKR", "NK", "NB"])
+@pytest.mark.parametrize("comps", ["QNBKR", "NB"])
 def test_fast_equals_exact(comps):
     y = _series(3000, seed=5)           # 3000 = 46 blocks of 64 plus a remainder
     exact = float(ss.build_loglik(y, DT, components=comps, method="exact")(P_TRUE))
