@@ -336,7 +336,8 @@ class Posterior:
 
     # ---- predictive ------------------------------------------------------------------------
     def _can_predict(self) -> bool:
-        return self.av is not None and getattr(self.av, "n_samples", None) is not None
+        return (self.av is not None and getattr(self.av, "n_samples", None) is not None
+                and np.ndim(self.av.avar) == 1)
 
     def _likelihood_for(self, tau: np.ndarray):
         """An AVAR likelihood model on `tau` for records like self.av (cached for av's taus)."""
@@ -345,8 +346,7 @@ class Posterior:
         lik = self.extra.get("likelihood")
         if lik is not None and lik.tau.shape == tau.shape and np.allclose(lik.tau, tau):
             return lik
-        return al.AvarLikelihood.build(tau, self.av.n_samples, self.av.dt, avar=None,
-                                       names=self.names)
+        return al.AvarLikelihood.build(tau, self.av.n_samples, self.av.dt, avar=None)
 
     def _draw_params(self, n: int, rng) -> np.ndarray:
         """(n, 5) linear parameters (NAMES order) from the posterior draws."""
