@@ -15,7 +15,8 @@ Each dataset is analysed by
   interval widths (with --no-avar, skipped).
 
 kalman_posterior uses its defaults: 120,000 samples > MAX_SAMPLES, so it works on block
-means of 4 samples (0.04 s). Rows are appended to a CSV as they come (resumable; --shard
+means of 4 samples (0.04 s); --block 1 filters every sample (the full-resolution intervals,
+about 3x slower). Rows are appended to a CSV as they come (resumable; --shard
 k/K splits the datasets across processes); --report prints the tables.
 
     python benchmarks/calibration_kalman.py --n 50            # run (hours on 2 cores)
@@ -52,7 +53,7 @@ FIELDS = ["dataset", "seed", "run", "param", "truth", "present", "median", "lo90
 RUNS = ("kalman_matched", "kalman_default", "avar_matched", "avar_default")
 
 
-def analyse(dataset: int, seed: int, with_avar: bool) -> list[dict]:
+def analyse(dataset: int, seed: int, with_avar: bool, kalman_kw: dict | None = None) -> list[dict]:
     rng = np.random.default_rng([seed, dataset])
     truth = _grades.draw_sensor(rng)
     y = nf.simulate(truth, N_SAMPLES, _grades.DT, seed=rng)
@@ -75,7 +76,8 @@ def analyse(dataset: int, seed: int, with_avar: bool) -> list[dict]:
             s = int(rng.integers(2**31))
             try:
                 if kind == "kalman":
-                    post = nf.kalman_posterior(y, _grades.DT, seed=s, units=_grades.UNITS, **kw)
+                    post = nf.kalman_posterior(y, _grades.DT, seed=s, units=_grades.UNITS,
+                                               **kw, **(kalman_kw or {}))
                 else:
                     post = nf.avar_posterior(av, seed=s, **kw)
             except Exception as exc:  # noqa: BLE001 - a failed run is recorded, not fatal
@@ -96,7 +98,8 @@ def analyse(dataset: int, seed: int, with_avar: bool) -> list[dict]:
     return rows
 
 
-def run(n: int, seed: int, out: Path, shard: tuple[int, int], with_avar: bool) -> None:
+def run(n: int, seed: int, out: Path, shard: tuple[int, int], with_avar: bool,
+        kalman_kw: dict | None = None) -> None:
     out.parent.mkdir(parents=True, exist_ok=True)
     done = set()
     if out.exists():
@@ -112,7 +115,7 @@ def run(n: int, seed: int, out: Path, shard: tuple[int, int], with_avar: bool) -
             if i % K != k or (i, seed) in done:
                 continue
             t0 = time.perf_counter()
-            rows = analyse(i, seed, with_avar)
+            rows = analyse(i, seed, with_avar, kalman_kw)
             for r in rows:
                 w.writerow({key: r.get(key, "") for key in FIELDS})
             f.flush()
@@ -148,7 +151,7 @@ def report(out: Path) -> None:
     for prior in ("matched", "default"):
         a = df[df["run"] == f"kalman_{prior}"].set_index(["dataset", "param"])
         b = df[df["run"] == f"avar_{prior}"].set_index(["dataset", "param"])
-        j = a.join(b, lsuffix="_k", rsuffix="_a", how="inner")
+        j = a.add_suffix("_k").join(b.add_suffix("_a"), how="inner")
         j = j[j["present_k"] & ~j["upper_limit_k"] & ~j["upper_limit_a"]]
         for n in NAMES:
             s = j[j.index.get_level_values("param") == n]
@@ -168,13 +171,19 @@ def main(argv=None):
     ap.add_argument("--out", type=Path, default=DEFAULT_OUT)
     ap.add_argument("--shard", default="0/1", help="k/K: run datasets i with i %% K == k")
     ap.add_argument("--no-avar", action="store_true", help="skip the AVAR-path posteriors")
+    ap.add_argument("--block", default="auto", help="kalman_posterior block ('auto' or an int; "
+                    "1 = every sample, slow)")
+    ap.add_argument("--max-samples", type=int, default=None, help="kalman_posterior max_samples")
     ap.add_argument("--report", action="store_true")
     args = ap.parse_args(argv)
     if args.report:
         report(args.out)
         return
     k, K = (int(v) for v in args.shard.split("/"))
-    run(args.n, args.seed, args.out, (k, K), not args.no_avar)
+    kw = {"block": args.block if args.block == "auto" else int(args.block)}
+    if args.max_samples is not None:
+        kw["max_samples"] = args.max_samples
+    run(args.n, args.seed, args.out, (k, K), not args.no_avar, kw)
 
 
 if __name__ == "__main__":

@@ -44,9 +44,11 @@ Two evaluations of the same number:
   the regression columns filtered alongside the data (de Jong's augmented filter); NaN samples
   are gaps (prediction without update). O(n s^3).
 * ``method="fast"`` (what ``"auto"`` picks when N is in the model and the record has at most
-  :data:`MAX_SEGMENTS` runs of samples between gaps): exact to rounding, not to a tolerance.
+  :data:`MAX_SEGMENTS` runs of samples between gaps): exact to rounding, not to a tolerance
+  (tests: 1e-13 relative, also when the Riccati transient outlasts the record).
   The steady-state filter (gain from the DARE, solved by the structure-preserving doubling
-  algorithm, Chu, Fan & Lin 2005) is exactly the Kalman filter for the prior ``N(m, P_ss)``
+  algorithm, Chu, Fan & Lin 2005, with log2(record) + 10 doubling steps, i.e. a horizon of
+  1000 records) is exactly the Kalman filter for the prior ``N(m, P_ss)``
   on the state at the start of a run; the true prior ``N(m, P)`` differs by ``D = P - P_ss``,
   a rank-s random effect whose filtered design is ``Gamma_k = H Acl^k``. By Woodbury and the
   determinant lemma (``M = sum_k Gamma_k' Gamma_k / F``, ``b = sum_k Gamma_k' v_k / F``,
@@ -99,7 +101,8 @@ BLOCK = 64
 """Block length of the fast path's blocked linear filter (samples)."""
 MAX_SEGMENTS = 64
 """The fast path handles records with at most this many runs of samples between gaps."""
-_SDA_ITERATIONS = 40       # doubling steps of the DARE solver: horizon 2^40 samples
+_SDA_MIN_ITERATIONS = 24   # doubling steps of the DARE solver (horizon 2^k samples): at least
+_SDA_EXTRA = 10            # ... and log2(record) + 10, i.e. 1000x the record (tests: 1e-12)
 _LOG2PI = math.log(2.0 * math.pi)
 
 
@@ -233,6 +236,7 @@ class StateSpaceModel:
     components: tuple
     dt: float
     flicker: FlickerBasis | None = None
+    n_span: int = 1024
 
     @property
     def n_states(self) -> int:
@@ -311,13 +315,17 @@ def build_model(components="QNBKR", dt: float = 1.0, n: int = 1024, *,
     comps = parse_components(components)
     dt = _check_dt(dt)
     basis = flicker_basis(flicker_span(n), float(flicker_per_decade)) if "B" in comps else None
-    return StateSpaceModel(components=comps, dt=dt, flicker=basis)
+    return StateSpaceModel(components=comps, dt=dt, flicker=basis, n_span=flicker_span(n))
 
 
 # ============================================================================ linear algebra
 
 
-def _dare(A, H, Qs, r):
+def _sda_iterations(n_span: int) -> int:
+    return max(_SDA_MIN_ITERATIONS, int(math.ceil(math.log2(max(n_span, 2)))) + _SDA_EXTRA)
+
+
+def _dare(A, H, Qs, r, iterations: int = 40):
     """Stabilising solution of the filter DARE P = A P A' - A P H'(H P H' + r)^-1 H P A' + Qs
     by the structure-preserving doubling algorithm (Chu, Fan & Lin 2005, for
     X = A_c' X (I + G X)^-1 A_c + Q with A_c = A', G = H'H/r, Q = Qs). Needs r > 0."""
@@ -335,7 +343,7 @@ def _dare(A, H, Qs, r):
         return A1, 0.5 * (G1 + G1.T), 0.5 * (H1 + H1.T)
 
     init = (A.T, jnp.outer(H, H) / r, Qs)
-    _, _, P = jax.lax.fori_loop(0, _SDA_ITERATIONS, body, init)
+    _, _, P = jax.lax.fori_loop(0, iterations, body, init)
     return P
 
 
@@ -425,10 +433,10 @@ class _Steady(NamedTuple):
     PhiL: Any     # Phi^BLOCK
 
 
-def _steady(mats: StateSpaceMatrices, L: int) -> _Steady:
+def _steady(mats: StateSpaceMatrices, L: int, iterations: int) -> _Steady:
     A, H, Qs, r, _ = mats
     s = A.shape[0]
-    P = _dare(A, H, Qs, r)
+    P = _dare(A, H, Qs, r, iterations)
     F = H @ P @ H + r
     Kg = P @ H / F
     AK = A @ Kg
@@ -540,7 +548,7 @@ def _fast_sums(mats: StateSpaceMatrices, segments, structure) -> _Sums:
     """Fast exact path: `segments` a tuple of (n_s,) arrays of observed runs; the static
     `structure` holds the gaps before each run and the regression columns' coefficients."""
     A, _, Qs, _, P0 = mats
-    st = _steady(mats, structure.block)
+    st = _steady(mats, structure.block, _sda_iterations(structure.model.n_span))
     s = A.shape[0]
     p = structure.p
     xy = jnp.zeros(s)
