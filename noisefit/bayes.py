@@ -122,10 +122,20 @@ def default_prior(av, components="QNBKR") -> LogUniformPrior:
         base_c = min over tau of sqrt(avar_hat(tau) / unit_c(tau))
 
     is the value at which that term alone would explain the whole AVAR at its most
-    constraining tau. The bounds are ``(1e-4 base_c, 10 base_c)``: 5 decades, from a term
-    contributing 1e-8 of the AVAR everywhere to one exceeding the data 100-fold. No
-    posterior of in-range data piles up at the top; a term the data do not support spreads
-    down to the floor, and is then reported as an upper limit (:attr:`Posterior.upper_limits`).
+    constraining tau. The bounds are ``(PRIOR_LO base_c, PRIOR_HI base_c) = (1e-2 base_c,
+    10 base_c)``: 3 decades, from a term contributing 1e-4 of the AVAR at its best tau to one
+    exceeding the data 100-fold. No posterior of in-range data piles up at the top; a term
+    the data do not support spreads down to the floor, and is then reported as an upper
+    limit (:attr:`Posterior.upper_limits`).
+
+    This prior is not a population prior: where the data only bound a term from above (B
+    and K sharing the few long taus of a short record), the posterior spreads over the
+    decades below the bound, its median and upper quantile fall well under a truth that sits
+    near the bound, and the frequentist coverage over sensors drawn from a narrow range is
+    below nominal (25 min at 20 Hz, N B K, 60 sensors: 90% coverage N 0.93, B 0.82, K 0.82
+    with this prior against 0.88, 0.90, 0.87 with the prior the truths came from). Pass a
+    ``prior`` that says what is known about the sensor when coverage over a population
+    matters.
     """
     names = parse_components(components)
     tau, avar = _one_channel(av, "default_prior")

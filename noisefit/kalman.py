@@ -16,10 +16,14 @@ Long records: block means
     changes is which taus inform the fit: only ``tau >= m dt``. Long-tau terms (B, K, R) lose
     almost nothing; N is then estimated from ``n/m`` block means instead of n samples (its
     relative sd grows from about ``1/sqrt(2n)`` to ``1/sqrt(2n/m)``), and Q, whose AVAR
-    3 Q^2/tau^2 matters only at the shortest taus, usually becomes an upper limit.
-    ``block=1`` filters every sample (exact full-resolution posterior; slow for long records:
-    the cost is proportional to n per likelihood call). The block size used is in
-    ``Posterior.diagnostics["block"]``.
+    3 Q^2/tau^2 matters only at the shortest taus, usually becomes an upper limit. On the
+    20-minute records of benchmarks/calibration_kalman.py (block of 4) the 90% intervals of
+    N and Q are about 2x and 3x wider (in log width) than the AVAR path's, those of B and K
+    about equal. ``block=1`` filters every sample (exact full-resolution posterior; the
+    cost per likelihood call is proportional to n: one hour at 100 Hz with block=1 takes
+    several times the 3-minute budget; ``max_samples=65536`` took 2 minutes on the
+    development machine). The block size used is in ``Posterior.diagnostics["block"]``.
+    A spectral (Whittle) fast path is not implemented.
 
 The rate ramp R
     The drift is a diffuse regression (so is the bias): the restricted likelihood does not

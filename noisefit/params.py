@@ -91,10 +91,13 @@ class NoiseParams:
     def __post_init__(self):
         for name in NAMES:
             v = getattr(self, name)
-            if v is None or isinstance(v, jax.core.Tracer):
-                continue
             if isinstance(v, (str, bytes)):
                 raise TypeError(f"NoiseParams.{name} must be a number, not {v!r}")
+            if not isinstance(v, (int, float, np.number, np.ndarray, list, tuple, jax.Array)) \
+                    or isinstance(v, jax.core.Tracer):
+                # None (not identified), tracers, and the placeholders JAX puts in leaves when
+                # it rebuilds a pytree (jit lowering, tree_map over abstract values)
+                continue
             arr = np.asarray(v)
             if not np.issubdtype(arr.dtype, np.number):
                 raise TypeError(f"NoiseParams.{name} must be a number, not {type(v).__name__}")

@@ -165,3 +165,32 @@ def test_bad_input_raises_before_tracing():
     y = nf.simulate(nf.NoiseParams(N=0.01), 4096, 0.01, seed=0, channels=2)
     with pytest.raises(ValueError, match="channel"):
         al.AvarLikelihood.from_av(nf.allan_variance(y, 0.01))
+
+
+@pytest.mark.parametrize("params, seed", [
+    (nf.NoiseParams(N=1.0, B=0.5, K=0.05), 21),   # B and K share the long taus
+    (nf.NoiseParams(N=1.0, B=1.0), 22),           # flicker-dominated long end (tail sums)
+])
+def test_efficient_estimator_spread_matches_fisher(params, seed):
+    # What sets the posterior width is V in the directions J = d mu / d log10(theta), not
+    # entry by entry: the generalised least-squares step from the truth,
+    # e = (J' V^-1 J)^-1 J' V^-1 (avar - mu), has covariance exactly (J' V^-1 J)^-1 when
+    # Cov(avar) = V. Monte Carlo over `reps` records of n = 4096 (octave taus up to
+    # m = 1024, i.e. a record only 4 tau long at the end, where flicker's tail and the
+    # few degrees of freedom matter): the variance ratio per parameter has standard error
+    # ~sqrt(2/reps) = 0.035 for Gaussian e (heavier tails at the long taus: up to ~0.05);
+    # 0.2 is 4-6 of those. Measured ratios: 0.93-1.10 with these seeds (and seeds 5, 6).
+    n, dt, reps = 4096, 0.05, 1600
+    y = nf.simulate(params, n, dt, seed=seed, channels=reps)
+    av = nf.allan_variance(y, dt, alpha=0)
+    names = [c for c in NAMES if getattr(params, c) > 0]
+    lik = al.AvarLikelihood.build(av.tau, n, dt)
+    th = _theta(params)
+    mu, V = (a[0] for a in lik.moments(th))
+    J = np.stack([lik.U[:, NAMES.index(c)] * 2 * th[0, NAMES.index(c)] ** 2 * np.log(10)
+                  for c in names], axis=1)
+    Vi = np.linalg.inv(V)
+    crb = np.linalg.inv(J.T @ Vi @ J)
+    e = (np.asarray(av.avar).T - mu) @ Vi @ J @ crb
+    ratio = e.var(axis=0) / np.diag(crb)
+    assert np.all(np.abs(ratio - 1.0) < 0.2), dict(zip(names, ratio))

@@ -104,3 +104,10 @@ def test_parse_components():
         parse_components("NX")
     with pytest.raises(ValueError, match="empty"):
         parse_components("")
+
+
+def test_jit_lowering_accepts_noise_params():
+    # jax rebuilds the pytree with placeholder leaves while lowering; validation must let them pass
+    f = jax.jit(lambda q: q.N**2 + q.K)
+    p = nf.NoiseParams(N=1.0, K=2.0)
+    assert float(f.lower(p).compile()(p)) == 3.0
