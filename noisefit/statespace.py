@@ -86,6 +86,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from noisefit import theory
 from noisefit.params import NAMES, NoiseParams, parse_components
 
 __all__ = [
@@ -126,20 +127,11 @@ class FlickerBasis(NamedTuple):
 
 
 def _ar1_avar_exact(T_dt: float, m: np.ndarray) -> np.ndarray:
-    """AVAR per unit variance of m-sample means of an AR(1) with phi = exp(-1/T_dt), from
-    design.md's closed form evaluated in 40-digit arithmetic (mpmath): the float64 form loses
-    everything to cancellation when T >> dt."""
-    import mpmath
-
-    with mpmath.workdps(40):
-        phi = mpmath.exp(-1 / mpmath.mpf(T_dt))
-        one = mpmath.mpf(1)
-        out = []
-        for mi in m:
-            mm = mpmath.mpf(int(mi))
-            num = mm * (one - phi**2) - 3 * phi + 4 * phi ** (mm + 1) - phi ** (2 * mm + 1)
-            out.append(float(num / (mm**2 * (one - phi) ** 2)))
-    return np.array(out)
+    """AVAR per unit variance of m-sample means of an AR(1) with phi = exp(-1/T_dt):
+    design.md's closed form, evaluated without cancellation by `theory.gauss_markov_avar`
+    (relative error ~1e-15 for T from 1e-3 dt to 1e10 dt)."""
+    m = np.asarray(m)
+    return np.asarray(theory.gauss_markov_avar(1.0, float(T_dt), m.astype(np.float64), dt=1.0))
 
 
 def _fit_grid(m_max: int) -> np.ndarray:
