@@ -24,6 +24,7 @@ def shared_data_path() -> Path | None:
 def shared_data() -> Path:
     path = shared_data_path()
     if path is None:
-        pytest.skip(f"reference data folder not found at {_DEFAULT} (a plain clone has no "
+        looked = os.environ.get("NOISEFIT_SHARED_DATA", _DEFAULT)
+        pytest.skip(f"reference data folder not found at {looked} (a plain clone has no "
                     "../shared; set NOISEFIT_SHARED_DATA to its data folder to run this test)")
     return path
