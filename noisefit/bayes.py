@@ -252,9 +252,14 @@ class Posterior:
         return out
 
     @property
+    def level(self) -> float:
+        """Credible level of :attr:`intervals` (shared result interface with Estimate)."""
+        return 0.9
+
+    @property
     def intervals(self) -> dict[str, tuple[float, float] | None]:
-        """Same as ``interval(0.9)``."""
-        return self.interval(0.9)
+        """Same as ``interval(self.level)``, the 90% credible intervals."""
+        return self.interval(self.level)
 
     @property
     def n_draws(self) -> int:

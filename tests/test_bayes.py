@@ -71,6 +71,9 @@ def test_multi_component_posterior_covers_truth(multi_posterior):
     assert iv["R"] is None
     # the posterior median also lies in its interval, with N pinned to ~1%
     assert abs(post.median().N / truth.N - 1) < 0.02
+    # compare() reads the shared result interface: the 90% intervals and their level
+    row = nf.compare(post, truth=truth).loc[("N", post.method)]
+    assert row["level"] == 0.9 and (row["lo"], row["hi"]) == pytest.approx(iv["N"])
 
 
 def test_to_arviz_round_trips(multi_posterior, tmp_path):
