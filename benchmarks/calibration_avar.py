@@ -23,9 +23,7 @@ processes with --shard k/K. ``--report`` prints the tables from the CSV.
 from __future__ import annotations
 
 import argparse
-import csv
 import math
-import os
 import sys
 import time
 import warnings
@@ -38,6 +36,7 @@ sys.path.insert(0, str(HERE))
 sys.path.insert(0, str(HERE.parent))
 
 import _grades  # noqa: E402
+from _resumable import run_datasets  # noqa: E402
 
 import noisefit as nf  # noqa: E402
 from noisefit import bayes  # noqa: E402
@@ -99,27 +98,7 @@ def analyse(dataset: int, seed: int) -> list[dict]:
 
 
 def run(n: int, seed: int, out: Path, shard: tuple[int, int]) -> None:
-    out.parent.mkdir(parents=True, exist_ok=True)
-    done = set()
-    if out.exists():
-        with out.open() as f:
-            done = {(int(r["dataset"]), int(r["seed"])) for r in csv.DictReader(f)}
-    new = not out.exists()
-    k, K = shard
-    with out.open("a", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=FIELDS)
-        if new:
-            w.writeheader()
-        for i in range(n):
-            if i % K != k or (i, seed) in done:
-                continue
-            t0 = time.perf_counter()
-            rows = analyse(i, seed)
-            for r in rows:
-                w.writerow({key: r.get(key, "") for key in FIELDS})
-            f.flush()
-            os.fsync(f.fileno())
-            print(f"dataset {i}: {time.perf_counter() - t0:.1f} s", flush=True)
+    run_datasets(analyse, FIELDS, n, seed, out, shard)
 
 
 def _chi2_uniform(ranks: np.ndarray, n_rank: int, bins: int = 10) -> tuple[float, float]:
