@@ -45,7 +45,7 @@ from noisefit.params import NAMES  # noqa: E402
 DEFAULT_OUT = HERE / "results" / "calibration_avar.csv"
 FIELDS = ["dataset", "seed", "run", "param", "truth", "present", "median", "q05", "q25", "q75",
           "q95", "lo90", "hi90", "lo50", "hi50", "upper_limit", "rank", "n_rank", "converged",
-          "n_steps", "seconds", "tau_min"]
+          "n_steps", "seconds", "tau_min", "best2x"]
 N_RANK = 99  # SBC: rank of the truth among 99 posterior draws -> 100 possible ranks
 
 
@@ -93,8 +93,22 @@ def analyse(dataset: int, seed: int) -> list[dict]:
                          "rank": int(np.sum(s[pick] < t)), "n_rank": N_RANK,
                          "converged": post.diagnostics["converged"],
                          "n_steps": post.diagnostics["n_steps"], "seconds": sec,
-                         "tau_min": post.diagnostics["tau_range"][0]})
+                         "tau_min": post.diagnostics["tau_range"][0],
+                         "best2x": _best_within(s, 2.0)})
     return rows
+
+
+def _best_within(draws: np.ndarray, factor: float) -> float:
+    """The estimate that maximises the posterior probability of being within `factor` of the
+    truth: the centre of the log10 window of width 2 log10(factor) holding the most draws.
+    Under the matched prior it is the Bayes decision for the loss 'off by more than
+    `factor`', so no estimator from the same data has a smaller such fraction on average."""
+    x = np.sort(np.log10(draws[draws > 0]))
+    if x.size == 0:
+        return 0.0
+    w = 2 * math.log10(factor)
+    counts = np.searchsorted(x, x + w, side="right") - np.arange(x.size)
+    return float(10 ** (x[np.argmax(counts)] + w / 2))
 
 
 def run(n: int, seed: int, out: Path, shard: tuple[int, int]) -> None:
@@ -154,6 +168,7 @@ def report(out: Path) -> None:
           "fraction off by more than 2x")
     runs = ("slope_fit", "lsq_fit", "matched", "default")
     print(f"{'param':5s} " + " ".join(f"{r:>10s}" for r in runs))
+    means = {}
     for n in NAMES:
         vals = []
         for r in runs:
@@ -165,6 +180,7 @@ def report(out: Path) -> None:
             err = np.where(np.isfinite(est) & (est > 0),
                            np.abs(np.log10(np.where(est > 0, est, 1.0) / s["truth"])), 1.0)
             vals.append(f"{np.median(err):10.3f}")
+            means.setdefault(n, []).append(f"{np.mean(err):10.3f}")
         print(f"{n:5s} " + " ".join(f"{v:>10s}" for v in vals))
     row = []
     for r in runs:
@@ -175,6 +191,21 @@ def report(out: Path) -> None:
                        True)
         row.append(f"{np.mean(off):10.3f}")
     print(f"{'K>2x':5s} " + " ".join(row))
+    print("\nMean |log10(estimate / truth)| (same datasets; the matched posterior median is the "
+          "Bayes estimator of this loss, so no estimator from the same AVAR has a smaller mean "
+          "over this population, up to sampling error)")
+    for n, v in means.items():
+        if len(v) == len(runs):
+            print(f"{n:5s} " + " ".join(v))
+    if "best2x" in df:  # the Bayes decision for the 2x loss: the least achievable fraction
+        row = []
+        for r in runs:
+            s = df[(df["run"] == r) & (df["param"] == "K") & df["present"]]
+            est = pd.to_numeric(s["best2x"], errors="coerce").to_numpy(float)
+            off = np.abs(np.log10(np.where(est > 0, est, np.nan) / s["truth"])) > math.log10(2)
+            row.append(f"{np.mean(off):10.3f}" if np.isfinite(est).any() else f"{'-':>10s}")
+        print(f"{'K>2x*':5s} " + " ".join(row) + "   (* posterior estimate that maximises "
+              "P(within 2x); matched: the Bayes bound)")
     post = df[df["run"].isin(["matched", "default"])]
     per = post.groupby(["run", "dataset"]).first()
     for r in ("matched", "default"):

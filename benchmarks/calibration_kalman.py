@@ -12,7 +12,7 @@ Each dataset is analysed by
 * ``kalman_default``: kalman_posterior(y, dt) with every component and the default prior;
   upper-limit terms report (0, q), which covers when the truth is below q.
 * ``avar_matched`` / ``avar_default``: avar_posterior on the AVAR of the same series, for the
-  interval widths (with --no-avar, skipped).
+  interval widths (``--runs`` picks a subset of the four).
 
 kalman_posterior uses its defaults: 120,000 samples > MAX_SAMPLES, so it works on block
 means of 4 samples (0.04 s); --block 1 filters every sample (the full-resolution intervals,
@@ -47,12 +47,12 @@ from noisefit.params import NAMES  # noqa: E402
 DEFAULT_OUT = HERE / "results" / "calibration_kalman.csv"
 DURATION = 1200.0
 N_SAMPLES = int(round(DURATION / _grades.DT))
-FIELDS = ["dataset", "seed", "run", "param", "truth", "present", "median", "lo90", "hi90",
-          "upper_limit", "converged", "n_steps", "seconds", "block"]
+FIELDS = ["dataset", "seed", "run", "param", "truth", "present", "median", "q05", "q95", "lo90",
+          "hi90", "upper_limit", "converged", "n_steps", "seconds", "block"]
 RUNS = ("kalman_matched", "kalman_default", "avar_matched", "avar_default")
 
 
-def analyse(dataset: int, seed: int, with_avar: bool, kalman_kw: dict | None = None) -> list[dict]:
+def analyse(dataset: int, seed: int, runs: tuple[str, ...], kalman_kw: dict | None = None) -> list[dict]:
     rng = np.random.default_rng([seed, dataset])
     truth = _grades.draw_sensor(rng)
     y = nf.simulate(truth, N_SAMPLES, _grades.DT, seed=rng)
@@ -62,17 +62,19 @@ def analyse(dataset: int, seed: int, with_avar: bool, kalman_kw: dict | None = N
     rows = []
     jobs = [("kalman_matched", "kalman", {"components": "".join(present),
                                           "prior": bayes.LogUniformPrior({n: _grades.BOUNDS[n] for n in sampled})}),
-            ("kalman_default", "kalman", {})]
-    if with_avar:
-        av = nf.allan_variance(y, _grades.DT, units=_grades.UNITS)
-        jobs += [("avar_matched", "avar", {"components": "".join(present),
-                                           "prior": bayes.LogUniformPrior({n: _grades.BOUNDS[n] for n in present})}),
-                 ("avar_default", "avar", {})]
+            ("kalman_default", "kalman", {}),
+            ("avar_matched", "avar", {"components": "".join(present),
+                                      "prior": bayes.LogUniformPrior({n: _grades.BOUNDS[n] for n in present})}),
+            ("avar_default", "avar", {})]
+    av = nf.allan_variance(y, _grades.DT, units=_grades.UNITS)
     for run, kind, kw in jobs:
+        # every run draws its seed, so a dataset's seeds do not depend on which runs are done
+        s = int(rng.integers(2**31))
+        if run not in runs:
+            continue
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", bayes.ConvergenceWarning)
             t0 = time.perf_counter()
-            s = int(rng.integers(2**31))
             try:
                 if kind == "kalman":
                     post = nf.kalman_posterior(y, _grades.DT, seed=s, units=_grades.UNITS,
@@ -87,8 +89,9 @@ def analyse(dataset: int, seed: int, with_avar: bool, kalman_kw: dict | None = N
         for n in post.names:
             if n not in NAMES:
                 continue
+            q05, med, q95 = np.quantile(post.samples[n], [0.05, 0.5, 0.95])
             rows.append({**base, "run": run, "param": n, "truth": getattr(truth, n),
-                         "present": n in present, "median": float(np.median(post.samples[n])),
+                         "present": n in present, "median": med, "q05": q05, "q95": q95,
                          "lo90": iv[n][0], "hi90": iv[n][1],
                          "upper_limit": bool(post.upper_limits.get(n, False)),
                          "converged": post.diagnostics["converged"],
@@ -97,72 +100,98 @@ def analyse(dataset: int, seed: int, with_avar: bool, kalman_kw: dict | None = N
     return rows
 
 
-def run(n: int, seed: int, out: Path, shard: tuple[int, int], with_avar: bool,
+def run(n: int, seed: int, out: Path, shard: tuple[int, int], runs: tuple[str, ...],
         kalman_kw: dict | None = None) -> None:
-    run_datasets(lambda i, s: analyse(i, s, with_avar, kalman_kw), FIELDS, n, seed, out, shard)
+    run_datasets(lambda i, s: analyse(i, s, runs, kalman_kw), FIELDS, n, seed, out, shard)
 
 
-def report(out: Path) -> None:
+def report(outs: list[Path]) -> None:
     import pandas as pd
 
-    df = pd.read_csv(out)
+    df = pd.concat([pd.read_csv(o) for o in outs], ignore_index=True)
+    df = df.drop_duplicates(["dataset", "seed", "run", "param"])
     for c in ("present", "upper_limit", "converged"):
         df[c] = df[c].astype(str) == "True"
-    print(f"{out.name}: {df['dataset'].nunique()} datasets ({DURATION / 60:.0f} min at 100 Hz, "
-          "sensor grades of _grades.py)\n")
-    print("Coverage of the 90% intervals over datasets where the term is present (an upper "
-          "limit (0, q) covers when truth < q); target 0.80 - 0.97 for the matched prior")
-    print(f"{'run':15s} {'param':5s} {'n':>4s} {'cov90':>6s} {'upper':>6s} {'converged':>9s} "
-          f"{'median s':>8s}")
+    print(f"{', '.join(o.name for o in outs)}: {df['dataset'].nunique()} datasets "
+          f"({DURATION / 60:.0f} min at 100 Hz, sensor grades of _grades.py)\n")
+    print("Coverage of the 90% intervals over datasets where the term is present, +- the binomial "
+          "standard error.\nmatched: equal-tailed (q05, q95) posterior intervals (the SBC-valid "
+          "ones); target 0.80 - 0.97.\ndefault: the reported intervals (an upper limit (0, q) "
+          "covers when truth < q); 'absent' = datasets without the term (truth 0).")
+    print(f"{'run':15s} {'param':5s} {'n':>4s} {'cov90':>6s} {'+-':>6s} {'absent':>7s} "
+          f"{'upper':>6s} {'converged':>9s} {'median s':>8s}")
     for r in RUNS:
-        sub = df[(df["run"] == r) & df["present"]]
+        sub = df[df["run"] == r]
         for n in NAMES:
-            s = sub[sub["param"] == n]
+            s = sub[(sub["param"] == n) & sub["present"]]
             if s.empty:
                 continue
             t = s["truth"].to_numpy()
-            cov = np.mean((s["lo90"] <= t) & (t <= s["hi90"]))
-            print(f"{r:15s} {n:5s} {len(s):4d} {cov:6.3f} {np.mean(s['upper_limit']):6.3f} "
-                  f"{np.mean(s['converged']):9.3f} {np.median(s['seconds']):8.1f}")
+            lo, hi = (("q05", "q95") if r.endswith("matched") else ("lo90", "hi90"))
+            cov = np.mean((s[lo] <= t) & (t <= s[hi]))
+            se = np.sqrt(cov * (1 - cov) / len(s))
+            a = sub[(sub["param"] == n) & ~sub["present"]]
+            absent = f"{np.mean(a['lo90'] <= 0):.3f}" if len(a) else "-"
+            print(f"{r:15s} {n:5s} {len(s):4d} {cov:6.3f} {se:6.3f} {absent:>7s} "
+                  f"{np.mean(s['upper_limit']):6.3f} {np.mean(s['converged']):9.3f} "
+                  f"{np.median(s['seconds']):8.1f}")
     print("\nInterval width, Kalman over AVAR path on the same data: median of "
-          "log10(hi/lo)_kalman / log10(hi/lo)_avar over datasets where neither is an upper limit "
+          "log10(q95/q05)_kalman / log10(q95/q05)_avar over datasets where the term is present "
           "(< 1: the Kalman interval is narrower)")
     for prior in ("matched", "default"):
         a = df[df["run"] == f"kalman_{prior}"].set_index(["dataset", "param"])
         b = df[df["run"] == f"avar_{prior}"].set_index(["dataset", "param"])
         j = a.add_suffix("_k").join(b.add_suffix("_a"), how="inner")
-        j = j[j["present_k"] & ~j["upper_limit_k"] & ~j["upper_limit_a"]]
+        j = j[j["present_k"]]
         for n in NAMES:
             s = j[j.index.get_level_values("param") == n]
             if s.empty:
                 continue
-            wk = np.log10(s["hi90_k"] / s["lo90_k"])
-            wa = np.log10(s["hi90_a"] / s["lo90_a"])
-            ratio = wk / wa
-            print(f"  {prior:8s} {n}: {len(s):3d} datasets, median width ratio {np.median(ratio):.3f}, "
-                  f"Kalman narrower in {np.mean(ratio < 1):.2f}")
+            ratio = np.log10(s["q95_k"] / s["q05_k"]) / np.log10(s["q95_a"] / s["q05_a"])
+            print(f"  {prior:8s} {n}: {len(s):3d} datasets, median width ratio "
+                  f"{np.median(ratio):.3f}, Kalman narrower in {np.mean(ratio < 1):.2f}")
+    print("\nPoint error: median |log10(median / truth)| over datasets where the term is present")
+    print("param " + " ".join(f"{r:>15s}" for r in RUNS))
+    for n in NAMES:
+        cells = []
+        for r in RUNS:
+            s = df[(df["run"] == r) & (df["param"] == n) & df["present"]]
+            err = np.abs(np.log10(s["median"] / s["truth"])) if len(s) else []
+            cells.append(f"{np.median(err):15.3f}" if len(s) else f"{'-':>15s}")
+        print(f"{n:5s} " + " ".join(cells))
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--n", type=int, default=50, help="datasets")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--out", type=Path, default=DEFAULT_OUT)
+    ap.add_argument("--out", type=Path, action="append", default=None,
+                    help=f"CSV to append to (default {DEFAULT_OUT.relative_to(HERE.parent)}); "
+                    "with --report it may be given several times (runs split across files)")
     ap.add_argument("--shard", default="0/1", help="k/K: run datasets i with i %% K == k")
-    ap.add_argument("--no-avar", action="store_true", help="skip the AVAR-path posteriors")
+    ap.add_argument("--runs", default=",".join(RUNS),
+                    help=f"comma-separated subset of {', '.join(RUNS)} (a CSV holds one subset: "
+                    "datasets already in --out are skipped)")
     ap.add_argument("--block", default="auto", help="kalman_posterior block ('auto' or an int; "
                     "1 = every sample, slow)")
     ap.add_argument("--max-samples", type=int, default=None, help="kalman_posterior max_samples")
     ap.add_argument("--report", action="store_true")
     args = ap.parse_args(argv)
+    outs = args.out or [DEFAULT_OUT]
     if args.report:
-        report(args.out)
+        report(outs)
         return
+    if len(outs) > 1:
+        ap.error("--out: give one CSV to run into (several only with --report)")
     k, K = (int(v) for v in args.shard.split("/"))
     kw = {"block": args.block if args.block == "auto" else int(args.block)}
     if args.max_samples is not None:
         kw["max_samples"] = args.max_samples
-    run(args.n, args.seed, args.out, (k, K), not args.no_avar, kw)
+    runs = tuple(r.strip() for r in args.runs.split(",") if r.strip())
+    unknown = sorted(set(runs) - set(RUNS))
+    if unknown:
+        ap.error(f"--runs: unknown {unknown}; choose among {', '.join(RUNS)}")
+    run(args.n, args.seed, outs[0], (k, K), runs, kw)
 
 
 if __name__ == "__main__":

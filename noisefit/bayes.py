@@ -27,9 +27,10 @@ import numpy as np
 from noisefit._rng import as_generator
 from noisefit.params import NAMES, NoiseParams, parse_components
 
-# Share of the AVAR below which a term counts as "not supported by the data" (see
-# Posterior.upper_limits and _upper_limits).
+# A term is an upper limit when at least UPPER_LIMIT_QUANTILE of its posterior draws give it
+# less than UPPER_LIMIT_SHARE of the AVAR at every tau (Posterior.upper_limits, _upper_limits).
 UPPER_LIMIT_SHARE = 0.05
+UPPER_LIMIT_QUANTILE = 0.05
 # The chain must be this many integrated autocorrelation times long (emcee's guideline).
 N_TAU = 50
 BURN_TAU = 3.0  # burn-in discarded: BURN_TAU autocorrelation times
@@ -47,15 +48,25 @@ class ConvergenceWarning(UserWarning):
 
 @dataclasses.dataclass(frozen=True)
 class LogUniformPrior:
-    """Independent log-uniform (scale-invariant, Jeffreys-like) priors on each parameter.
+    """Independent scale-invariant priors on each parameter, optionally with a knee.
 
     ``bounds``: ``{name: (lo, hi)}`` in the parameters' rate units (Q u*s, N u*sqrt(s), B u,
-    K u/sqrt(s), R u/s), ``0 < lo < hi``. The density is uniform in log10 of each parameter,
-    so ``logpdf`` works on log10 values: ``-sum(log(log10(hi) - log10(lo)))`` inside the box,
-    ``-inf`` outside. Only the named parameters are sampled; any other is fixed at zero.
+    K u/sqrt(s), R u/s), ``0 < lo < hi``. Without a knee the density is uniform in log10 of
+    each parameter (Jeffreys' prior of a scale). ``knee``: ``{name: theta_0}`` (same units,
+    > 0; names left out have none) makes the density of log10(theta) proportional to
+
+        theta^2 / (theta^2 + theta_0^2)
+
+    log-uniform above theta_0 and uniform in theta^2 (the term's share of the variance)
+    below it: Jeffreys' prior of a variance component that is small against the rest of the
+    variance, whose information no longer grows as 1 / theta^2 (e.g. Berger & Bernardo
+    1992, variance components). Normalised on the box: the integral of the shape over
+    log10(theta) is ``ln(theta^2 + theta_0^2) / (2 ln 10)`` between the bounds. Only the
+    named parameters are sampled; any other is fixed at zero.
     """
 
     bounds: Mapping[str, tuple[float, float]]
+    knee: Mapping[str, float] | None = None
 
     def __post_init__(self):
         if not isinstance(self.bounds, Mapping) or not self.bounds:
@@ -73,6 +84,17 @@ class LogUniformPrior:
             clean[name] = (lo, hi)
         order = [n for n in NAMES if n in clean] + [n for n in clean if n not in NAMES]
         object.__setattr__(self, "bounds", {n: clean[n] for n in order})
+        knee = {} if self.knee is None else self.knee
+        if not isinstance(knee, Mapping):
+            raise TypeError(f"knee must be a dict name -> theta_0, not {type(knee).__name__}")
+        extra = sorted(set(knee) - set(clean))
+        if extra:
+            raise ValueError(f"knee names {extra} have no bounds; bounds are for {list(clean)}")
+        for name, k in knee.items():
+            if not (isinstance(k, (int, float, np.floating)) and math.isfinite(k) and k > 0):
+                raise ValueError(f"knee[{name!r}] = {k!r}: give a finite theta_0 > 0 in the "
+                                 "parameter's rate units")
+        object.__setattr__(self, "knee", {n: float(knee[n]) for n in order if n in knee})
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -84,6 +106,25 @@ class LogUniformPrior:
         """(d, 2) array of log10(lo), log10(hi)."""
         return np.log10(np.array([self.bounds[n] for n in self.names], dtype=float))
 
+    def subset(self, names: Sequence[str]) -> LogUniformPrior:
+        """The prior of `names` only (each must have bounds), in NAMES order."""
+        missing = [n for n in names if n not in self.bounds]
+        if missing:
+            raise ValueError(f"prior has no bounds for {missing}; give bounds for every "
+                             f"component in components={''.join(names)!r}")
+        return LogUniformPrior({n: self.bounds[n] for n in names},
+                               {n: self.knee[n] for n in names if n in self.knee})
+
+    def _knee_terms(self):
+        """Per parameter: knee^2 (0 without one) and the log normaliser of the shape."""
+        lb = self.log10_bounds
+        k2 = np.array([self.knee.get(n, 0.0) ** 2 for n in self.names])
+        lo2, hi2 = 10.0 ** (2 * lb[:, 0]), 10.0 ** (2 * lb[:, 1])
+        with np.errstate(divide="ignore"):
+            norm = np.where(k2 > 0, np.log(np.log1p((hi2 - lo2) / (lo2 + k2)) / (2 * np.log(10))),
+                            np.log(lb[:, 1] - lb[:, 0]))
+        return k2, norm
+
     def logpdf(self, x: np.ndarray) -> np.ndarray:
         """Log density of log10 parameters `x` (shape (..., d), order :attr:`names`)."""
         x = np.asarray(x, dtype=float)
@@ -91,13 +132,24 @@ class LogUniformPrior:
         if x.shape[-1] != len(lb):
             raise ValueError(f"x has {x.shape[-1]} columns; the prior has {len(lb)} ({self.names})")
         inside = np.all((x >= lb[:, 0]) & (x <= lb[:, 1]), axis=-1)
-        return np.where(inside, -np.sum(np.log(lb[:, 1] - lb[:, 0])), -np.inf)
+        k2, norm = self._knee_terms()
+        xc = np.clip(x, lb[:, 0], lb[:, 1])
+        # log(theta^2 / (theta^2 + k^2)) = -log1p(k^2 / theta^2)
+        shape = -np.log1p(k2 * 10.0 ** (-2 * xc))
+        return np.where(inside, np.sum(shape - norm, axis=-1), -np.inf)
 
     def sample(self, n: int, seed=None) -> np.ndarray:
-        """`n` draws of the log10 parameters, shape (n, d)."""
+        """`n` draws of the log10 parameters, shape (n, d) (inverse CDF, exact)."""
         rng = as_generator(seed)
         lb = self.log10_bounds
-        return rng.uniform(lb[:, 0], lb[:, 1], size=(int(n), len(lb)))
+        u = rng.uniform(size=(int(n), len(lb)))
+        k2, _ = self._knee_terms()
+        lo2, hi2 = 10.0 ** (2 * lb[:, 0]), 10.0 ** (2 * lb[:, 1])
+        # CDF of the knee shape is proportional to ln(theta^2 + k^2): invert it
+        t2 = (lo2 + k2) * np.exp(u * np.log1p((hi2 - lo2) / (lo2 + k2))) - k2
+        knee_draw = 0.5 * np.log10(np.maximum(t2, lo2))
+        flat_draw = lb[:, 0] + u * (lb[:, 1] - lb[:, 0])
+        return np.where(k2 > 0, knee_draw, flat_draw)
 
     def clip(self, x: np.ndarray, margin: float = 1e-6) -> np.ndarray:
         """`x` (log10) moved inside the box by at least `margin` decades."""
@@ -108,43 +160,56 @@ class LogUniformPrior:
 # Default prior: the term alone reaches the observed AVAR at its most constraining tau when
 # theta = base_c = min_tau sqrt(avar(tau) / unit_c(tau)). The box is
 # [base_c * PRIOR_LO, base_c * PRIOR_HI]: at the top the term would exceed the observed AVAR
-# 100x at that tau (impossible for in-range data), at the bottom it is 1e-8 of it everywhere.
+# 100x at that tau (impossible for in-range data), at the bottom it is 1e-4 of it there.
 PRIOR_LO = 1e-2
 PRIOR_HI = 10.0
+# The knee (LogUniformPrior.knee) sits KNEE times below det_c, the value at which the term
+# adds one standard error of the AVAR estimate at its most sensitive tau.
+KNEE = 0.1
 
 
 def default_prior(av, components="QNBKR") -> LogUniformPrior:
-    """Data-derived log-uniform prior for the AVAR curve `av` (an AllanVariance, one channel).
+    """Data-derived prior for the AVAR curve `av` (an AllanVariance, one channel).
 
     For each component ``c`` the unit curve ``unit_c(tau)`` is its exact discrete-time AVAR
     for theta_c = 1 (:func:`noisefit.theory.component_avar` with ``dt``), and
 
         base_c = min over tau of sqrt(avar_hat(tau) / unit_c(tau))
+        det_c  = min over tau of sqrt(avar_hat(tau) sqrt(2 / edf(tau)) / unit_c(tau))
 
-    is the value at which that term alone would explain the whole AVAR at its most
-    constraining tau. The bounds are ``(PRIOR_LO base_c, PRIOR_HI base_c) = (1e-2 base_c,
-    10 base_c)``: 3 decades, from a term contributing 1e-4 of the AVAR at its best tau to one
-    exceeding the data 100-fold. No posterior of in-range data piles up at the top; a term
-    the data do not support spreads down to the floor, and is then reported as an upper
-    limit (:attr:`Posterior.upper_limits`).
+    base_c is the value at which that term alone would explain the whole AVAR at its most
+    constraining tau; det_c the value at which it adds one standard error of the AVAR
+    estimate (relative sd sqrt(2 / edf), Greenhall's edf) at its most sensitive tau, i.e.
+    the smallest value the curve could detect. The bounds are ``(PRIOR_LO base_c, PRIOR_HI
+    base_c) = (1e-2 base_c, 10 base_c)``, and the density is log-uniform above the knee
+    ``KNEE det_c = 0.1 det_c`` and uniform in theta_c^2 below it
+    (:class:`LogUniformPrior`). So every value the data could tell apart gets the same prior
+    weight per decade, with a decade of margin, and no posterior of in-range data piles up
+    at either bound.
 
-    This prior is not a population prior: where the data only bound a term from above (B
-    and K sharing the few long taus of a short record), the posterior spreads over the
-    decades below the bound, its median and upper quantile fall well under a truth that sits
-    near the bound, and the frequentist coverage over sensors drawn from a narrow range is
-    below nominal (25 min at 20 Hz, N B K, 60 sensors: 90% coverage N 0.93, B 0.82, K 0.82
-    with this prior against 0.88, 0.90, 0.87 with the prior the truths came from). Pass a
-    ``prior`` that says what is known about the sensor when coverage over a population
-    matters.
+    Why the knee: with a log-uniform density down to an arbitrary floor, a term that the
+    data only bound from above gets as much prior mass per decade below its detection level
+    as above it; its posterior then spreads over those decades, and its upper quantile
+    depends on how many there are. Over 200 simulated one-hour sensors
+    (benchmarks/calibration_avar.py) a plain log-uniform box of the same bounds covered the
+    truth of K and R in 79% and 77% of the 90% intervals; with the knee the floor no longer
+    matters. A term that the data do not support is reported as an upper limit
+    (:attr:`Posterior.upper_limits`). This is not a population prior: pass a ``prior`` that
+    says what is known about the sensor when coverage over a population matters.
     """
     names = parse_components(components)
     tau, avar = _one_channel(av, "default_prior")
     units = _unit_curves(tau, av.dt)
-    bounds = {}
+    edf = np.asarray(getattr(av, "edf", np.full(tau.shape, np.nan)), dtype=float).reshape(tau.shape)
+    # a tau without a usable edf counts as a chi-square with 1 degree of freedom
+    rel_sd = np.sqrt(2.0 / np.where(np.isfinite(edf) & (edf > 0), np.maximum(edf, 1.0), 1.0))
+    bounds, knee = {}, {}
     for n in names:
         base = float(np.min(np.sqrt(avar / units[n])))
+        det = float(np.min(np.sqrt(avar * rel_sd / units[n])))
         bounds[n] = (base * PRIOR_LO, base * PRIOR_HI)
-    return LogUniformPrior(bounds)
+        knee[n] = KNEE * det
+    return LogUniformPrior(bounds, knee)
 
 
 def _one_channel(av, who: str) -> tuple[np.ndarray, np.ndarray]:
@@ -198,9 +263,10 @@ class Posterior:
     diagnostics : dict: acceptance_fraction, autocorr_time (name -> steps), n_steps, burn,
         thin, ess (name -> effective draws), converged, walkers, seconds, and the likelihood's
         own entries.
-    upper_limits : dict name -> bool; True where the data do not support the term: its share
-        of the AVAR stays below UPPER_LIMIT_SHARE (5%) at every observed tau in more than half
-        of the draws. Its interval is then reported as (0, quantile(level)).
+    upper_limits : dict name -> bool; True where the data do not support the term: in at
+        least 5% of the draws its share of the AVAR stays below UPPER_LIMIT_SHARE (5%) at
+        every observed tau, so the lower end of its 90% interval is the prior's, not the
+        data's. Its interval is then reported as (0, quantile(level)).
     av : the AllanVariance the posterior explains (None if unknown: no predictive checks).
     units : rate units of the data (e.g. "deg/s") or None.
     lp : (walkers, draws) log posterior of the kept draws.
@@ -518,7 +584,7 @@ def sample_posterior(log_likelihood: Callable[[np.ndarray], np.ndarray], names: 
         if missing:
             raise ValueError(f"prior has bounds for {prior.names} but names are {names}; "
                              f"they differ in {sorted(missing)}")
-        prior = LogUniformPrior({n: prior.bounds[n] for n in names})
+        prior = prior.subset(names)
     walkers = int(walkers)
     if walkers < 2 * d:
         raise ValueError(f"walkers={walkers}: emcee needs at least 2 * d = {2 * d} walkers "
@@ -536,7 +602,6 @@ def sample_posterior(log_likelihood: Callable[[np.ndarray], np.ndarray], names: 
     lb = prior.log10_bounds
 
     lo_b, hi_b = lb[:, 0], lb[:, 1]
-    lp_in = float(-np.sum(np.log(hi_b - lo_b)))
 
     def log_prob(x):
         # emcee asks for half ensembles; padding every call to `walkers` rows keeps one
@@ -547,7 +612,7 @@ def sample_posterior(log_likelihood: Callable[[np.ndarray], np.ndarray], names: 
         if k < walkers:
             xc = np.concatenate([xc, np.repeat(xc[:1], walkers - k, axis=0)])
         ll = np.asarray(log_likelihood(xc), dtype=float)[:k]
-        return np.where(inside & ~np.isnan(ll), ll + lp_in, -np.inf)
+        return np.where(inside & ~np.isnan(ll), ll + prior.logpdf(xc[:k]), -np.inf)
 
     if init not in ("laplace", "ball"):
         raise ValueError(f"init={init!r}: use 'laplace' (default) or 'ball'")
@@ -751,12 +816,14 @@ def _autocorr(sampler) -> np.ndarray:
 
 
 def _upper_limits(samples: dict, names: Sequence[str], av, tau_range=None,
-                  draws: int = 500) -> dict[str, bool]:
+                  draws: int = 1000) -> dict[str, bool]:
     """Which sampled terms the data do not support.
 
-    A term is an upper limit when its share of the model AVAR, component_avar_c / avar,
-    stays below UPPER_LIMIT_SHARE at every observed tau (in the fitted `tau_range`) for more
-    than half of the posterior draws, i.e. the posterior median of max_tau share_c is below it.
+    A term is an upper limit when the lower end of its 90% interval is compatible with the
+    term being negligible: at least UPPER_LIMIT_QUANTILE = 5% of the posterior draws give it
+    a share of the model AVAR, component_avar_c / avar, below UPPER_LIMIT_SHARE = 5% at every
+    observed tau (in the fitted `tau_range`). The lower quantile is then set by the prior,
+    not the data, so the interval is reported as (0, q).
     """
     names = [n for n in names if n in NAMES]
     tau = np.asarray(av.tau, dtype=float)
@@ -771,7 +838,7 @@ def _upper_limits(samples: dict, names: Sequence[str], av, tau_range=None,
     out = {}
     for n in names:
         share = np.max(comp[n] / tot, axis=1)
-        out[n] = bool(np.median(share) < UPPER_LIMIT_SHARE)
+        out[n] = bool(np.quantile(share, UPPER_LIMIT_QUANTILE) < UPPER_LIMIT_SHARE)
     return out
 
 
@@ -910,11 +977,7 @@ def avar_posterior(av, *, components="QNBKR", prior: LogUniformPrior | None = No
     else:
         if not isinstance(prior, LogUniformPrior):
             raise TypeError(f"prior must be a LogUniformPrior, not {type(prior).__name__}")
-        missing = [n for n in names if n not in prior.bounds]
-        if missing:
-            raise ValueError(f"prior has no bounds for {missing}; give bounds for every "
-                             f"component in components={''.join(names)!r}")
-        prior = LogUniformPrior({n: prior.bounds[n] for n in names})
+        prior = prior.subset(names)
     t0 = time.perf_counter()
     lik = al.AvarLikelihood.from_av(fit_av, names=names)
     t_build = time.perf_counter() - t0

@@ -223,7 +223,7 @@ def kalman_posterior(y, dt: float, *, components="QNBKR", prior=None, walkers: i
         if missing:
             raise ValueError(f"prior has no bounds for {missing}: give bounds for every sampled "
                              f"component {names} (R is not sampled)")
-        prior = bayes.LogUniformPrior({c: prior.bounds[c] for c in names})
+        prior = prior.subset(names)
     lik = build_loglik(yb, dt_b, components=comps, flicker_per_decade=flicker_per_decade)
     walkers = int(walkers)
     # emcee's stretch move evaluates half of the ensemble at a time: compile for that size

@@ -129,7 +129,7 @@ def _draw_slope_line(ax, method, name, line, color):
             ls="none", zorder=7, label=f"{method} read {name}")
 
 
-def corner(posterior, *points, names=None, bins: int = 30, fig=None):
+def corner(posterior, *points, labels=None, names=None, bins: int = 30, fig=None):
     """Corner plot of the log10 parameters of a posterior, with point estimates marked.
 
     Parameters
@@ -138,7 +138,10 @@ def corner(posterior, *points, names=None, bins: int = 30, fig=None):
         Draws in rate units; components fixed at zero (all draws 0) are left out.
     *points : Estimate, NoiseParams or dict name -> value
         Marked on every panel (e.g. slope_fit and lsq_fit results); a ``None`` or zero value
-        is not drawn. Labelled by their ``.method`` where they have one.
+        is not drawn. Labelled by their ``.method`` where they have one, else "point k".
+    labels : sequence of str, optional
+        Legend labels of `points` (one per point), e.g. ``labels=["truth"]`` for a
+        NoiseParams of the simulation truth.
     names : sequence of str, optional
         Parameters to show (default: every one with positive draws, in Q N B K R order).
     bins : int
@@ -177,6 +180,12 @@ def corner(posterior, *points, names=None, bins: int = 30, fig=None):
                              "with names=")
         logs[n] = np.log10(s)
     marks = [_point_values(pt, k) for k, pt in enumerate(points)]
+    if labels is not None:
+        labels = [str(lbl) for lbl in labels]
+        if len(labels) != len(points):
+            raise ValueError(f"plot.corner: labels has {len(labels)} entries for {len(points)} "
+                             "points; give one label per point")
+        marks = [(lbl, vals) for lbl, (_, vals) in zip(labels, marks)]
     d = len(names)
     if fig is None:
         fig = plt.figure(figsize=(2.3 * d + 0.6, 2.3 * d + 0.6))
@@ -214,9 +223,12 @@ def corner(posterior, *points, names=None, bins: int = 30, fig=None):
         _share_limits([axes[i, j] for i in range(j, d)], "x")
     for i in range(1, d):  # one y range per row, off the diagonal
         _share_limits([axes[i, j] for j in range(i)], "y")
-    if marks:
-        handles, labels = axes[0, 0].get_legend_handles_labels()
-        fig.legend(handles, labels, loc="upper right", fontsize="small")
+    if marks:  # one legend entry per point, whichever panels it appears in
+        seen = {}
+        for ax in fig.axes:
+            for h, lbl in zip(*ax.get_legend_handles_labels()):
+                seen.setdefault(lbl, h)
+        fig.legend(list(seen.values()), list(seen), loc="upper right", fontsize="small")
     title = getattr(posterior, "method", None)
     if title:
         fig.suptitle(str(title))

@@ -156,6 +156,58 @@ def test_prior_and_driver_validation():
         nf.avar_posterior(av, components="NK", prior=prior)
 
 
+def test_knee_prior_density_and_draws_against_closed_form():
+    # Oracle: the density of log10(theta) is c theta^2 / (theta^2 + k^2) on the box, whose CDF
+    # is ln((theta^2 + k^2) / (lo^2 + k^2)) / ln((hi^2 + k^2) / (lo^2 + k^2)) (elementary
+    # integral). The logpdf must integrate to 1 (scipy.integrate.quad) and equal the CDF's
+    # derivative; draws must pass a KS test against the CDF (n = 20000: p > 0.01 fails 1 seed
+    # in 100; seed fixed).
+    import scipy.integrate
+    import scipy.stats
+
+    lo, hi, k = 1e-7, 1e-1, 1e-3
+    prior = bayes.LogUniformPrior({"N": (1e-4, 1.0), "K": (lo, hi)}, knee={"K": k})
+
+    def cdf(t):
+        return np.log((10 ** (2 * t) + k**2) / (lo**2 + k**2)) / np.log((hi**2 + k**2) / (lo**2 + k**2))
+
+    def pdf(t):  # N fixed at -2 contributes 1/4 (log-uniform over 4 decades)
+        return np.exp(prior.logpdf(np.array([[-2.0, t]]))[0]) * 4.0
+
+    total, _ = scipy.integrate.quad(pdf, -7, -1, points=[-3.0], limit=200)
+    assert total == pytest.approx(1.0, rel=1e-9)
+    for t in (-6.0, -3.5, -3.0, -1.5):
+        h = 1e-5
+        assert pdf(t) == pytest.approx((cdf(t + h) - cdf(t - h)) / (2 * h), rel=1e-6)
+    draws = prior.sample(20000, seed=3)
+    assert scipy.stats.kstest(draws[:, 1], cdf).pvalue > 0.01
+    assert scipy.stats.kstest(draws[:, 0], scipy.stats.uniform(-4, 4).cdf).pvalue > 0.01
+    # subset keeps the knee; a knee without bounds is refused with the names
+    assert prior.subset(["K"]).knee == {"K": k}
+    with pytest.raises(ValueError, match="no bounds"):
+        bayes.LogUniformPrior({"N": (1e-4, 1.0)}, knee={"K": 1e-3})
+    with pytest.raises(ValueError, match="theta_0 > 0"):
+        bayes.LogUniformPrior({"N": (1e-4, 1.0)}, knee={"N": -1.0})
+
+
+def test_upper_limit_rule_on_constructed_draws():
+    # White noise plus a K whose draws are given: K is an upper limit exactly when at least
+    # 5% of the draws give it under 5% of the AVAR at every tau. Oracle: the share computed
+    # by hand from the closed-form AVARs N^2/tau and K^2 tau/3 (asymptotic forms; the exact
+    # discrete ones differ by < 1e-3 at these taus).
+    tau = 0.01 * 2.0 ** np.arange(4, 14)
+    av = nf.AllanVariance.from_curve(tau, 1e-4 / tau, 2**15, 0.01)
+    n_draws = 1000
+    k_share5 = np.sqrt(0.05 / 0.95 * 1e-4 / tau[-1] ** 2 * 3)  # K with 5% share at the top tau
+    for frac_low, expect in ((0.10, True), (0.02, False)):
+        k = np.where(np.arange(n_draws) < frac_low * n_draws, 0.3 * k_share5, 3 * k_share5)
+        samples = {n: np.zeros(n_draws) for n in NAMES}
+        samples["N"] = np.full(n_draws, 1e-2)
+        samples["K"] = k
+        assert bayes._upper_limits(samples, ["N", "K"], av)["K"] is expect
+        assert bayes._upper_limits(samples, ["N", "K"], av)["N"] is False
+
+
 def test_default_prior_brackets_the_lsq_fit():
     y = nf.simulate(nf.NoiseParams(N=0.01, K=1e-4, B=1e-3), 2**16, DT, seed=9)
     av = nf.allan_variance(y, DT)
@@ -165,6 +217,9 @@ def test_default_prior_brackets_the_lsq_fit():
         lo, hi = prior.bounds[name]
         assert lo < getattr(fit, name) < hi
         assert hi / lo == pytest.approx(bayes.PRIOR_HI / bayes.PRIOR_LO)
+        # the knee sits below the lsq value of every identified term: it is a decade under
+        # the smallest detectable value (below lo for N, measured at edf 5e4: no effect)
+        assert prior.knee[name] < getattr(fit, name) / 3
 
 
 def test_adis16405_gyro_x(shared_data):

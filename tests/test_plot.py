@@ -128,6 +128,12 @@ def test_corner_marks_points():
     assert sorted(ln.get_xdata()[0] for ln in marks) == pytest.approx([-2.5, -2.49])
     legend_texts = {t.get_text() for leg in fig.legends for t in leg.get_texts()}
     assert {"point 1", "point 2"} <= legend_texts
+    # a point without N (absent from the first panel) is still in the legend; labels name points
+    fig = plot.corner(post, {"B": 1e-3}, slope, labels=["lsq", "truth"])
+    legend_texts = [t.get_text() for leg in fig.legends for t in leg.get_texts()]
+    assert sorted(legend_texts) == ["lsq", "truth"]
+    with pytest.raises(ValueError, match="one label per point"):
+        plot.corner(post, slope, labels=["a", "b"])
 
 
 def test_plot_bad_input(av):
