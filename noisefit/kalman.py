@@ -27,11 +27,13 @@ Long records: block means
 
 The rate ramp R
     The drift is a diffuse regression (so is the bias): the restricted likelihood does not
-    depend on it, and R is not sampled by emcee. Its estimate is the GLS slope (= the smoothed
-    estimate of the diffuse drift state) at the maximum-likelihood point of the other
-    parameters, ``beta ~ N(drift, drift_sd^2)``; the R draws in ``Posterior.samples["R"]`` are
-    ``|drift + drift_sd z|`` with independent standard normal z, one per posterior draw
-    (R is an amplitude, its sign is in ``diagnostics["trend"]``). ``Posterior.names`` and
+    depend on it, and R is not sampled by emcee. Given the other parameters theta, the drift's
+    posterior (flat prior) is Gaussian: the GLS slope (= the smoothed estimate of the diffuse
+    drift state) ``drift(theta)`` with sd ``drift_sd(theta)``. So each posterior draw
+    theta_j gets ``R_j = |drift(theta_j) + drift_sd(theta_j) z_j|`` with independent
+    standard normal z_j: R's marginal posterior carries the uncertainty of K and B, which set
+    drift_sd (R is an amplitude, its sign is in ``diagnostics["trend"]``, the GLS at the
+    maximum-likelihood point). ``Posterior.names`` and
     ``chains`` carry R as their last column (log10 of those draws).
 """
 
@@ -49,7 +51,7 @@ import numpy as np
 
 from noisefit._rng import as_generator
 from noisefit.params import NAMES, NoiseParams, parse_components
-from noisefit.statespace import _check_dt, _check_series, _reml, _sums_for, build_loglik
+from noisefit.statespace import _check_dt, _check_series, _drift_scale, _gls, _reml, _sums_for, build_loglik
 
 __all__ = ["MAX_SAMPLES", "kalman_posterior", "maximum_likelihood"]
 
@@ -91,9 +93,16 @@ def _compiled(structure, names: tuple):
     def one(x, data):
         return _reml(_sums_for(structure, _to_params(x, names), data), structure)
 
+    def drift(x, data):
+        # GLS drift slope (u/s) and its sd at x, as in statespace.KalmanLikelihood.trend
+        beta, cov = _gls(_sums_for(structure, _to_params(x, names), data))
+        scale = _drift_scale(structure)
+        return beta[1] * scale, jnp.sqrt(cov[1, 1]) * scale
+
     batched = jax.jit(jax.vmap(one, in_axes=(0, None)))
     value_grad = jax.jit(jax.value_and_grad(lambda x, data: -one(x, data)))
-    return batched, value_grad
+    drifts = jax.jit(jax.vmap(drift, in_axes=(0, None)))
+    return batched, value_grad, drifts
 
 
 def _vectorised(lik, names, batch: int):
@@ -102,17 +111,30 @@ def _vectorised(lik, names, batch: int):
     fn = _compiled(lik.structure, tuple(names))[0]
 
     def call(X):
-        X = np.asarray(X, dtype=np.float64)
-        out = np.empty(X.shape[0])
-        for s in range(0, X.shape[0], batch):
-            chunk = X[s:s + batch]
-            k = chunk.shape[0]
-            if k < batch:
-                chunk = np.concatenate([chunk, np.repeat(chunk[-1:], batch - k, axis=0)])
-            out[s:s + k] = np.asarray(fn(jnp.asarray(chunk), lik.data))[:k]
+        out = _in_batches(lambda c: fn(c, lik.data), X, batch)[0]
         return np.where(np.isnan(out), -np.inf, out)
 
     return call
+
+
+def _in_batches(fn, X, batch: int) -> list[np.ndarray]:
+    """Apply a vmapped JAX `fn` (returning an array or a tuple of arrays, one value per row)
+    to the rows of `X` in chunks of exactly `batch` rows (the last padded): one compiled
+    shape whatever len(X) is."""
+    X = np.asarray(X, dtype=np.float64)
+    outs = None
+    for s in range(0, X.shape[0], batch):
+        chunk = X[s:s + batch]
+        k = chunk.shape[0]
+        if k < batch:
+            chunk = np.concatenate([chunk, np.repeat(chunk[-1:], batch - k, axis=0)])
+        res = fn(jnp.asarray(chunk))
+        res = res if isinstance(res, tuple) else (res,)
+        if outs is None:
+            outs = [np.empty(X.shape[0]) for _ in res]
+        for o, r in zip(outs, res):
+            o[s:s + k] = np.asarray(r)[:k]
+    return outs
 
 
 def maximum_likelihood(lik, names, bounds, starts, *, evaluate=None) -> MaximumLikelihood:
@@ -246,18 +268,24 @@ def kalman_posterior(y, dt: float, *, components="QNBKR", prior=None, walkers: i
                                   steps=steps, max_steps=max_steps, seed=rng, progress=progress,
                                   method="kalman", av=av, extra=extra, units=units)
     if "R" in comps:
-        post = _add_drift(post, trend, rng, av)
+        post = _add_drift(post, lik, names, trend, rng, av, max(1, walkers // 2))
     post.diagnostics["seconds_total"] = time.perf_counter() - t0
     return post
 
 
-def _add_drift(post, trend, rng, av):
-    """R draws |drift + sd z| appended to samples, chains and names (module docstring)."""
+def _add_drift(post, lik, names, trend, rng, av, batch):
+    """R draws appended to samples, chains and names (module docstring): for each posterior
+    draw theta_j of the sampled parameters, |drift(theta_j) + drift_sd(theta_j) z_j|."""
     from noisefit import bayes
 
     w, d_, _ = post.chains.shape
-    z = rng.standard_normal((w, d_))
-    r = np.abs(trend.drift + trend.drift_sd * z)
+    drifts = _compiled(lik.structure, tuple(names))[2]
+    drift, sd = _in_batches(lambda c: drifts(c, lik.data), post.chains.reshape(w * d_, -1), batch)
+    ok = np.isfinite(drift) & np.isfinite(sd)
+    drift = np.where(ok, drift, trend.drift)  # a draw whose GLS fails: the ML point's
+    sd = np.where(ok, sd, trend.drift_sd)
+    z = rng.standard_normal(w * d_)
+    r = np.abs(drift + sd * z).reshape(w, d_)
     r = np.maximum(r, np.finfo(float).tiny)
     samples = dict(post.samples)
     samples["R"] = r.reshape(-1)
@@ -266,8 +294,8 @@ def _add_drift(post, trend, rng, av):
     upper = dict(post.upper_limits)
     upper["R"] = bayes._upper_limits(samples, names, av)["R"] if av is not None else False
     diag = dict(post.diagnostics)
-    diag["R_method"] = ("GLS drift slope at the ML point (diffuse drift state, smoothed): "
-                        "|drift + drift_sd z|, not sampled by emcee")
+    diag["R_method"] = ("GLS drift slope (diffuse drift state, smoothed) at each posterior "
+                        "draw: |drift + drift_sd z|, not sampled by emcee")
     return dataclasses.replace(post, samples=samples, chains=chains, names=names,
                                upper_limits=upper, diagnostics=diag)
 

@@ -619,13 +619,23 @@ def _compiled(st: _Structure):
         return _reml(_sums_for(st, params, data), st)
 
     def trend(params, data):
-        S = _sums_for(st, params, data).S
-        SXX = S[1:, 1:]
-        cov = jnp.linalg.inv(SXX)
-        beta = cov @ S[1:, 0]
-        return beta, cov
+        return _gls(_sums_for(st, params, data))
 
     return jax.jit(loglik), jax.jit(trend)
+
+
+def _gls(sums: _Sums):
+    """GLS regression coefficients (bias, drift column) and their covariance
+    ``(X' Sigma^-1 X)^-1`` from the filter's sums; the drift column is ``t / (n dt) - 1/2``,
+    so its coefficient times :func:`_drift_scale` is the slope in u/s."""
+    S = sums.S
+    cov = jnp.linalg.inv(S[1:, 1:])
+    return cov @ S[1:, 0], cov
+
+
+def _drift_scale(st: _Structure) -> float:
+    """Factor from the drift column's coefficient to the slope in u/s (1 / record length)."""
+    return 1.0 / (st.n * st.model.dt)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -662,7 +672,7 @@ class KalmanLikelihood:
         sd = np.sqrt(np.diag(np.asarray(cov)))
         if self.structure.p == 1:
             return TrendEstimate(float(beta[0]), float(sd[0]), None, None)
-        scale = 1.0 / (self.structure.n * self.model.dt)   # column 2 is t / (n dt) - 1/2
+        scale = _drift_scale(self.structure)
         return TrendEstimate(float(beta[0]), float(sd[0]), float(beta[1] * scale),
                              float(sd[1] * scale))
 

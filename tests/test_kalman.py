@@ -4,6 +4,7 @@ Tolerances come from the Cramer-Rao bound in design.md: for white plus rate rand
 relative sd of N is about 1/sqrt(2n) and of K about 1.075 sqrt(tau_c/T), tau_c = sqrt(3) N/K.
 """
 
+import dataclasses
 import math
 import warnings
 
@@ -65,6 +66,17 @@ def test_kalman_posterior_short_record(record):
     assert abs(tr["drift"] - TRUTH.R) < 4 * tr["drift_sd"]
     assert post.samples["R"].shape == post.samples["N"].shape
     assert np.all(post.samples["R"] > 0)
+    # each R draw is |drift(theta_j) + drift_sd(theta_j) z_j| at its own draw theta_j: the
+    # batched drift equals statespace's KalmanLikelihood.trend evaluated one draw at a time
+    lik = ss.build_loglik(record, DT, components="NKR")
+    base = dataclasses.replace(post, samples={n: v for n, v in post.samples.items() if n != "R"},
+                               chains=post.chains[:, :, :2], names=("N", "K"))
+    again = kalman._add_drift(base, lik, ("N", "K"), lik.trend(d["ml"]),
+                              np.random.default_rng(5), None, 8)
+    z = np.random.default_rng(5).standard_normal(post.chains.shape[0] * post.chains.shape[1])
+    for j in (0, 7, len(z) - 1):
+        t = lik.trend(NoiseParams(N=base.samples["N"][j], K=base.samples["K"][j]))
+        assert again.samples["R"][j] == pytest.approx(abs(t.drift + t.drift_sd * z[j]), rel=1e-9)
 
 
 def test_block_size_rule():
