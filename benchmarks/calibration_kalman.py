@@ -7,8 +7,8 @@ Each dataset is analysed by
 
 * ``kalman_matched``: kalman_posterior with the prior equal to the distribution the truths
   are drawn from, conditional on which terms are present (components = the present terms,
-  bounds = _grades.BOUNDS; R is not sampled: its interval is the GLS drift's, see
-  noisefit.kalman). Coverage should be nominal: 0.80 - 0.97 is the target.
+  bounds = _grades.BOUNDS; R is drawn given each posterior draw from the GLS drift's
+  likelihood and R's prior, see noisefit.kalman). Coverage should be nominal: 0.80 - 0.97 is the target.
 * ``kalman_default``: kalman_posterior(y, dt) with every component and the default prior;
   upper-limit terms report (0, q), which covers when the truth is below q.
 * ``avar_matched`` / ``avar_default``: avar_posterior on the AVAR of the same series, for the
@@ -57,11 +57,10 @@ def analyse(dataset: int, seed: int, runs: tuple[str, ...], kalman_kw: dict | No
     truth = _grades.draw_sensor(rng)
     y = nf.simulate(truth, N_SAMPLES, _grades.DT, seed=rng)
     present = [n for n in NAMES if getattr(truth, n) > 0]
-    sampled = [n for n in present if n != "R"]
     base = {"dataset": dataset, "seed": seed}
     rows = []
     jobs = [("kalman_matched", "kalman", {"components": "".join(present),
-                                          "prior": bayes.LogUniformPrior({n: _grades.BOUNDS[n] for n in sampled})}),
+                                          "prior": bayes.LogUniformPrior({n: _grades.BOUNDS[n] for n in present})}),
             ("kalman_default", "kalman", {}),
             ("avar_matched", "avar", {"components": "".join(present),
                                       "prior": bayes.LogUniformPrior({n: _grades.BOUNDS[n] for n in present})}),

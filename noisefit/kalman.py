@@ -27,14 +27,15 @@ Long records: block means
 
 The rate ramp R
     The drift is a diffuse regression (so is the bias): the restricted likelihood does not
-    depend on it, and R is not sampled by emcee. Given the other parameters theta, the drift's
-    posterior (flat prior) is Gaussian: the GLS slope (= the smoothed estimate of the diffuse
-    drift state) ``drift(theta)`` with sd ``drift_sd(theta)``. So each posterior draw
-    theta_j gets ``R_j = |drift(theta_j) + drift_sd(theta_j) z_j|`` with independent
-    standard normal z_j: R's marginal posterior carries the uncertainty of K and B, which set
-    drift_sd (R is an amplitude, its sign is in ``diagnostics["trend"]``, the GLS at the
-    maximum-likelihood point). ``Posterior.names`` and
-    ``chains`` carry R as their last column (log10 of those draws).
+    depend on it, and R is not sampled by emcee. Given the other parameters theta, the slope
+    g has the Gaussian likelihood of its GLS estimate (= the smoothed estimate of the diffuse
+    drift state) ``drift(theta)`` with sd ``drift_sd(theta)``, and R = |g| the likelihood
+    ``phi((drift - R)/sd) + phi((drift + R)/sd)``. Each posterior draw theta_j gets one draw
+    of R from that likelihood times R's prior (the same LogUniformPrior, bounds and knee, as
+    the AVAR path; on a log10 grid of 2048 cells across its bounds), so R's marginal
+    posterior carries the uncertainty of K and B, which set drift_sd. (R is an amplitude;
+    the sign is in ``diagnostics["trend"]``, the GLS at the maximum-likelihood point.)
+    ``Posterior.names`` and ``chains`` carry R as their last column (log10 of the draws).
 """
 
 from __future__ import annotations
@@ -198,9 +199,10 @@ def kalman_posterior(y, dt: float, *, components="QNBKR", prior=None, walkers: i
     components : str
         Letters of "QNBKR"; the others are fixed at zero. The bias is always estimated.
     prior : LogUniformPrior, optional
-        Over the sampled components (all but R). Default: ``bayes.default_prior`` of the
+        Bounds (and knees) for every component. Default: ``bayes.default_prior`` of the
         AllanVariance of `y` (octave taus; with gaps, of the longest gap-free run), the
-        same rule as the AVAR path. Bounds given for R are ignored (R is not sampled).
+        same rule as the AVAR path. R is not sampled by emcee: its prior enters its draws
+        given the others (module docstring).
     walkers, steps, seed, progress, max_steps :
         As :func:`noisefit.bayes.sample_posterior` (``steps=None``: run until 50
         autocorrelation times, ConvergenceWarning otherwise).
@@ -237,15 +239,16 @@ def kalman_posterior(y, dt: float, *, components="QNBKR", prior=None, walkers: i
                          "the posterior needs at least 16: use a smaller block or a longer record")
     av = allan_variance(_longest_run(y), dt, units=units)
     if prior is None:
-        prior = bayes.default_prior(av, names)
+        prior = bayes.default_prior(av, comps)
     elif not isinstance(prior, bayes.LogUniformPrior):
         raise TypeError(f"prior must be a LogUniformPrior, not {type(prior).__name__}")
     else:
-        missing = [c for c in names if c not in prior.bounds]
+        missing = [c for c in comps if c not in prior.bounds]
         if missing:
-            raise ValueError(f"prior has no bounds for {missing}: give bounds for every sampled "
-                             f"component {names} (R is not sampled)")
-        prior = prior.subset(names)
+            raise ValueError(f"prior has no bounds for {missing}: give bounds for every "
+                             f"component {''.join(comps)!r}")
+    prior_r = prior.subset(["R"]) if "R" in comps else None
+    prior = prior.subset(names)
     lik = build_loglik(yb, dt_b, components=comps, flicker_per_decade=flicker_per_decade)
     walkers = int(walkers)
     # emcee's stretch move evaluates half of the ensemble at a time: compile for that size
@@ -268,14 +271,14 @@ def kalman_posterior(y, dt: float, *, components="QNBKR", prior=None, walkers: i
                                   steps=steps, max_steps=max_steps, seed=rng, progress=progress,
                                   method="kalman", av=av, extra=extra, units=units)
     if "R" in comps:
-        post = _add_drift(post, lik, names, trend, rng, av, max(1, walkers // 2))
+        post = _add_drift(post, lik, names, trend, rng, av, max(1, walkers // 2), prior_r)
     post.diagnostics["seconds_total"] = time.perf_counter() - t0
     return post
 
 
-def _add_drift(post, lik, names, trend, rng, av, batch):
+def _add_drift(post, lik, names, trend, rng, av, batch, prior_r=None):
     """R draws appended to samples, chains and names (module docstring): for each posterior
-    draw theta_j of the sampled parameters, |drift(theta_j) + drift_sd(theta_j) z_j|."""
+    draw theta_j of the sampled parameters, one draw of R given theta_j (:func:`_draw_r`)."""
     from noisefit import bayes
 
     w, d_, _ = post.chains.shape
@@ -284,8 +287,7 @@ def _add_drift(post, lik, names, trend, rng, av, batch):
     ok = np.isfinite(drift) & np.isfinite(sd)
     drift = np.where(ok, drift, trend.drift)  # a draw whose GLS fails: the ML point's
     sd = np.where(ok, sd, trend.drift_sd)
-    z = rng.standard_normal(w * d_)
-    r = np.abs(drift + sd * z).reshape(w, d_)
+    r = _draw_r(drift, sd, prior_r, rng).reshape(w, d_)
     r = np.maximum(r, np.finfo(float).tiny)
     samples = dict(post.samples)
     samples["R"] = r.reshape(-1)
@@ -294,10 +296,40 @@ def _add_drift(post, lik, names, trend, rng, av, batch):
     upper = dict(post.upper_limits)
     upper["R"] = bayes._upper_limits(samples, names, av)["R"] if av is not None else False
     diag = dict(post.diagnostics)
-    diag["R_method"] = ("GLS drift slope (diffuse drift state, smoothed) at each posterior "
-                        "draw: |drift + drift_sd z|, not sampled by emcee")
+    diag["R_method"] = ("GLS drift slope (diffuse drift state, smoothed) and its sd at each "
+                        "posterior draw, then R from that likelihood x R's prior; not sampled "
+                        "by emcee")
     return dataclasses.replace(post, samples=samples, chains=chains, names=names,
                                upper_limits=upper, diagnostics=diag)
+
+
+# log10 grid of R for the conditional posterior (0.0015 decades, 0.35%, across 3 decades)
+_R_GRID = 2048
+
+
+def _draw_r(drift, sd, prior_r, rng) -> np.ndarray:
+    """One draw of R = |slope| per row given the GLS slope estimate `drift` (u/s) and its sd.
+
+    The drift likelihood is N(drift; g, sd^2) in the signed slope g; R = |g| has likelihood
+    phi((drift - R)/sd) + phi((drift + R)/sd). Without a prior for R (``prior_r`` None) the
+    slope has a flat prior: R = |drift + sd z|. With one (a LogUniformPrior of R, the
+    AVAR path's prior), R is drawn from likelihood x prior on a fine log10 grid inside its
+    bounds (inverse CDF, uniform within the grid cell)."""
+    drift = np.asarray(drift, dtype=float)
+    sd = np.asarray(sd, dtype=float)
+    if prior_r is None:
+        return np.abs(drift + sd * rng.standard_normal(drift.shape))
+    lo, hi = prior_r.log10_bounds[0]
+    edges = np.linspace(lo, hi, _R_GRID + 1)
+    x = 0.5 * (edges[1:] + edges[:-1])
+    R = 10.0 ** x
+    a, b = (drift[:, None] - R) / sd[:, None], (drift[:, None] + R) / sd[:, None]
+    logw = np.logaddexp(-0.5 * a * a, -0.5 * b * b) + prior_r.logpdf(x[:, None])[None, :]
+    w = np.exp(logw - logw.max(axis=1, keepdims=True))
+    cdf = np.cumsum(w, axis=1)
+    u = rng.uniform(size=drift.shape) * cdf[:, -1]
+    k = np.minimum((cdf < u[:, None]).sum(axis=1), _R_GRID - 1)
+    return 10.0 ** (edges[k] + rng.uniform(size=drift.shape) * (edges[1] - edges[0]))
 
 
 def _block_size(block, n: int, max_samples: int) -> int:

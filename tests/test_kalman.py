@@ -102,3 +102,40 @@ def test_prior_and_argument_checks(record):
         nf.kalman_posterior(record, DT, components="NK", max_samples=10)
     with pytest.raises(ValueError, match="at least 16"):
         nf.kalman_posterior(record[:40], DT, components="NK", block=4)
+
+
+def test_r_draws_follow_likelihood_times_prior():
+    # Oracle: the conditional posterior of R = |g| given a GLS slope estimate d with sd s is
+    # (phi((d - R)/s) + phi((d + R)/s)) x prior(R); its CDF on log10 R by numerical
+    # integration (scipy.integrate.quad). The grid sampler's draws must pass a KS test
+    # against it (n = 20000, fixed seed; the 0.0015-decade grid is far below the KS
+    # resolution). Without a prior, R = |d + s z| (folded normal, closed form).
+    import scipy.integrate
+    import scipy.stats
+
+    prior = LogUniformPrior({"R": (1e-8, 1e-4)}, knee={"R": 1e-7})
+    d, s = 3e-6, 2e-6  # weakly identified: the likelihood is flat below ~s
+    x0, x1 = np.log10(prior.bounds["R"])
+
+    def dens(x):
+        r = 10.0**x
+        like = np.exp(-0.5 * ((d - r) / s) ** 2) + np.exp(-0.5 * ((d + r) / s) ** 2)
+        return like * np.exp(prior.logpdf(np.array([[x]]))[0])
+
+    total = scipy.integrate.quad(dens, x0, x1, points=[-7.0, np.log10(d)], limit=400)[0]
+
+    def cdf(x):
+        x = np.atleast_1d(x)
+        return np.array([scipy.integrate.quad(dens, x0, v, points=[p for p in (-7.0, np.log10(d))
+                                                                     if p < v], limit=400)[0]
+                         for v in x]) / total
+
+    n = 20000
+    r = kalman._draw_r(np.full(n, d), np.full(n, s), prior, np.random.default_rng(11))
+    assert np.all((r >= 1e-8) & (r <= 1e-4))
+    xs = np.sort(np.log10(r))
+    grid = np.linspace(xs[0], xs[-1], 200)
+    ecdf = np.searchsorted(xs, grid, side="right") / n
+    assert np.max(np.abs(ecdf - cdf(grid))) < 1.63 / np.sqrt(n)  # KS critical value, p = 0.01
+    flat = kalman._draw_r(np.full(n, d), np.full(n, s), None, np.random.default_rng(12))
+    assert scipy.stats.kstest(flat, scipy.stats.foldnorm(d / s, scale=s).cdf).pvalue > 0.01
