@@ -16,6 +16,7 @@ Parameters are sampled as log10 values (rate units ``u`` and seconds, see
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import time
 import warnings
@@ -115,24 +116,25 @@ class LogUniformPrior:
         return LogUniformPrior({n: self.bounds[n] for n in names},
                                {n: self.knee[n] for n in names if n in self.knee})
 
-    def _knee_terms(self):
-        """Per parameter: knee^2 (0 without one) and the log normaliser of the shape."""
+    @functools.cached_property
+    def _terms(self):
+        """Computed once per prior (logpdf runs at every sampler step): log10 bounds (d, 2),
+        knee^2 (d,) (0 without one), lo^2 (d,), the log CDF span ln((hi^2 + k^2) / (lo^2 +
+        k^2)) (d,) and the log normaliser of each density (d,)."""
         lb = self.log10_bounds
         k2 = np.array([self.knee.get(n, 0.0) ** 2 for n in self.names])
         lo2, hi2 = 10.0 ** (2 * lb[:, 0]), 10.0 ** (2 * lb[:, 1])
-        with np.errstate(divide="ignore"):
-            norm = np.where(k2 > 0, np.log(np.log1p((hi2 - lo2) / (lo2 + k2)) / (2 * np.log(10))),
-                            np.log(lb[:, 1] - lb[:, 0]))
-        return k2, norm
+        span = np.log1p((hi2 - lo2) / (lo2 + k2))
+        norm = np.where(k2 > 0, np.log(span / (2 * np.log(10))), np.log(lb[:, 1] - lb[:, 0]))
+        return lb, k2, lo2, span, norm
 
     def logpdf(self, x: np.ndarray) -> np.ndarray:
         """Log density of log10 parameters `x` (shape (..., d), order :attr:`names`)."""
         x = np.asarray(x, dtype=float)
-        lb = self.log10_bounds
+        lb, k2, _, _, norm = self._terms
         if x.shape[-1] != len(lb):
             raise ValueError(f"x has {x.shape[-1]} columns; the prior has {len(lb)} ({self.names})")
         inside = np.all((x >= lb[:, 0]) & (x <= lb[:, 1]), axis=-1)
-        k2, norm = self._knee_terms()
         xc = np.clip(x, lb[:, 0], lb[:, 1])
         # log(theta^2 / (theta^2 + k^2)) = -log1p(k^2 / theta^2)
         shape = -np.log1p(k2 * 10.0 ** (-2 * xc))
@@ -141,12 +143,10 @@ class LogUniformPrior:
     def sample(self, n: int, seed=None) -> np.ndarray:
         """`n` draws of the log10 parameters, shape (n, d) (inverse CDF, exact)."""
         rng = as_generator(seed)
-        lb = self.log10_bounds
+        lb, k2, lo2, span, _ = self._terms
         u = rng.uniform(size=(int(n), len(lb)))
-        k2, _ = self._knee_terms()
-        lo2, hi2 = 10.0 ** (2 * lb[:, 0]), 10.0 ** (2 * lb[:, 1])
         # CDF of the knee shape is proportional to ln(theta^2 + k^2): invert it
-        t2 = (lo2 + k2) * np.exp(u * np.log1p((hi2 - lo2) / (lo2 + k2))) - k2
+        t2 = (lo2 + k2) * np.exp(u * span) - k2
         knee_draw = 0.5 * np.log10(np.maximum(t2, lo2))
         flat_draw = lb[:, 0] + u * (lb[:, 1] - lb[:, 0])
         return np.where(k2 > 0, knee_draw, flat_draw)
@@ -200,7 +200,7 @@ def default_prior(av, components="QNBKR") -> LogUniformPrior:
     names = parse_components(components)
     tau, avar = _one_channel(av, "default_prior")
     units = _unit_curves(tau, av.dt)
-    edf = np.asarray(getattr(av, "edf", np.full(tau.shape, np.nan)), dtype=float).reshape(tau.shape)
+    edf = np.asarray(av.edf, dtype=float)
     # a tau without a usable edf counts as a chi-square with 1 degree of freedom
     rel_sd = np.sqrt(2.0 / np.where(np.isfinite(edf) & (edf > 0), np.maximum(edf, 1.0), 1.0))
     bounds, knee = {}, {}
@@ -715,22 +715,33 @@ def sample_posterior(log_likelihood: Callable[[np.ndarray], np.ndarray], names: 
                      lp=lp, prior=prior, extra=extra)
 
 
-def _batched(log_prob, walkers: int):
-    """Evaluate log_prob on any number of rows, in batches of exactly `walkers` rows."""
-    def f(x):
-        x = np.atleast_2d(x)
-        out = []
-        for i in range(0, x.shape[0], walkers):
-            out.append(log_prob(x[i:i + walkers]))
-        return np.concatenate(out)
-    return f
+def _in_batches(fn, X, batch: int) -> list[np.ndarray]:
+    """Apply a vectorised `fn` (rows -> an array or a tuple of arrays, one value per row) to
+    the rows of `X` in chunks of exactly `batch` rows (the last padded by repeating its last
+    row): a jitted `fn` then compiles for one shape whatever len(X) is."""
+    X = np.atleast_2d(np.asarray(X, dtype=np.float64))
+    outs = None
+    for s in range(0, X.shape[0], batch):
+        chunk = X[s:s + batch]
+        k = chunk.shape[0]
+        if k < batch:
+            chunk = np.concatenate([chunk, np.repeat(chunk[-1:], batch - k, axis=0)])
+        res = fn(chunk)
+        res = res if isinstance(res, tuple) else (res,)
+        if outs is None:
+            outs = [np.empty(X.shape[0]) for _ in res]
+        for o, r in zip(outs, res):
+            o[s:s + k] = np.asarray(r)[:k]
+    return outs
 
 
 def _laplace_start(log_prob, x0, prior, walkers, rng, h: float = 1e-3):
     """Mode (L-BFGS-B in the prior box) and Laplace draws for the initial ensemble."""
     import scipy.optimize
 
-    f = _batched(log_prob, walkers)
+    def f(x):
+        return _in_batches(log_prob, x, walkers)[0]
+
     lb = prior.log10_bounds
     d = x0.size
     eye = np.eye(d) * h

@@ -50,6 +50,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from noisefit import bayes
 from noisefit._rng import as_generator
 from noisefit.params import NAMES, NoiseParams, parse_components
 from noisefit.statespace import _check_dt, _check_series, _drift_scale, _gls, _reml, _sums_for, build_loglik
@@ -112,30 +113,10 @@ def _vectorised(lik, names, batch: int):
     fn = _compiled(lik.structure, tuple(names))[0]
 
     def call(X):
-        out = _in_batches(lambda c: fn(c, lik.data), X, batch)[0]
+        out = bayes._in_batches(lambda c: fn(jnp.asarray(c), lik.data), X, batch)[0]
         return np.where(np.isnan(out), -np.inf, out)
 
     return call
-
-
-def _in_batches(fn, X, batch: int) -> list[np.ndarray]:
-    """Apply a vmapped JAX `fn` (returning an array or a tuple of arrays, one value per row)
-    to the rows of `X` in chunks of exactly `batch` rows (the last padded): one compiled
-    shape whatever len(X) is."""
-    X = np.asarray(X, dtype=np.float64)
-    outs = None
-    for s in range(0, X.shape[0], batch):
-        chunk = X[s:s + batch]
-        k = chunk.shape[0]
-        if k < batch:
-            chunk = np.concatenate([chunk, np.repeat(chunk[-1:], batch - k, axis=0)])
-        res = fn(jnp.asarray(chunk))
-        res = res if isinstance(res, tuple) else (res,)
-        if outs is None:
-            outs = [np.empty(X.shape[0]) for _ in res]
-        for o, r in zip(outs, res):
-            o[s:s + k] = np.asarray(r)[:k]
-    return outs
 
 
 def maximum_likelihood(lik, names, bounds, starts, *, evaluate=None) -> MaximumLikelihood:
@@ -219,7 +200,6 @@ def kalman_posterior(y, dt: float, *, components="QNBKR", prior=None, walkers: i
     "ml" (the maximum-likelihood point, NoiseParams), "ml_loglik", "trend" (bias and drift
     with standard deviations at the ML point), "likelihood_method", "ml_seconds".
     """
-    from noisefit import bayes
     from noisefit.avar import allan_variance
 
     t0 = time.perf_counter()
@@ -243,10 +223,7 @@ def kalman_posterior(y, dt: float, *, components="QNBKR", prior=None, walkers: i
     elif not isinstance(prior, bayes.LogUniformPrior):
         raise TypeError(f"prior must be a LogUniformPrior, not {type(prior).__name__}")
     else:
-        missing = [c for c in comps if c not in prior.bounds]
-        if missing:
-            raise ValueError(f"prior has no bounds for {missing}: give bounds for every "
-                             f"component {''.join(comps)!r}")
+        prior = prior.subset(comps)  # every component needs bounds (R's are used for its draws)
     prior_r = prior.subset(["R"]) if "R" in comps else None
     prior = prior.subset(names)
     lik = build_loglik(yb, dt_b, components=comps, flicker_per_decade=flicker_per_decade)
@@ -279,11 +256,10 @@ def kalman_posterior(y, dt: float, *, components="QNBKR", prior=None, walkers: i
 def _add_drift(post, lik, names, trend, rng, av, batch, prior_r=None):
     """R draws appended to samples, chains and names (module docstring): for each posterior
     draw theta_j of the sampled parameters, one draw of R given theta_j (:func:`_draw_r`)."""
-    from noisefit import bayes
-
     w, d_, _ = post.chains.shape
     drifts = _compiled(lik.structure, tuple(names))[2]
-    drift, sd = _in_batches(lambda c: drifts(c, lik.data), post.chains.reshape(w * d_, -1), batch)
+    drift, sd = bayes._in_batches(lambda c: drifts(jnp.asarray(c), lik.data),
+                                  post.chains.reshape(w * d_, -1), batch)
     ok = np.isfinite(drift) & np.isfinite(sd)
     drift = np.where(ok, drift, trend.drift)  # a draw whose GLS fails: the ML point's
     sd = np.where(ok, sd, trend.drift_sd)

@@ -88,10 +88,7 @@ def test_to_arviz_round_trips(multi_posterior, tmp_path):
     np.testing.assert_array_equal(idata.observed_data["tau"].values, post.av.tau)
     assert idata.sample_stats["lp"].shape == post.chains.shape[:2]
     path = tmp_path / "post.nc"
-    try:
-        idata.to_netcdf(str(path))
-    except (ImportError, ValueError) as exc:  # no netCDF backend installed
-        pytest.skip(f"no netCDF backend: {exc}")
+    idata.to_netcdf(str(path))  # arviz's own writer (h5netcdf comes with arviz)
     back = az.from_netcdf(str(path))
     np.testing.assert_array_equal(back.posterior["N"].values, idata.posterior["N"].values)
     np.testing.assert_array_equal(back.observed_data["avar"].values, post.av.avar)

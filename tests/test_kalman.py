@@ -65,7 +65,9 @@ def test_kalman_posterior_short_record(record):
     tr = d["trend"]
     assert abs(tr["drift"] - TRUTH.R) < 4 * tr["drift_sd"]
     assert post.samples["R"].shape == post.samples["N"].shape
-    assert np.all(post.samples["R"] > 0)
+    # the chains carry R as their last column, log10 of the same draws in the same order
+    np.testing.assert_allclose(post.chains[:, :, -1].ravel(), np.log10(post.samples["R"]),
+                               rtol=0, atol=1e-12)
     # each R draw is |drift(theta_j) + drift_sd(theta_j) z_j| at its own draw theta_j: the
     # batched drift equals statespace's KalmanLikelihood.trend evaluated one draw at a time
     lik = ss.build_loglik(record, DT, components="NKR")
