@@ -18,6 +18,7 @@ processes with --shard k/K. ``--report`` prints the tables from the CSV.
 
     python benchmarks/calibration_avar.py --n 200 --seed 0          # run (hours)
     python benchmarks/calibration_avar.py --report                  # tables
+    python benchmarks/calibration_avar.py --report --out a.csv --out b.csv   # pooled
 """
 
 from __future__ import annotations
@@ -45,7 +46,7 @@ from noisefit.params import NAMES  # noqa: E402
 DEFAULT_OUT = HERE / "results" / "calibration_avar.csv"
 FIELDS = ["dataset", "seed", "run", "param", "truth", "present", "median", "q05", "q25", "q75",
           "q95", "lo90", "hi90", "lo50", "hi50", "upper_limit", "rank", "n_rank", "converged",
-          "n_steps", "seconds", "tau_min", "best2x"]
+          "n_steps", "seconds", "tau_min", "best2x", "p2x"]
 N_RANK = 99  # SBC: rank of the truth among 99 posterior draws -> 100 possible ranks
 
 
@@ -94,21 +95,24 @@ def analyse(dataset: int, seed: int) -> list[dict]:
                          "converged": post.diagnostics["converged"],
                          "n_steps": post.diagnostics["n_steps"], "seconds": sec,
                          "tau_min": post.diagnostics["tau_range"][0],
-                         "best2x": _best_within(s, 2.0)})
+                         **dict(zip(("best2x", "p2x"), _best_within(s, 2.0)))})
     return rows
 
 
-def _best_within(draws: np.ndarray, factor: float) -> float:
+def _best_within(draws: np.ndarray, factor: float) -> tuple[float, float]:
     """The estimate that maximises the posterior probability of being within `factor` of the
-    truth: the centre of the log10 window of width 2 log10(factor) holding the most draws.
-    Under the matched prior it is the Bayes decision for the loss 'off by more than
-    `factor`', so no estimator from the same data has a smaller such fraction on average."""
+    truth (the centre of the log10 window of width 2 log10(factor) holding the most draws),
+    and that probability. Under the matched prior the estimate is the Bayes decision for the
+    loss 'off by more than `factor`', so no estimator from the same data has a smaller such
+    fraction on average, and 1 - the probability, averaged over datasets, is that least
+    fraction (a Rao-Blackwellised estimate of it, with less spread than the count)."""
     x = np.sort(np.log10(draws[draws > 0]))
     if x.size == 0:
-        return 0.0
+        return 0.0, 0.0
     w = 2 * math.log10(factor)
     counts = np.searchsorted(x, x + w, side="right") - np.arange(x.size)
-    return float(10 ** (x[np.argmax(counts)] + w / 2))
+    best = int(np.argmax(counts))
+    return float(10 ** (x[best] + w / 2)), float(counts[best] / draws.size)
 
 
 def run(n: int, seed: int, out: Path, shard: tuple[int, int]) -> None:
@@ -125,13 +129,16 @@ def _chi2_uniform(ranks: np.ndarray, n_rank: int, bins: int = 10) -> tuple[float
     return stat, float(scipy.stats.chi2.sf(stat, bins - 1))
 
 
-def report(out: Path) -> None:
+def report(outs: list[Path]) -> None:
+    """Print the tables from one or more CSVs (several: the runs are pooled)."""
     import pandas as pd
 
-    df = pd.read_csv(out)
+    df = pd.concat([pd.read_csv(o) for o in outs], ignore_index=True)
+    df = df.drop_duplicates(["dataset", "seed", "run", "param"])
     df["present"] = df["present"].astype(str) == "True"
-    n_sets = df["dataset"].nunique()
-    print(f"{out.name}: {n_sets} datasets (one hour at 100 Hz, sensor grades of _grades.py)\n")
+    n_sets = len(df[["seed", "dataset"]].drop_duplicates())
+    print(f"{', '.join(o.name for o in outs)}: {n_sets} datasets (one hour at 100 Hz, sensor "
+          "grades of _grades.py)\n")
     print("Coverage of the 90% / 50% intervals: matched = equal-tailed posterior intervals "
           "(present terms); default = the reported intervals, an upper limit (0, q) covering "
           "when truth < q (all datasets, absent terms have truth 0)")
@@ -206,8 +213,15 @@ def report(out: Path) -> None:
             row.append(f"{np.mean(off):10.3f}" if np.isfinite(est).any() else f"{'-':>10s}")
         print(f"{'K>2x*':5s} " + " ".join(row) + "   (* posterior estimate that maximises "
               "P(within 2x); matched: the Bayes bound)")
+    if "p2x" in df:  # the same bound from the posteriors' own probabilities
+        s = df[(df["run"] == "matched") & (df["param"] == "K") & df["present"]]
+        miss = 1.0 - pd.to_numeric(s["p2x"], errors="coerce").dropna().to_numpy(float)
+        if miss.size:
+            print(f"K>2x Bayes bound from the matched posteriors, mean of 1 - P(within 2x): "
+                  f"{miss.mean():.3f} +- {miss.std(ddof=1) / math.sqrt(miss.size):.3f} "
+                  f"({miss.size} datasets)")
     post = df[df["run"].isin(["matched", "default"])]
-    per = post.groupby(["run", "dataset"]).first()
+    per = post.groupby(["run", "seed", "dataset"]).first()
     for r in ("matched", "default"):
         p = per.loc[r]
         print(f"\n{r}: converged {np.mean(p['converged'].astype(str) == 'True'):.3f}, "
@@ -219,16 +233,21 @@ def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--n", type=int, default=200, help="number of datasets (default 200)")
     ap.add_argument("--seed", type=int, default=0, help="base seed")
-    ap.add_argument("--out", type=Path, default=DEFAULT_OUT, help="CSV file (appended)")
+    ap.add_argument("--out", type=Path, action="append", default=None,
+                    help=f"CSV file (appended; default {DEFAULT_OUT.relative_to(HERE.parent)}); "
+                    "with --report it may be given several times (the runs are pooled)")
     ap.add_argument("--shard", default="0/1", help="k/K: process datasets i with i %% K == k")
     ap.add_argument("--report", action="store_true", help="print the tables from --out")
     a = ap.parse_args(argv)
+    outs = a.out or [DEFAULT_OUT]
     if a.report:
-        report(a.out)
+        report(outs)
         return
+    if len(outs) > 1:
+        ap.error("--out: give one CSV to run into (several only with --report)")
     k, K = (int(v) for v in a.shard.split("/"))
-    run(a.n, a.seed, a.out, (k, K))
-    report(a.out)
+    run(a.n, a.seed, outs[0], (k, K))
+    report(outs)
 
 
 if __name__ == "__main__":

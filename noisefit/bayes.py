@@ -557,8 +557,9 @@ def sample_posterior(log_likelihood: Callable[[np.ndarray], np.ndarray], names: 
     its autocorrelation time looks short, and stops too early. ``init="ball"``: a ball of
     `ball` decades around x0.
 
-    Moves: differential evolution (ter Braak 2006; 80%) and its snooker variant (ter Braak &
-    Vrugt 2008; 20%), emcee's DEMove/DESnookerMove: on the AVAR posteriors (degenerate
+    Moves: differential evolution (ter Braak 2006; 80%, emcee's DEMove) and its snooker
+    variant (ter Braak & Vrugt 2008; 20%, :class:`noisefit._snooker.SnookerMove`, because
+    emcee's DESnookerMove does not keep its target): on the AVAR posteriors (degenerate
     pairs such as K-R and B-K in log space) they give autocorrelation times 2-3x shorter than
     the default stretch move.
 
@@ -637,7 +638,9 @@ def sample_posterior(log_likelihood: Callable[[np.ndarray], np.ndarray], names: 
                          "walkers: check the data and the prior bounds")
 
     np_seed = int(rng.integers(2**31 - 1))
-    moves = [(emcee.moves.DEMove(), 0.8), (emcee.moves.DESnookerMove(), 0.2)]
+    from noisefit._snooker import SnookerMove
+
+    moves = [(emcee.moves.DEMove(), 0.8), (SnookerMove(), 0.2)]
     sampler = emcee.EnsembleSampler(walkers, d, log_prob, vectorize=True, moves=moves)
     # emcee draws its moves from a legacy RandomState; seed it from `seed` for reproducibility
     sampler.random_state = np.random.RandomState(np_seed).get_state()  # noqa: NPY002

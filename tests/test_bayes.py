@@ -134,6 +134,51 @@ def test_driver_on_a_known_gaussian():
     assert post.method == "test" and post.diagnostics["converged"]
 
 
+def test_driver_keeps_a_skewed_target():
+    # x = log10 g with g ~ Gamma(2), four independent coordinates: mean psi(2) / ln 10 and
+    # variance psi'(2) / ln(10)^2 in closed form (scipy.special). emcee 3.1.6's DESnookerMove
+    # gave a variance 12% low in the 80/20 mix the driver uses (38% low alone); the
+    # tolerance is 4 standard errors of the sample variance, Var(s^2) = sigma^4 (2 + excess
+    # kurtosis) / ESS with the excess kurtosis psi'''(2) / psi'(2)^2 of log-gamma, and of
+    # the mean, with the ESS from the autocorrelation time.
+    import scipy.special as sp
+
+    names = ("N", "B", "K", "R")
+    prior = bayes.LogUniformPrior({n: (1e-4, 1e3) for n in names})
+    g = lambda x: 10.0 ** x  # noqa: E731
+    post = bayes.sample_posterior(lambda x: np.sum(2 * np.log(g(x)) - g(x), axis=1), names,
+                                  prior, np.zeros(4), steps=12000, seed=5, method="test")
+    flat = post.chains.reshape(-1, 4)
+    ln10 = np.log(10.0)
+    mean, var = sp.digamma(2) / ln10, sp.polygamma(1, 2) / ln10**2
+    excess = sp.polygamma(3, 2) / sp.polygamma(1, 2) ** 2
+    ess = np.array([post.diagnostics["ess"][n] for n in names])
+    assert np.all(np.abs(flat.mean(0) - mean) < 4 * np.sqrt(var / ess))
+    assert np.all(np.abs(flat.var(0) - var) < 4 * var * np.sqrt((2 + excess) / ess))
+
+
+def test_snooker_move_alone_keeps_the_target():
+    # the same closed form, SnookerMove as emcee's only move (emcee's own DESnookerMove gives
+    # a variance of 0.40 here against 0.645); 4 standard errors as above
+    import emcee
+    import scipy.special as sp
+
+    from noisefit._snooker import SnookerMove
+
+    def log_prob(x):
+        return np.sum(2 * x - np.exp(x), axis=1)   # x = ln g, g ~ Gamma(2)
+
+    sampler = emcee.EnsembleSampler(32, 4, log_prob, vectorize=True, moves=[SnookerMove()])
+    sampler.random_state = np.random.RandomState(3).get_state()  # noqa: NPY002
+    x0 = np.random.default_rng(0).normal(0.5, 0.5, (32, 4))
+    sampler.run_mcmc(x0, 8000, progress=False)
+    flat = sampler.get_chain(discard=1000, flat=True)
+    ess = 32 * 7000 / sampler.get_autocorr_time(tol=0)
+    var, excess = sp.polygamma(1, 2), sp.polygamma(3, 2) / sp.polygamma(1, 2) ** 2
+    assert np.all(np.abs(flat.mean(0) - sp.digamma(2)) < 4 * np.sqrt(var / ess))
+    assert np.all(np.abs(flat.var(0) - var) < 4 * var * np.sqrt((2 + excess) / ess))
+
+
 def test_prior_and_driver_validation():
     with pytest.raises(ValueError, match="0 < lo < hi"):
         bayes.LogUniformPrior({"N": (1.0, 0.5)})
