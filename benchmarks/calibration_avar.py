@@ -41,7 +41,7 @@ from _resumable import run_datasets  # noqa: E402
 
 import noisefit as nf  # noqa: E402
 from noisefit import bayes  # noqa: E402
-from noisefit.params import NAMES  # noqa: E402
+from noisefit.params import NAMES, NoiseParams  # noqa: E402
 
 DEFAULT_OUT = HERE / "results" / "calibration_avar.csv"
 FIELDS = ["dataset", "seed", "run", "param", "truth", "present", "median", "q05", "q25", "q75",
@@ -115,6 +115,26 @@ def _best_within(draws: np.ndarray, factor: float) -> tuple[float, float]:
     return float(10 ** (x[best] + w / 2)), float(counts[best] / draws.size)
 
 
+def _log_error(est, truth) -> np.ndarray:
+    """|log10(est / truth)|, with an estimate of 0, None or NaN counted as a miss (1 decade)."""
+    import pandas as pd
+
+    est = pd.to_numeric(est, errors="coerce").to_numpy(float)
+    ok = np.isfinite(est) & (est > 0)
+    return np.where(ok, np.abs(np.log10(np.where(ok, est, 1.0) / np.asarray(truth, float))), 1.0)
+
+
+def _print_bound(rows, label: str) -> None:
+    """The Bayes 2x bound as the mean of 1 - P(within 2x) over the matched posteriors."""
+    import pandas as pd
+
+    miss = 1.0 - pd.to_numeric(rows["p2x"], errors="coerce").dropna().to_numpy(float)
+    if miss.size > 1:
+        print(f"K>2x Bayes bound{label} from the matched posteriors, mean of 1 - P(within 2x): "
+              f"{miss.mean():.3f} +- {miss.std(ddof=1) / math.sqrt(miss.size):.3f} "
+              f"({miss.size} datasets)")
+
+
 def run(n: int, seed: int, out: Path, shard: tuple[int, int]) -> None:
     run_datasets(analyse, FIELDS, n, seed, out, shard)
 
@@ -183,21 +203,14 @@ def report(outs: list[Path]) -> None:
             if s.empty:
                 vals.append("-")
                 continue
-            est = s["median"].to_numpy(float)
-            err = np.where(np.isfinite(est) & (est > 0),
-                           np.abs(np.log10(np.where(est > 0, est, 1.0) / s["truth"])), 1.0)
+            err = _log_error(s["median"], s["truth"])
             vals.append(f"{np.median(err):10.3f}")
             means.setdefault(n, []).append(f"{np.mean(err):10.3f}")
         print(f"{n:5s} " + " ".join(f"{v:>10s}" for v in vals))
-    row = []
-    for r in runs:
-        s = df[(df["run"] == r) & (df["param"] == "K") & df["present"]]
-        est = s["median"].to_numpy(float)
-        off = np.where(np.isfinite(est) & (est > 0),
-                       np.abs(np.log10(np.where(est > 0, est, 1.0) / s["truth"])) > math.log10(2),
-                       True)
-        row.append(f"{np.mean(off):10.3f}")
-    print(f"{'K>2x':5s} " + " ".join(row))
+    k_rows = {r: df[(df["run"] == r) & (df["param"] == "K") & df["present"]] for r in runs}
+    print(f"{'K>2x':5s} " + " ".join(
+        f"{np.mean(_log_error(s['median'], s['truth']) > math.log10(2)):10.3f}"
+        for s in k_rows.values()))
     print("\nMean |log10(estimate / truth)| (same datasets; the matched posterior median is the "
           "Bayes estimator of this loss, so no estimator from the same AVAR has a smaller mean "
           "over this population, up to sampling error)")
@@ -206,20 +219,32 @@ def report(outs: list[Path]) -> None:
             print(f"{n:5s} " + " ".join(v))
     if "best2x" in df:  # the Bayes decision for the 2x loss: the least achievable fraction
         row = []
-        for r in runs:
-            s = df[(df["run"] == r) & (df["param"] == "K") & df["present"]]
-            est = pd.to_numeric(s["best2x"], errors="coerce").to_numpy(float)
-            off = np.abs(np.log10(np.where(est > 0, est, np.nan) / s["truth"])) > math.log10(2)
-            row.append(f"{np.mean(off):10.3f}" if np.isfinite(est).any() else f"{'-':>10s}")
+        for s in k_rows.values():
+            est = pd.to_numeric(s["best2x"], errors="coerce")
+            row.append(f"{np.mean(_log_error(est, s['truth']) > math.log10(2)):10.3f}"
+                       if est.notna().any() else f"{'-':>10s}")
         print(f"{'K>2x*':5s} " + " ".join(row) + "   (* posterior estimate that maximises "
               "P(within 2x); matched: the Bayes bound)")
     if "p2x" in df:  # the same bound from the posteriors' own probabilities
-        s = df[(df["run"] == "matched") & (df["param"] == "K") & df["present"]]
-        miss = 1.0 - pd.to_numeric(s["p2x"], errors="coerce").dropna().to_numpy(float)
-        if miss.size:
-            print(f"K>2x Bayes bound from the matched posteriors, mean of 1 - P(within 2x): "
-                  f"{miss.mean():.3f} +- {miss.std(ddof=1) / math.sqrt(miss.size):.3f} "
-                  f"({miss.size} datasets)")
+        _print_bound(k_rows["matched"], "")
+    # the estimator benchmark's subset: K at least half of the AVAR at some observed tau
+    truths = df[df["run"] == "default"].pivot_table(index=["seed", "dataset"], columns="param",
+                                                    values="truth")
+    tau = _grades.DT * 2.0 ** np.arange(int(math.log2((_grades.N_SAMPLES - 1) / 2)) + 1)  # octaves
+    dom = {key for key, t in truths.iterrows()
+           if _grades.dominates(NoiseParams(**{n: float(t[n]) for n in NAMES}), tau)["K"]}
+    sub = {r: s[[key in dom for key in zip(s["seed"], s["dataset"])]] for r, s in k_rows.items()}
+    print(f"\nK>2x over the {len(dom)} datasets where K is at least half of the AVAR at some "
+          "octave tau (_grades.dominates, the estimator benchmark's subset):")
+    print(f"{'K>2x':5s} " + " ".join(
+        f"{np.mean(_log_error(s['median'], s['truth']) > math.log10(2)):10.3f}"
+        for s in sub.values()))
+    if "best2x" in df:
+        est = pd.to_numeric(sub["matched"]["best2x"], errors="coerce")
+        print(f"{'K>2x*':5s} {'':>10s} {'':>10s} "
+              f"{np.mean(_log_error(est, sub['matched']['truth']) > math.log10(2)):10.3f}")
+    if "p2x" in df:
+        _print_bound(sub["matched"], " (this subset)")
     post = df[df["run"].isin(["matched", "default"])]
     per = post.groupby(["run", "seed", "dataset"]).first()
     for r in ("matched", "default"):
