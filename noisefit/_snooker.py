@@ -4,9 +4,10 @@ emcee 3.1.6's ``DESnookerMove`` does not leave its target invariant: it projects
 ``u = (x - z) / sqrt(|x - z|)`` instead of the unit vector, so the step grows with the
 distance to the anchor ``z``, and it raises the distance ratio to ``(d - 1) / 2`` instead of
 ``d - 1``. On a product of four log-gamma(2) densities (variance psi'(2) = 0.645) it gives
-variance 0.40, and 0.57 when it is mixed 20% with ``DEMove``. The AVAR posteriors it was
-used on came out about 6% narrow in sd (tests/test_bayes.py checks this move against that
-closed form).
+variance 0.40, and 0.57 (sd 6% narrow) when it is mixed 20% with ``DEMove`` as
+:func:`noisefit.bayes.sample_posterior` does. Replacing it raised the pooled 90% coverage of
+the matched AVAR posteriors from 0.87-0.88 to 0.88-0.91 (benchmarks/README.md,
+calibration_avar.py); tests/test_bayes.py checks this move against that closed form.
 
 The move, for walker ``x`` and three walkers ``z, z1, z2`` of the complementary ensemble:
 ``e = (x - z) / |x - z|``, ``x' = x + gamma (e . (z1 - z2)) e``, accepted with probability
