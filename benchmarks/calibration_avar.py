@@ -124,6 +124,11 @@ def _log_error(est, truth) -> np.ndarray:
     return np.where(ok, np.abs(np.log10(np.where(ok, est, 1.0) / np.asarray(truth, float))), 1.0)
 
 
+def _off2x(est, truth) -> float:
+    """Fraction of estimates off by more than a factor of 2 (a missing estimate counts)."""
+    return float(np.mean(_log_error(est, truth) > math.log10(2)))
+
+
 def _print_bound(rows, label: str) -> None:
     """The Bayes 2x bound as the mean of 1 - P(within 2x) over the matched posteriors."""
     import pandas as pd
@@ -208,9 +213,8 @@ def report(outs: list[Path]) -> None:
             means.setdefault(n, []).append(f"{np.mean(err):10.3f}")
         print(f"{n:5s} " + " ".join(f"{v:>10s}" for v in vals))
     k_rows = {r: df[(df["run"] == r) & (df["param"] == "K") & df["present"]] for r in runs}
-    print(f"{'K>2x':5s} " + " ".join(
-        f"{np.mean(_log_error(s['median'], s['truth']) > math.log10(2)):10.3f}"
-        for s in k_rows.values()))
+    print(f"{'K>2x':5s} " + " ".join(f"{_off2x(s['median'], s['truth']):10.3f}"
+                                     for s in k_rows.values()))
     print("\nMean |log10(estimate / truth)| (same datasets; the matched posterior median is the "
           "Bayes estimator of this loss, so no estimator from the same AVAR has a smaller mean "
           "over this population, up to sampling error)")
@@ -218,11 +222,8 @@ def report(outs: list[Path]) -> None:
         if len(v) == len(runs):
             print(f"{n:5s} " + " ".join(v))
     if "best2x" in df:  # the Bayes decision for the 2x loss: the least achievable fraction
-        row = []
-        for s in k_rows.values():
-            est = pd.to_numeric(s["best2x"], errors="coerce")
-            row.append(f"{np.mean(_log_error(est, s['truth']) > math.log10(2)):10.3f}"
-                       if est.notna().any() else f"{'-':>10s}")
+        row = [f"{_off2x(s['best2x'], s['truth']):10.3f}" if s["best2x"].notna().any()
+               else f"{'-':>10s}" for s in k_rows.values()]
         print(f"{'K>2x*':5s} " + " ".join(row) + "   (* posterior estimate that maximises "
               "P(within 2x); matched: the Bayes bound)")
     if "p2x" in df:  # the same bound from the posteriors' own probabilities
@@ -236,13 +237,11 @@ def report(outs: list[Path]) -> None:
     sub = {r: s[[key in dom for key in zip(s["seed"], s["dataset"])]] for r, s in k_rows.items()}
     print(f"\nK>2x over the {len(dom)} datasets where K is at least half of the AVAR at some "
           "octave tau (_grades.dominates, the estimator benchmark's subset):")
-    print(f"{'K>2x':5s} " + " ".join(
-        f"{np.mean(_log_error(s['median'], s['truth']) > math.log10(2)):10.3f}"
-        for s in sub.values()))
+    print(f"{'K>2x':5s} " + " ".join(f"{_off2x(s['median'], s['truth']):10.3f}"
+                                     for s in sub.values()))
     if "best2x" in df:
-        est = pd.to_numeric(sub["matched"]["best2x"], errors="coerce")
-        print(f"{'K>2x*':5s} {'':>10s} {'':>10s} "
-              f"{np.mean(_log_error(est, sub['matched']['truth']) > math.log10(2)):10.3f}")
+        m = sub["matched"]
+        print(f"{'K>2x*':5s} {'':>10s} {'':>10s} {_off2x(m['best2x'], m['truth']):10.3f}")
     if "p2x" in df:
         _print_bound(sub["matched"], " (this subset)")
     post = df[df["run"].isin(["matched", "default"])]

@@ -8,7 +8,8 @@ Each dataset is analysed by
 * ``kalman_matched``: kalman_posterior with the prior equal to the distribution the truths
   are drawn from, conditional on which terms are present (components = the present terms,
   bounds = _grades.BOUNDS; R is drawn given each posterior draw from the GLS drift's
-  likelihood and R's prior, see noisefit.kalman). Coverage should be nominal: 0.80 - 0.97 is the target.
+  likelihood and R's prior, see noisefit.kalman). Coverage should be nominal: 0.80 - 0.97
+  is the target.
 * ``kalman_default``: kalman_posterior(y, dt) with every component and the default prior;
   upper-limit terms report (0, q), which covers when the truth is below q.
 * ``avar_matched`` / ``avar_default``: avar_posterior on the AVAR of the same series, for the

@@ -19,10 +19,11 @@ Long records: block means
     3 Q^2/tau^2 matters only at the shortest taus, usually becomes an upper limit. On the
     20-minute records of benchmarks/calibration_kalman.py (block of 4) the 90% intervals of
     N and Q are about 2x and 5x wider (in log width) than the AVAR path's, those of B and K
-    about equal, R's slightly narrower. ``block=1`` filters every sample (exact full-resolution posterior; the
-    cost per likelihood call is proportional to n: one hour at 100 Hz with block=1 takes
-    several times the 3-minute budget; ``max_samples=65536`` took 2 minutes on the
-    development machine). The block size used is in ``Posterior.diagnostics["block"]``.
+    about equal, R's slightly narrower. ``block=1`` filters every sample (exact
+    full-resolution posterior; the cost per likelihood call is proportional to n: one hour
+    at 100 Hz with block=1 takes several times the 3-minute budget; ``max_samples=65536``
+    took 2 minutes on the development machine). The block size used is in
+    ``Posterior.diagnostics["block"]``.
     A spectral (Whittle) fast path is not implemented.
 
 The rate ramp R

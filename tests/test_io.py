@@ -17,6 +17,10 @@ from noisefit.io import NonUniformSamplingWarning, Recording
 RATE = 50.0
 N = 400
 
+# optional user extras (the test extra installs both); without them these tests skip
+_NO_PARQUET = "parquet input is the optional extra: pip install 'noisefit[parquet]'"
+_NO_ROS = "ROS bags are the optional extra: pip install 'noisefit[ros]'"
+
 
 @pytest.fixture(scope="module")
 def data():
@@ -91,7 +95,7 @@ def test_npy_npz_round_trip(tmp_path, data):
 
 
 def test_parquet_round_trip(tmp_path, data):
-    pytest.importorskip("pyarrow")
+    pytest.importorskip("pyarrow", reason=_NO_PARQUET)
     path = tmp_path / "a.parquet"
     frame = _frame(data).rename(columns={"gyro_x_dps": "gx [deg/s]"})
     frame.to_parquet(path)
@@ -124,7 +128,7 @@ def _stamps():
 
 
 def test_rosbag2_round_trip(tmp_path, data):
-    rosbags = pytest.importorskip("rosbags")  # noqa: F841
+    pytest.importorskip("rosbags", reason=_NO_ROS)
     from rosbags.rosbag2 import Writer
     from rosbags.typesys import Stores, get_typestore
 
@@ -145,7 +149,7 @@ def test_rosbag2_round_trip(tmp_path, data):
 
 
 def test_rosbag1_round_trip(tmp_path, data):
-    pytest.importorskip("rosbags")
+    pytest.importorskip("rosbags", reason=_NO_ROS)
     from rosbags.rosbag1 import Writer
     from rosbags.typesys import Stores, get_typestore
 

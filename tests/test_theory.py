@@ -127,7 +127,8 @@ def test_flicker_large_m_tends_to_asymptote():
 
 
 def test_flicker_unit_high_precision():
-    mpmath = pytest.importorskip("mpmath")
+    import mpmath  # the oracle; in the test extra, so a missing one fails instead of skipping
+
     mpmath.mp.dps = 40
 
     def ref(m):
