@@ -22,18 +22,22 @@ messages (rad/s and m/s^2). Nothing is converted: ``units`` declares what the nu
 
 from __future__ import annotations
 
+import csv
 import dataclasses
 import gzip
 import math
+import pickle
 import re
 import warnings
+import zipfile
 from pathlib import Path
 
 import numpy as np
 
 from noisefit import units as _units
+from noisefit.validation import check_dt, check_units
 
-__all__ = ["Recording", "load", "NonUniformSamplingWarning"]
+__all__ = ["Recording", "load", "NonUniformSamplingWarning", "TimeUnitWarning"]
 
 
 class NonUniformSamplingWarning(UserWarning):
@@ -57,6 +61,9 @@ class Recording:
         column_units: rate unit of each column (None where unknown).
         source: the path that was read.
         t0: first time stamp in seconds (None when dt came from `rate`/`dt`).
+
+    Properties ``missing`` (row mask), ``n_missing`` and ``gaps`` (``(start, length)`` runs)
+    describe the NaN samples that ``load(..., gaps="nan")`` keeps.
     """
 
     y: np.ndarray
@@ -70,6 +77,22 @@ class Recording:
     def __iter__(self):
         yield self.y
         yield self.dt
+
+    @property
+    def missing(self) -> np.ndarray:
+        """Boolean mask of the rows (samples) where some channel is NaN (see ``gaps="nan"``)."""
+        nan = np.isnan(self.y)
+        return nan if nan.ndim == 1 else nan.any(axis=1)
+
+    @property
+    def n_missing(self) -> int:
+        """How many samples (rows) are missing: NaN in some channel."""
+        return int(self.missing.sum())
+
+    @property
+    def gaps(self) -> tuple[tuple[int, int], ...]:
+        """Runs of missing samples as ``(start index, length)``, in order; () when none."""
+        return _runs(self.missing)
 
     @property
     def rate(self) -> float:
@@ -89,7 +112,7 @@ class Recording:
         """One column as a 1-D Recording (`key`: position in `columns` or a column name)."""
         if isinstance(key, str):
             if key not in self.columns:
-                raise ValueError(f"no column {key!r} in this recording; columns: {list(self.columns)}")
+                raise ValueError(f"no column {key!r} in this recording; columns: {_names(self.columns)}")
             i = self.columns.index(key)
         else:
             i = int(key)
@@ -100,8 +123,9 @@ class Recording:
         return Recording(y, self.dt, u, (self.columns[i],), (u,), self.source, self.t0)
 
     def __repr__(self) -> str:
-        return (f"Recording(n={self.n_samples}, dt={self.dt:g} s, columns={list(self.columns)}, "
-                f"units={list(self.column_units)}, source={self.source!r})")
+        gaps = f", missing={self.n_missing} in {len(self.gaps)} gaps" if self.n_missing else ""
+        return (f"Recording(n={self.n_samples}, dt={self.dt:g} s, columns={_names(self.columns)}, "
+                f"units={_names(self.column_units)}{gaps}, source={self.source!r})")
 
 
 # ----------------------------------------------------------------------------------------------
@@ -116,9 +140,11 @@ class _Table:
     dt: float | None = None  # stored with the data (npz)
     time_scale: dict[str, float] = dataclasses.field(default_factory=dict)  # column -> seconds per unit
     t0: float | None = None  # absolute first stamp (s) where the columns hold relative times
+    bad_cells: dict[str, tuple[int, int, str]] = dataclasses.field(default_factory=dict)  # count, row, text
+    text: dict[str, str] = dataclasses.field(default_factory=dict)  # text columns left out: an example
 
 
-_TIME_NAME = re.compile(r"^(?:t|time|timestamp|stamp|%time)(?:[ _]?(?:\[(s|ms|us|ns)\]|\((s|ms|us|ns)\)|"
+_TIME_NAME = re.compile(r"^(?:t|time|timestamps?|stamps?|%time)(?:[ _]?(?:\[(s|ms|us|ns)\]|\((s|ms|us|ns)\)|"
                         r"(s|ms|us|ns)))?$", re.IGNORECASE)
 _TIME_SCALE = {"s": 1.0, "ms": 1e-3, "us": 1e-6, "ns": 1e-9}
 _UNIT_SUFFIX = {
@@ -156,10 +182,50 @@ def _unit_from_name(name: str) -> str | None:
     return None
 
 
-def _open_text(path: Path):
-    if path.suffix.lower() == ".gz":
-        return gzip.open(path, "rt", encoding="utf-8", errors="replace")
-    return open(path, encoding="utf-8", errors="replace")
+def _names(columns, limit: int = 8) -> str:
+    """A column list for a message: all of them when few, else the first ones and a count."""
+    columns = list(columns)
+    if len(columns) <= limit:
+        return str(columns)
+    return f"[{', '.join(map(repr, columns[:limit]))}, ... ({len(columns)} columns)]"
+
+
+_GZIP_MAGIC = b"\x1f\x8b"
+_MAGIC = ((b"\x93NUMPY", "a NumPy .npy array: name it .npy"),
+          (b"PK\x03\x04", "a zip archive (an .npz? name it .npz)"),
+          (b"PAR1", "a Parquet file: name it .parquet"),
+          (b"#ROSBAG", "a ROS 1 bag: name it .bag"),
+          (b"SQLite format 3", "an SQLite database (a ROS 2 .db3 bag?)"))
+_HEAD_BYTES = 1 << 16
+
+
+def _head(path: Path) -> tuple[bytes, bool]:
+    """The first bytes of a text file's content (decompressed if gzip) and whether it is gzip.
+
+    A ``.gz`` that is not gzip, a corrupt gzip and binary files are refused here, with a
+    message, before pandas sees them."""
+    with open(path, "rb") as fh:
+        raw = fh.read(_HEAD_BYTES)
+    is_gz = raw[:2] == _GZIP_MAGIC
+    if path.suffix.lower() == ".gz" and not is_gz:
+        what = "empty" if not raw else f"it starts with {raw[:8]!r}"
+        raise ValueError(f"{path}: named .gz but not gzip-compressed ({what}); if it is plain text, "
+                         "rename it without .gz")
+    if is_gz:
+        try:
+            with gzip.open(path, "rb") as fh:
+                raw = fh.read(_HEAD_BYTES)
+        except (OSError, EOFError) as err:  # gzip.BadGzipFile is an OSError
+            raise ValueError(f"{path}: a damaged gzip file ({err})") from None
+    for magic, what in _MAGIC:
+        if raw.startswith(magic):
+            raise ValueError(f"{path}: a binary file, {what}; not a text table")
+    control = sum(raw.count(bytes([b])) for b in (*range(0, 9), 11, 12, *range(14, 32)))
+    if b"\x00" in raw or control > 0.05 * max(len(raw), 1):
+        raise ValueError(f"{path}: a binary file (control bytes in its first {len(raw)} bytes), not a "
+                         "text table; noisefit reads .csv/.tsv/.txt (optionally .gz), .npy, .npz, "
+                         ".parquet and ROS bags")
+    return raw, is_gz
 
 
 def _is_number(text: str) -> bool:
@@ -170,17 +236,28 @@ def _is_number(text: str) -> bool:
     return True
 
 
+def _split(line: str, sep: str) -> list[str]:
+    if sep == r"\s+":
+        return line.split()
+    return next(csv.reader([line], delimiter=sep, skipinitialspace=True), [])
+
+
+_DECIMAL_COMMA = re.compile(r"^\s*[-+]?(?:\d+,\d*|,\d+)(?:[eE][-+]?\d+)?\s*$")
+
+
 def _read_text(path: Path) -> _Table:
     import pandas as pd
 
-    with _open_text(path) as fh:
-        first = ""
-        for line in fh:
-            if line.strip() and not line.lstrip().startswith("#"):
-                first = line.rstrip("\r\n")
-                break
-    if not first:
-        raise ValueError(f"{path}: the file has no data rows")
+    raw, is_gz = _head(path)
+    truncated = len(raw) == _HEAD_BYTES
+    lines = raw.decode("utf-8", errors="replace").splitlines()
+    if truncated:
+        lines = lines[:-1]  # the last line may be cut
+    numbered = [(i + 1, ln) for i, ln in enumerate(lines) if ln.strip() and not ln.lstrip().startswith("#")]
+    if not numbered:
+        what = "empty" if not raw.strip() else "only blank lines and # comments"
+        raise ValueError(f"{path}: the file is {what}: no data rows")
+    first = numbered[0][1]
     if "\t" in first:
         sep = "\t"
     elif "," in first:
@@ -189,29 +266,86 @@ def _read_text(path: Path) -> _Table:
         sep = ";"
     else:
         sep = r"\s+"
-    fields = first.strip().split() if sep == r"\s+" else first.split(sep)
-    has_header = not all(_is_number(f.strip()) for f in fields if f.strip())
-    frame = pd.read_csv(path, sep=sep, header=0 if has_header else None, comment="#",
-                        skipinitialspace=True, compression="infer", engine="c")
+    fields = [f.strip() for f in _split(first, sep)]
+    has_header = not all(_is_number(f) for f in fields if f)
+    if has_header and len(numbered) == 1 and not truncated:
+        raise ValueError(f"{path}: a header ({_names(fields)}) but no data rows")
+    # every row must have the header's number of fields (pandas would otherwise turn the extra
+    # leading fields into an index, silently): checked on the first rows here, on all by pandas
+    width = len(_split(first, sep))
+    for j, (lineno, line) in enumerate(numbered[1:200]):
+        got = len(_split(line, sep))
+        if got != width:
+            hint = (": decimal commas in a comma-separated file? Write '.' decimals or use ';' as the "
+                    "separator" if sep == "," and got > width and j == 0 and has_header else "")
+            raise ValueError(f"{path}: line {lineno} has {got} fields but the "
+                             f"{'header' if has_header else 'first row'} has {width}{hint}")
+    kw = dict(sep=sep, header=0 if has_header else None, comment="#", skipinitialspace=True,
+              compression="gzip" if is_gz else None, engine="c", encoding_errors="replace",
+              index_col=False)
+    try:
+        frame = pd.read_csv(path, **kw)
+        if sep != "," and _has_decimal_commas(frame):
+            frame = pd.read_csv(path, decimal=",", **kw)
+    except pd.errors.EmptyDataError:
+        raise ValueError(f"{path}: no data rows") from None
+    except pd.errors.ParserError as err:
+        raise ValueError(f"{path}: not a regular table: {' '.join(str(err).split())}") from None
+    except (OSError, EOFError) as err:  # damaged gzip past the first block
+        raise ValueError(f"{path}: cannot read it to the end ({err})") from None
+    if frame.shape[0] == 0:
+        raise ValueError(f"{path}: a header ({_names(map(str, frame.columns))}) but no data rows")
     return _from_frame(frame, str(path))
 
 
+def _has_decimal_commas(frame) -> bool:
+    """True if the text columns of `frame` hold numbers written with decimal commas (``0,5``)."""
+    for col in frame.columns:
+        values = frame[col]
+        if values.dtype.kind in "biuf":
+            continue
+        sample = values.dropna().astype(str).head(50)
+        if sample.str.match(_DECIMAL_COMMA.pattern).any():
+            return True
+    return False
+
+
 def _from_frame(frame, source: str) -> _Table:
+    """Numeric columns of a pandas frame. A column of numbers with a few non-numeric cells
+    (``ERR``, ``--``) is kept with NaN there and the cells recorded (`_Table.bad_cells`), so
+    that :func:`load` can name them; a column that is mostly text (labels) is left out and
+    recorded in `_Table.text`."""
+    import pandas as pd
+
     columns = [str(c).strip() for c in frame.columns]
-    data = {}
+    data, bad_cells, text = {}, {}, {}
     for name, col in zip(columns, frame.columns):
-        values = frame[col].to_numpy()
+        series = frame[col]
+        values = series.to_numpy()
         if values.dtype.kind not in "biuf":
-            try:
-                values = values.astype(np.float64)
-            except (TypeError, ValueError):
+            num = pd.to_numeric(series, errors="coerce")
+            present = series.notna().to_numpy() & (series.astype(str).str.strip() != "").to_numpy()
+            ok = num.notna().to_numpy()
+            bad = present & ~ok
+            if ok.sum() == 0 or ok.sum() < bad.sum():
+                if present.any():
+                    text[name] = str(series[present].iloc[0])
                 continue  # a text column (labels): not selectable as data
+            values = num.to_numpy(dtype=np.float64)
+            if bad.any():
+                rows = np.flatnonzero(bad)
+                bad_cells[name] = (int(rows.size), int(rows[0]), str(series.iloc[rows[0]]).strip())
+        if name.startswith("Unnamed: ") and values.dtype.kind == "f" and np.isnan(values).all():
+            continue  # the empty column after a trailing separator
         data[name] = values
     if not data:
-        raise ValueError(f"{source}: no numeric columns (columns: {columns})")
+        detail = "; ".join(f"{c!r} holds text such as {v!r}" for c, v in list(text.items())[:3])
+        raise ValueError(f"{source}: no numeric columns (columns: {_names(columns)}"
+                         + (f"; {detail}" if detail else "") + ")")
     kept = [c for c in columns if c in data]
     return _Table(kept, data, {c: _unit_from_name(c) for c in kept},
-                  time_scale={c: s for c in kept if (s := _time_scale_of(c)) is not None})
+                  time_scale={c: s for c in kept if (s := _time_scale_of(c)) is not None},
+                  bad_cells=bad_cells, text=text)
 
 
 def _read_npy(path: Path) -> _Table:
@@ -351,10 +485,17 @@ def _read_table(path: Path, topic: str | None) -> _Table:
         return _read_rosbag(path, topic)
     if path.is_dir():
         raise ValueError(f"{path} is a folder, not a recording (a ROS 2 bag folder has metadata.yaml)")
-    if last == ".npy":
-        return _read_npy(path)
-    if last == ".npz":
-        return _read_npz(path)
+    try:
+        if last == ".npy":
+            return _read_npy(path)
+        if last == ".npz":
+            return _read_npz(path)
+    except (zipfile.BadZipFile, EOFError, pickle.UnpicklingError) as err:
+        raise ValueError(f"{path}: not a readable {last} file ({err or type(err).__name__})") from None
+    except ValueError as err:
+        if "pickle" not in str(err) and "magic" not in str(err).lower():
+            raise
+        raise ValueError(f"{path}: not a readable {last} file (numpy says: {err})") from None
     if last in (".parquet", ".pq"):
         return _read_parquet(path)
     if last in (".csv", ".tsv", ".tab", ".txt", ".dat", ".gz", ""):
@@ -372,7 +513,7 @@ def _resolve(table: _Table, key, path: Path, what: str) -> list[str]:
     if isinstance(key, (int, np.integer)):
         if not -len(table.columns) <= key < len(table.columns):
             raise ValueError(f"{path}: {what} index {key} out of range; the file has {len(table.columns)} "
-                             f"columns: {table.columns}")
+                             f"columns: {_names(table.columns)}")
         return [table.columns[key]]
     if isinstance(key, str):
         if key in table.data:
@@ -384,13 +525,57 @@ def _resolve(table: _Table, key, path: Path, what: str) -> list[str]:
         lower = {c.lower(): c for c in table.columns}
         if key.lower() in lower:
             return [lower[key.lower()]]
-        raise ValueError(f"{path}: no column {key!r}; columns: {table.columns}"
+        raise ValueError(f"{path}: no column {key!r}; columns: {_names(table.columns)}"
                          + (f", groups: {sorted(table.groups)}" if table.groups else ""))
     raise TypeError(f"{what} must be a column name, an index or a list of them, not {type(key).__name__}")
 
 
-def _dt_from_stamps(t: np.ndarray, name: str, tolerance: float, nonuniform: str) -> float:
-    """Median interval of time stamps `t` (s); reports duplicates and gaps (see module docs)."""
+class TimeUnitWarning(UserWarning):
+    """The time stamps' unit looks wrong (e.g. milliseconds read as seconds); see :func:`load`."""
+
+
+_EPOCH_S = (1e8, 1e10)  # Unix time in seconds between 1973 and 2286
+
+
+def _check_time_unit(t: np.ndarray, name: str) -> None:
+    """Plausibility of stamps `t` already scaled to seconds from the column name's unit (the
+    rule is in :func:`load`'s docstring: ``time_units`` is the way to state the unit)."""
+    top = float(np.max(np.abs(t)))
+    if top > 1e11:  # more than 3,000 years of seconds: not seconds
+        guess = [u for u, f in (("ms", 1e-3), ("us", 1e-6), ("ns", 1e-9))
+                 if _EPOCH_S[0] <= abs(float(t[0])) * f <= _EPOCH_S[1]]
+        what = (f"they look like Unix time in {guess[0]}" if guess else "they cannot be seconds")
+        fix = guess[0] if guess else "ms"
+        raise ValueError(f"time column {name!r} reaches {top:.4g} s ({top / 3.15576e7:.3g} years): "
+                         f"{what}; pass time_units='{fix}' (command line: --time-units {fix})")
+    d = np.diff(t[: min(t.size, 10_000)])
+    step = float(np.median(d)) if d.size else 0.0
+    if step >= 1.0 and np.all(t[: min(t.size, 10_000)] == np.round(t[: min(t.size, 10_000)])):
+        warnings.warn(f"time column {name!r} gives dt = {step:g} s ({1 / step:.3g} Hz) from whole-number "
+                      f"stamps: if they are milliseconds ({1000 / step:.3g} Hz), pass time_units='ms' "
+                      "(command line: --time-units ms); pass time_units='s' to confirm seconds",
+                      TimeUnitWarning, stacklevel=3)
+
+
+def _count(n: int, what: str) -> str:
+    return f"{n} {what}" + ("" if n == 1 else "s")
+
+
+def _runs(mask: np.ndarray) -> tuple[tuple[int, int], ...]:
+    """(start, length) of each run of True in a 1-D boolean mask."""
+    if not mask.any():
+        return ()
+    edges = np.diff(np.concatenate(([0], mask.view(np.int8), [0])))
+    starts = np.flatnonzero(edges == 1)
+    ends = np.flatnonzero(edges == -1)
+    return tuple(zip(starts.tolist(), (ends - starts).tolist()))
+
+
+def _stamps(t: np.ndarray, name: str, tolerance: float, nonuniform: str, gaps: str
+            ) -> tuple[float, np.ndarray | None]:
+    """Sampling interval (s) from time stamps `t` (s), and where each row sits on the uniform
+    grid when ``gaps="nan"`` fills dropouts (None: every row in place). Reports duplicated,
+    backward and irregular stamps and dropouts (see the module docs)."""
     if t.size < 2:
         raise ValueError(f"time column {name!r} has {t.size} stamp(s): need at least 2 to find dt")
     if not np.all(np.isfinite(t)):
@@ -399,30 +584,61 @@ def _dt_from_stamps(t: np.ndarray, name: str, tolerance: float, nonuniform: str)
     d = np.diff(t)
     dt = float(np.median(d))
     if not dt > 0:
-        raise ValueError(f"time column {name!r} does not increase (median interval {dt:g} s); "
-                         "is it the right column?")
-    dup = d <= 0
-    off = ~dup & (np.abs(d - dt) > tolerance * dt)
-    if dup.any() or off.any():
-        worst = int(np.argmax(d))
-        parts = []
-        if dup.any():
-            parts.append(f"{int(dup.sum())} duplicated or backward stamps (first after row "
-                         f"{int(np.flatnonzero(dup)[0])})")
-        if off.any():
-            parts.append(f"{int(off.sum())} of {d.size} intervals deviate from the median dt = {dt:.6g} s "
-                         f"by more than {tolerance:.0%}")
-        msg = (f"time column {name!r} is not uniform: {'; '.join(parts)}; worst gap {d[worst]:.6g} s "
-               f"(= {d[worst] / dt:.3g} dt) between rows {worst} and {worst + 1} at t = {t[worst]:.6g} s")
+        raise ValueError(f"time column {name!r} does not increase (median interval {dt:g} s): is it "
+                         "the right column, or is the file in reverse order?")
+    dup, back = d == 0, d < 0
+    disorder = bool(dup.any() or back.any())
+    k = np.maximum(np.rint(d / dt), 1.0)
+    on_grid = np.abs(d - k * dt) <= tolerance * dt
+    # around a duplicated or swapped stamp the next interval is 2 dt: no dropout is counted then
+    drop = ~dup & ~back & on_grid & (k >= 2) & (not disorder)
+    off = ~dup & ~back & ~on_grid
+    parts = []
+    if dup.any():
+        i = int(np.flatnonzero(dup)[0])
+        parts.append(f"{_count(int(dup.sum()), 'duplicated stamp')} (first at rows {i} and {i + 1}: "
+                     f"t = {t[i]:.6g} s)")
+    if back.any():
+        i = int(np.flatnonzero(back)[0])
+        parts.append(f"{_count(int(back.sum()), 'backward step')} (first from row {i} to {i + 1}: "
+                     f"t = {t[i]:.6g} -> {t[i + 1]:.6g} s)")
+    fill = gaps == "nan" and not disorder
+    if drop.any() and not fill:
+        missing = int((k[drop] - 1).sum())
+        i = int(np.flatnonzero(drop)[np.argmax(k[drop])])
+        parts.append(f"{_count(int(drop.sum()), 'dropout')} ({_count(missing, 'missing sample')}; the "
+                     f"longest, {_count(int(k[i]) - 1, 'sample')}, after row {i} at t = {t[i]:.6g} s)")
+    if off.any():
+        worst = int(np.flatnonzero(off)[np.argmax(np.abs(d[off] - dt))])
+        parts.append(f"{int(off.sum())} of {d.size} intervals off the grid of the median dt = {dt:.6g} s "
+                     f"by more than {tolerance:.0%} (worst {d[worst]:.6g} s = {d[worst] / dt:.3g} dt "
+                     f"between rows {worst} and {worst + 1} at t = {t[worst]:.6g} s)")
+    if parts:
+        msg = f"time column {name!r} is not uniform: {'; '.join(parts)}"
         if nonuniform == "raise":
-            raise ValueError(msg + ". noisefit assumes uniform sampling and does not resample: split the "
-                             "record at the gaps, or pass rate=HZ (or dt=S) to ignore the stamps, or "
-                             "nonuniform='warn' to go on with the median dt")
+            fixes = ["split the record there", "pass rate=HZ (or dt=S) to ignore the stamps"]
+            if disorder:
+                fixes.insert(0, "remove the repeated rows or sort the file by time")
+            elif drop.any() and not fill:
+                fixes.insert(0, "pass gaps='nan' to fill the dropouts with NaN (command line: --gaps nan)")
+            fixes.append("or nonuniform='warn' to go on with the median dt")
+            raise ValueError(msg + ". noisefit assumes uniform sampling and does not resample: "
+                             + ", ".join(fixes))
         warnings.warn(msg + f"; going on with the median dt = {dt:.6g} s (nonuniform='warn')",
                       NonUniformSamplingWarning, stacklevel=3)
-        return dt
+        if not (fill and drop.any()):
+            return dt, None
+    if fill and drop.any():
+        index = np.concatenate(([0], np.cumsum(k))).astype(np.int64)
+        total, n_missing = int(index[-1]) + 1, int(index[-1]) + 1 - t.size
+        if n_missing > t.size:
+            raise ValueError(f"time column {name!r}: filling the dropouts would make {total} samples of "
+                             f"which {n_missing} missing (more than half): check the stamps, or split "
+                             "the record")
+        step = dt if off.any() else float((t[-1] - t[0]) / index[-1])
+        return step, index
     # uniform: the mean interval is the better estimate (rounded stamps make the median noisy)
-    return float((t[-1] - t[0]) / (t.size - 1))
+    return float((t[-1] - t[0]) / (t.size - 1)), None
 
 
 def _as_list(value) -> list:
@@ -435,12 +651,13 @@ def _as_list(value) -> list:
 
 def load(path, *, column=None, rate: float | None = None, dt: float | None = None,
          time_column=None, units=None, topic: str | None = None, tolerance: float = 0.25,
-         nonuniform: str = "raise", time_units: str | None = None) -> Recording:
+         nonuniform: str = "raise", time_units: str | None = None, gaps: str = "error") -> Recording:
     """Read a static recording and return a :class:`Recording` (it unpacks as ``y, dt``).
 
     Args:
         path: a ``.csv``/``.tsv``/``.txt`` table (comma, tab, semicolon or whitespace
-            separated, header row optional, ``#`` comments; ``.gz`` allowed), ``.npy``
+            separated, header row optional, ``#`` comments; ``.gz`` allowed; decimal commas
+            are read in tables not separated by commas), ``.npy``
             (shape (n,) or (n, c), or a structured array), ``.npz`` (1-D arrays are columns; a
             2-D array ``y`` gives columns ``y_0, y_1, ...`` and the group ``y``; scalars
             ``dt``/``rate`` and ``units`` are read as metadata), ``.parquet``, or a ROS bag
@@ -449,11 +666,11 @@ def load(path, *, column=None, rate: float | None = None, dt: float | None = Non
             ``gyro``/``angular_velocity`` and ``accel``/``linear_acceleration``.
         column: a column name, a 0-based index into the file's columns, a group name, or a list of
             those (-> ``y`` of shape (n, c)). None: every numeric column except the time column
-            (a single one gives shape (n,)).
+            (a single one gives shape (n,)). The time column is refused as data.
         rate: sampling rate in Hz. dt: sampling interval in s. Give at most one of rate, dt,
             time_column. With none of them, a time column found by name (``t``, ``time``,
-            ``timestamp``, ``t_s``, ``t_ns``, ``time [ms]``, ``%time`` (ns), ...) or a ``dt``
-            stored in an ``.npz`` is used; an explicit rate/dt ignores the stamps.
+            ``timestamp``, ``stamps``, ``t_s``, ``t_ns``, ``time [ms]``, ``%time`` (ns), ...) or a
+            ``dt`` stored in an ``.npz`` is used; an explicit rate/dt ignores the stamps.
         time_column: name or index of the time stamps; their unit is taken from the name's suffix
             (s, ms, us, ns; default s) unless `time_units` is given.
         units: rate unit of the data (one string for every column, or one per column), e.g.
@@ -462,25 +679,45 @@ def load(path, *, column=None, rate: float | None = None, dt: float | None = Non
         topic: the Imu topic of a bag holding several.
         tolerance: relative deviation of an interval from the median dt counted as non-uniform.
         nonuniform: ``"raise"`` (default) or ``"warn"`` for non-uniform or duplicated stamps.
+        time_units: the unit of the time stamps (``"s"``, ``"ms"``, ``"us"``, ``"ns"``), overriding
+            the column name. Without it the stamps are checked for plausibility: stamps beyond
+            1e11 s (3,000 years) are refused (Unix time in ms, us or ns read as s; the message
+            names the unit that makes them a date between 1973 and 2286); whole-number stamps
+            1 s or more apart give a :class:`TimeUnitWarning` (milliseconds read as seconds,
+            e.g. 0, 10, 20 for 100 Hz); both are silenced by stating `time_units`.
+        gaps: ``"error"`` (default): a missing or non-numeric sample, or a dropout in the time
+            stamps, is an error whose message names this option. ``"nan"``: empty and
+            non-numeric cells become NaN, and dropouts (intervals within `tolerance` of a whole
+            multiple k >= 2 of dt) are filled with k - 1 NaN rows on the uniform grid; the
+            Recording's ``gaps`` lists the runs of missing samples as (start index, length) and
+            ``n_missing`` counts them. Duplicated or backward stamps are errors either way, and
+            so is a record that would be more than half NaN after filling.
 
     Raises:
         FileNotFoundError: `path` does not exist.
         ValueError: unknown column, no way to find dt, non-uniform stamps, NaN/inf samples,
-            units that are not rate units, too few samples.
+            non-numeric cells, units that are not rate units, too few samples, a file that is
+            empty, binary, a fake ``.gz`` or not a regular table (every message one line).
+        TypeError: a column selector or `units` of the wrong kind.
     """
     path = Path(path).expanduser()
     if not path.exists():
         raise FileNotFoundError(f"no such file: {path}")
     if nonuniform not in ("raise", "warn"):
         raise ValueError(f"nonuniform={nonuniform!r}: use 'raise' or 'warn'")
+    if gaps not in ("error", "nan"):
+        raise ValueError(f"gaps={gaps!r}: use 'error' (default) or 'nan' (fill missing samples with NaN)")
     if not (isinstance(tolerance, (int, float)) and 0 < tolerance < 1):
         raise ValueError(f"tolerance={tolerance!r} must be a fraction of dt in (0, 1), e.g. 0.25")
     given = [name for name, v in (("rate", rate), ("dt", dt), ("time_column", time_column)) if v is not None]
     if len(given) > 1:
         raise ValueError(f"give only one of rate, dt and time_column (got {', '.join(given)})")
-    for name, v in (("rate", rate), ("dt", dt)):
-        if v is not None and not (isinstance(v, (int, float, np.number)) and math.isfinite(v) and v > 0):
-            raise ValueError(f"{name}={v!r} must be a positive number ({'Hz' if name == 'rate' else 's'})")
+    if rate is not None and not _positive(rate):
+        raise ValueError(f"rate={rate!r} must be a positive number (Hz)")
+    if dt is not None:
+        dt = check_dt(dt, "dt")
+    if time_units is not None and time_units not in _TIME_SCALE:
+        raise ValueError(f"time_units={time_units!r}: use one of {', '.join(_TIME_SCALE)}")
 
     table = _read_table(path, topic)
 
@@ -502,12 +739,19 @@ def load(path, *, column=None, rate: float | None = None, dt: float | None = Non
     else:
         names = [c for c in table.columns if c not in time_like]
         if not names:
-            raise ValueError(f"{path}: no data columns besides the time column {sorted(time_like)}")
+            raise ValueError(f"{path}: no data columns besides the time column {sorted(time_like)}"
+                             + "".join(f"; {c!r} holds text such as {v!r}" for c, v in table.text.items()))
     if len(set(names)) != len(names):
-        raise ValueError(f"column={column!r} names a column twice: {names}")
+        raise ValueError(f"column={column!r} names a column twice: {_names(names)}")
+    stamps = [c for c in names if c in time_like]
+    if stamps:
+        others = [c for c in table.columns if c not in time_like]
+        raise ValueError(f"{path}: column {stamps[0]!r} holds the time stamps, not data: choose a data "
+                         f"column (columns: {_names(others)})")
     single = len(names) == 1 and (column is None or isinstance(column, (str, int, np.integer)))
 
     # sampling interval
+    index = None
     if rate is not None:
         step = 1.0 / float(rate)
         t0 = None
@@ -516,41 +760,93 @@ def load(path, *, column=None, rate: float | None = None, dt: float | None = Non
     elif tcol is not None:
         scale = table.time_scale.get(tcol, 1.0)
         if time_units is not None:
-            scale = _units.convert(1.0, time_units, "s")
+            scale = _TIME_SCALE[time_units]
         t = np.asarray(table.data[tcol], dtype=np.float64) * scale
-        step = _dt_from_stamps(t, tcol, tolerance, nonuniform)
+        if tcol in table.bad_cells:
+            count, row, value = table.bad_cells[tcol]
+            raise ValueError(f"{path}: time column {tcol!r} has {count} non-numeric stamp(s), first "
+                             f"{value!r} at data row {row}")
+        if time_units is None and t.size and np.all(np.isfinite(t)):
+            try:
+                _check_time_unit(t, tcol)
+            except ValueError as err:
+                raise ValueError(f"{path}: {err}") from None
+        try:
+            step, index = _stamps(t, tcol, tolerance, nonuniform, gaps)
+        except ValueError as err:
+            raise ValueError(f"{path}: {err}") from None
         t0 = table.t0 if table.t0 is not None else float(t[0])
     elif table.dt is not None:
         step, t0 = table.dt, None
     else:
         raise ValueError(f"{path}: no sampling interval: pass rate=HZ (command line: --rate) or dt=SECONDS, "
-                         f"or time_column=NAME if a column holds time stamps (columns: {table.columns})")
+                         f"or time_column=NAME if a column holds time stamps (columns: "
+                         f"{_names(table.columns)})")
 
     # units
     if units is None:
         col_units = [table.units.get(c) for c in names]
     elif isinstance(units, str):
         col_units = [units] * len(names)
-    else:
+    elif isinstance(units, (list, tuple)):
         col_units = list(units)
         if len(col_units) != len(names):
-            raise ValueError(f"units has {len(col_units)} entries for {len(names)} columns {names}")
+            raise ValueError(f"units has {len(col_units)} entries for {len(names)} columns {_names(names)}")
+    else:
+        raise TypeError(f"units must be a string or a list of strings, not {type(units).__name__}")
     for c, u in zip(names, col_units):
         if u is not None:
+            check_units(u, f"units for column {c!r}")
             try:
                 _units.rate_kind(u)
             except ValueError as err:
                 raise ValueError(f"units for column {c!r}: {err}") from None
 
-    y = np.column_stack([np.asarray(table.data[c], dtype=np.float64) for c in names])
-    bad = ~np.isfinite(y)
-    if bad.any():
-        rows, cols = np.nonzero(bad)
-        raise ValueError(f"{path}: {int(bad.sum())} NaN/inf samples (first in column {names[cols[0]]!r} at "
-                         f"row {rows[0]}); remove or split the record there: noisefit does not interpolate")
+    y = _samples(table, names, path, gaps)
+    if index is not None:
+        full = np.full((int(index[-1]) + 1, y.shape[1]), np.nan)
+        full[index] = y
+        y = full
     if y.shape[0] < 3:
         raise ValueError(f"{path}: only {y.shape[0]} samples; an Allan variance needs many more")
     if single:
         y = y[:, 0]
     common = col_units[0] if len(set(col_units)) == 1 else None
     return Recording(y, step, common, tuple(names), tuple(col_units), str(path), t0)
+
+
+def _positive(v) -> bool:
+    return isinstance(v, (int, float, np.number)) and not isinstance(v, bool) and math.isfinite(v) and v > 0
+
+
+def _samples(table: _Table, names: list[str], path: Path, gaps: str) -> np.ndarray:
+    """The selected columns as an (n, c) float64 array; non-numeric cells and NaN samples are
+    errors unless ``gaps="nan"``, infinities always are."""
+    for c in names:
+        if c in table.bad_cells and gaps == "error":
+            count, row, value = table.bad_cells[c]
+            raise ValueError(f"{path}: column {c!r} has {count} non-numeric cell(s), first {value!r} at "
+                             f"data row {row}; fix the file, or pass gaps='nan' to read them as missing "
+                             "(command line: --gaps nan)")
+        kind = np.asarray(table.data[c]).dtype.kind
+        if kind not in "biuf":
+            raise TypeError(f"{path}: column {c!r} has dtype {np.asarray(table.data[c]).dtype}, not real "
+                            "numbers")
+    y = np.column_stack([np.asarray(table.data[c], dtype=np.float64) for c in names])
+    inf = np.isinf(y)
+    if inf.any():
+        rows, cols = np.nonzero(inf)
+        raise ValueError(f"{path}: {int(inf.sum())} infinite samples (first in column {names[cols[0]]!r} "
+                         f"at row {rows[0]}); remove or split the record there")
+    nan = np.isnan(y)
+    if nan.any():
+        rows, cols = np.nonzero(nan)
+        if gaps == "error":
+            raise ValueError(f"{path}: {int(nan.sum())} NaN/missing samples (first in column "
+                             f"{names[cols[0]]!r} at row {rows[0]}); pass gaps='nan' to keep them as "
+                             "gaps (command line: --gaps nan), or remove or split the record there: "
+                             "noisefit does not interpolate")
+        empty = [c for j, c in enumerate(names) if nan[:, j].all()]
+        if empty:
+            raise ValueError(f"{path}: column {empty[0]!r} holds no numbers")
+    return y

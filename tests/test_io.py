@@ -177,9 +177,23 @@ def test_nonuniform_stamps_reported(tmp_path, data):
     with pytest.raises(ValueError) as err:
         nf.load(path, column="x")
     msg = str(err.value)
-    assert "1 duplicated or backward stamps" in msg
-    assert "2 of 399 intervals" in msg  # the gap, and the 2 dt interval after the duplicate
-    assert "worst gap 0.08 s" in msg and "rows 99 and 100" in msg
+    assert "1 duplicated stamp (first at rows 199 and 200" in msg
+    assert "remove the repeated rows or sort the file by time" in msg
+    t[200] = t[199] + 1 / RATE   # without the duplicate: a dropout of 3 samples, filled on request
+    frame = pd.DataFrame({"time": t, "x": data[:, 0]})
+    frame.to_csv(path, index=False, float_format="%.17g")
+    with pytest.raises(ValueError) as err:
+        nf.load(path, column="x")
+    msg = str(err.value)
+    assert "1 dropout (3 missing samples; the longest, 3 samples, after row 99" in msg
+    assert "pass gaps='nan'" in msg
+    rec = nf.load(path, column="x", gaps="nan")
+    assert rec.y.shape == (N + 3,) and rec.gaps == ((100, 3),) and rec.n_missing == 3
+    np.testing.assert_array_equal(rec.y[~rec.missing], data[:, 0])
+    assert rec.dt == pytest.approx(1 / RATE, rel=1e-12)
+    t[200] = t[199]
+    frame = pd.DataFrame({"time": t, "x": data[:, 0]})
+    frame.to_csv(path, index=False, float_format="%.17g")
     with pytest.warns(NonUniformSamplingWarning, match="median dt = 0.02"):
         rec = nf.load(path, column="x", nonuniform="warn")
     assert rec.dt == pytest.approx(0.02) and rec.y.shape == (N,)  # nothing dropped or averaged
@@ -217,11 +231,107 @@ def test_bad_input(tmp_path, data):
     bad = data[:, 0].copy()
     bad[7] = np.nan
     pd.DataFrame({"x": bad}).to_csv(tmp_path / "nan.csv", index=False)
-    with pytest.raises(ValueError, match="1 NaN/inf samples .* at row 7"):
+    with pytest.raises(ValueError, match=r"1 NaN/missing samples \(first in column 'x' at row 7\); pass gaps='nan'"):
         nf.load(tmp_path / "nan.csv", rate=1)
+    rec = nf.load(tmp_path / "nan.csv", rate=1, gaps="nan")
+    assert rec.gaps == ((7, 1),) and rec.n_missing == 1 and np.isnan(rec.y[7])
+    with pytest.raises(ValueError, match="gaps='maybe': use 'error'"):
+        nf.load(tmp_path / "nan.csv", rate=1, gaps="maybe")
+    with pytest.raises(ValueError, match="column 'x' holds the time stamps, not data"):
+        nf.load(tmp_path / "nan.csv", column="x", time_column="x")
 
 
 def test_units_strings_accepted(tmp_path, data):
     np.save(tmp_path / "a.npy", data[:, 0])
     for u in ("deg/s", "rad/s", "deg/h", "m/s^2", "g", "mg"):
         assert nf.load(tmp_path / "a.npy", rate=1, units=u).units == u
+
+
+# ----------------------------------------------------------------------------------------------
+# the corpus of malformed files: each gets its one-line message (or is read correctly)
+
+BAD = __import__("pathlib").Path(__file__).parent / "data" / "bad"
+
+
+@pytest.mark.parametrize("name, kwargs, message", [
+    ("empty.csv", {}, "the file is empty: no data rows"),
+    ("header_only.csv", {}, r"a header \(\['t_s', 'gyro_x_dps', 'gyro_y_dps'\]\) but no data rows"),
+    ("text_cell.csv", {}, "column 'gyro_y_dps' has 1 non-numeric cell\\(s\\), first 'ERR' at data row 17; "
+                          "fix the file, or pass gaps='nan'"),
+    ("text_cell_one_column.csv", {"rate": 100}, "column 'gyro_x_dps' has 1 non-numeric cell\\(s\\), first "
+                                                "'ERR' at data row 5"),
+    ("decimal_commas_comma.csv", {}, "line 2 has 3 fields but the header has 2: decimal commas in a "
+                                     "comma-separated file"),
+    ("ragged.csv", {}, "line 11 has 3 fields but the header has 2$"),
+    ("binary.csv", {}, "a binary file \\(control bytes in its first 520 bytes\\), not a text table"),
+    ("fake.csv.gz", {}, "named .gz but not gzip-compressed \\(it starts with b't_s,gyro'\\); if it is plain "
+                        "text, rename it without .gz"),
+    ("duplicate_stamps.csv", {}, "1 duplicated stamp \\(first at rows 29 and 30: t = 0.29 s\\).*remove the "
+                                 "repeated rows or sort the file by time"),
+    ("backward_stamps.csv", {}, "1 backward step \\(first from row 30 to 31: t = 0.31 -> 0.3 s\\)"),
+    ("backward_stamps.csv", {"gaps": "nan"}, "1 backward step"),
+    ("reversed_stamps.csv", {}, "does not increase .* or is the file in reverse order"),
+    ("dropouts.csv", {}, "2 dropouts \\(4 missing samples; the longest, 3 samples, after row 19 at "
+                         "t = 0.19 s\\).*pass gaps='nan' to fill the dropouts with NaN \\(command line: "
+                         "--gaps nan\\)"),
+    ("ms_epoch.csv", {}, "time column 'timestamp' reaches 1.7e\\+12 s \\(5.39e\\+04 years\\): they look like "
+                         "Unix time in ms; pass time_units='ms' \\(command line: --time-units ms\\)"),
+    ("only_text.csv", {}, "no numeric columns \\(columns: \\['label', 'status'\\]; 'label' holds text such "
+                          "as 'a'; 'status' holds text such as 'OK'\\)"),
+    ("columns_200.csv", {"rate": 100, "column": "nope"},
+     r"no column 'nope'; columns: \['c0', .*'c7', \.\.\. \(200 columns\)\]$"),
+])
+def test_bad_corpus_one_line_message(name, kwargs, message):
+    with pytest.raises(ValueError) as err:
+        nf.load(BAD / name, **kwargs)
+    text = str(err.value)
+    assert "\n" not in text and len(text) < 600, text
+    assert text.startswith(str(BAD / name)) or "time column" in text, text
+    import re
+    assert re.search(message, text), text
+
+
+def test_bad_corpus_read_correctly():
+    # decimal commas in a ';'-separated table (a European spreadsheet export) are read as numbers
+    rec = nf.load(BAD / "decimal_commas_semicolon.csv")
+    dots = nf.load(BAD / "ms_relative.csv", time_units="ms")
+    assert rec.columns == ("gyro_x_dps",) and rec.dt == pytest.approx(0.01)
+    np.testing.assert_allclose(rec.y, dots.y, rtol=0, atol=0)
+    assert dots.dt == pytest.approx(0.01)
+    # 200 columns: read, not refused; the repr stays one short line
+    rec = nf.load(BAD / "columns_200.csv", rate=100)
+    assert rec.y.shape == (12, 200) and len(repr(rec)) < 400
+    # one text cell with gaps='nan': NaN there, reported as a gap
+    rec = nf.load(BAD / "text_cell.csv", gaps="nan")
+    assert rec.y.shape == (60, 3) and rec.gaps == ((17, 1),) and np.isnan(rec.y[17, 1])
+    assert np.isfinite(rec.y[17, [0, 2]]).all()
+    rec = nf.load(BAD / "dropouts.csv", gaps="nan")
+    assert rec.y.shape == (60,) and rec.gaps == ((20, 3), (40, 1)) and rec.n_missing == 4
+    assert rec.dt == pytest.approx(0.01, rel=1e-9)
+
+
+def test_millisecond_stamps_warned():
+    with pytest.warns(nf.io.TimeUnitWarning, match="dt = 10 s .* if they are milliseconds \\(100 Hz\\), "
+                                                   "pass time_units='ms'"):
+        rec = nf.load(BAD / "ms_relative.csv")
+    assert rec.dt == 10.0  # the warning does not change what was read
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert nf.load(BAD / "ms_relative.csv", time_units="s").dt == 10.0
+        assert nf.load(BAD / "ms_epoch.csv", time_units="ms").dt == pytest.approx(0.01)
+
+
+def test_gzip_detected_by_content(tmp_path):
+    # a gzip file whose name lacks .gz is still read; a damaged gzip gets a message
+    text = (BAD / "dropouts.csv").read_bytes()
+    (tmp_path / "a.csv").write_bytes(gzip.compress(text))
+    assert nf.load(tmp_path / "a.csv", gaps="nan").n_missing == 4
+    (tmp_path / "cut.csv.gz").write_bytes(gzip.compress(text)[:40])
+    with pytest.raises(ValueError, match="damaged gzip"):
+        nf.load(tmp_path / "cut.csv.gz")
+    (tmp_path / "bad.npz").write_bytes(b"not a zip at all")
+    with pytest.raises(ValueError, match="not a readable .npz file"):
+        nf.load(tmp_path / "bad.npz", rate=1)
+    (tmp_path / "bad.npy").write_bytes(b"not an npy at all")
+    with pytest.raises(ValueError, match="not a readable .npy file"):
+        nf.load(tmp_path / "bad.npy", rate=1)
