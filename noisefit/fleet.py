@@ -1,0 +1,826 @@
+"""Many recordings in parallel: one task per (unit, channel, method), streamed to a results store.
+
+    result = analyze_many("lot42/*.csv", column=["gyro_x_dps", "gyro_y_dps"], units="deg/s",
+                          store="lot42-results", progress=True)
+    result.table                      # one row per task: medians, 90% intervals, status, timing
+    noisefit.population.fit(result)   # pool the units (hierarchical model)
+
+Execution
+---------
+Tasks go to any :class:`concurrent.futures.Executor` (``executor=``; ``"serial"`` runs them in
+this process). Without one, a local ``dask.distributed`` cluster is started (processes, one
+thread each, one worker per core) and closed at the end; ``scheduler="tcp://host:port"``
+connects to a running cluster instead (``dask scheduler`` / ``dask worker`` on the machines;
+the workers need noisefit installed and read the files at the same paths).
+
+Each worker process imports noisefit once (which turns on JAX's float64 mode, the one place
+where it is set, so x64 holds inside the workers too), then keeps its JAX compilations and the
+numba kernels (cached on disk) for every later task: the compile cost is paid once per worker,
+not once per task. ``FleetResult.table`` records, per task, the worker process (``pid``) and how
+many tasks that process ran before it (``worker_task``), so the cost of a worker's first task
+against the rest is read straight off the table (``FleetResult.compile_cost()``; figures in
+``benchmarks/README.md``).
+
+Reproducibility
+---------------
+Every task's seed is derived from ``(seed, task key)`` (:func:`task_seed`, SHA-256 of the key
+into a numpy SeedSequence), never from the order of execution, and every task runs with one
+numba thread (``numba.set_num_threads(1)``, restored after), so a serial run and a parallel
+run give the same draws bit for bit.
+
+The store (resumable runs)
+--------------------------
+``store=DIR`` streams each finished task to disk as it completes, every file written to a
+temporary name and moved into place with :func:`os.replace` (a killed run leaves no half file):
+
+    DIR/records/<key>.json   the task's summary row (the source of truth for resuming)
+    DIR/draws/<key>.npz      posterior draws: log10 (S, d), logprior (S, d), names, prior bounds
+    DIR/summary.parquet      every row in one table (rewritten at most every 2 s and at the end)
+
+A rerun with the same store skips every task whose record says ``ok`` with the same
+configuration (methods, components, options, seed) and retries failed ones
+(``retry_failed=True``). A killed worker loses only the task it was running: dask reschedules it
+on another worker; a task that raises is recorded as ``failed`` with its reason and the rest
+go on.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import contextlib
+import dataclasses
+import glob as _glob
+import hashlib
+import json
+import math
+import os
+import re
+import tempfile
+import time
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["analyze_many", "FleetResult", "Simulated", "SerialExecutor", "task_seed", "Task",
+           "add_cli", "load_store"]
+
+METHODS = ("avar", "kalman")
+NAMES = ("Q", "N", "B", "K", "R")
+_FILE_SUFFIXES = (".csv", ".csv.gz", ".tsv", ".tsv.gz", ".txt", ".txt.gz", ".npz", ".npy",
+                  ".parquet", ".bag", ".db3", ".mcap")
+_PARQUET_EVERY_S = 2.0
+
+
+# --------------------------------------------------------------------------------------------
+# Sources and tasks
+# --------------------------------------------------------------------------------------------
+
+@dataclasses.dataclass(frozen=True)
+class Simulated:
+    """A simulated recording made inside the task: ``noisefit.simulate(params, n, dt, seed=seed)``.
+
+    ``params`` a NoiseParams in rate `units` (default deg/s); `n` samples at interval `dt` s.
+    Only these few numbers travel to the worker, not the samples; the data seed is part of the
+    source (the task's sampler seed is derived separately, see :func:`task_seed`).
+    """
+
+    params: Any
+    n: int
+    dt: float
+    seed: int
+    units: str = "deg/s"
+
+    def load(self):
+        from noisefit.simulate import simulate
+
+        return simulate(self.params, int(self.n), float(self.dt), seed=int(self.seed)), float(self.dt)
+
+
+@dataclasses.dataclass(frozen=True)
+class Task:
+    """One unit of work: a channel of a source, analysed by one method.
+
+    key : ``"unit/channel/method"``, unique in a run; names the store files and seeds the task.
+    source : a file path (str), an array (n,) or (n, c), a :class:`Simulated`, or a callable
+        returning ``(y, dt)``.
+    column : column name or index within the source (None: the only one).
+    """
+
+    key: str
+    unit: str
+    channel: str
+    method: str
+    source: Any
+    column: Any
+    dt: float | None
+    units: str | None
+    components: str
+    options: tuple
+    seed: int
+    load_options: tuple = ()
+
+
+def task_seed(seed: int, key: str) -> int:
+    """Seed of one task from the run's `seed` and the task `key` (independent of order/worker).
+
+    ``SeedSequence([seed, *sha256(key) as 8 uint32 words]).generate_state(2, uint32)`` as one
+    non-negative 63-bit int.
+    """
+    words = np.frombuffer(hashlib.sha256(key.encode()).digest(), dtype="<u4").tolist()
+    state = np.random.SeedSequence([int(seed) & 0xFFFFFFFF, *words]).generate_state(2, np.uint32)
+    return int((int(state[0]) << 31) ^ int(state[1]))
+
+
+def _is_file_like(s) -> bool:
+    return isinstance(s, (str, os.PathLike))
+
+
+def _expand_path(s) -> list[Path]:
+    text = os.fspath(s)
+    if any(ch in text for ch in "*?["):
+        found = sorted(Path(p) for p in _glob.glob(text, recursive=True))
+        found = [p for p in found if p.is_file() or p.suffix in (".bag",)]
+        if not found:
+            raise FileNotFoundError(f"no files match {text!r}")
+        return found
+    p = Path(text)
+    if p.is_dir():
+        found = sorted(q for q in p.iterdir() if q.is_file() and q.name.endswith(_FILE_SUFFIXES))
+        if not found:
+            raise FileNotFoundError(f"{text}: no recordings ({', '.join(_FILE_SUFFIXES)}) in this folder")
+        return found
+    if not p.exists():
+        raise FileNotFoundError(f"{text}: no such file, folder or glob match")
+    return [p]
+
+
+def _unit_names(paths: list[Path]) -> list[str]:
+    """File stems, made unique by the parent folder where two share a stem."""
+    stems = [p.name.split(".")[0] for p in paths]
+    if len(set(stems)) == len(stems):
+        return stems
+    return [f"{p.parent.name}_{s}" for p, s in zip(paths, stems)]
+
+
+def _normalise_sources(sources, dt) -> list[tuple[str, Any]]:
+    """[(unit name, source)], where source is a Path, an ndarray, a Simulated or a callable."""
+    if isinstance(sources, Mapping):
+        items = [(str(k), v) for k, v in sources.items()]
+    elif _is_file_like(sources) or isinstance(sources, (np.ndarray, Simulated)) or callable(sources):
+        items = [(None, sources)]
+    elif isinstance(sources, Iterable):
+        items = [(None, s) for s in sources]
+    else:
+        raise TypeError(f"sources must be files, a glob, arrays, or a dict name -> source, not "
+                        f"{type(sources).__name__}")
+    if not items:
+        raise ValueError("sources is empty: give files, a folder, a glob or arrays")
+    out: list[tuple[str, Any]] = []
+    for i, (name, s) in enumerate(items):
+        if _is_file_like(s):
+            paths = _expand_path(s)
+            names = [name] if (name is not None and len(paths) == 1) else _unit_names(paths)
+            out += [(n if name is None or len(paths) == 1 else f"{name}_{n}", p)
+                    for n, p in zip(names, paths)]
+        elif isinstance(s, Simulated) or callable(s):
+            out.append((name or f"sim{i:04d}", s))
+        else:
+            if isinstance(s, tuple) and len(s) == 2:  # (y, dt)
+                s, s_dt = s
+                s = (np.asarray(s, dtype=float), float(s_dt))
+            elif hasattr(s, "y") and hasattr(s, "dt"):  # a Recording
+                s = (np.asarray(s.y, dtype=float), float(s.dt))
+            else:
+                arr = np.asarray(s, dtype=float)
+                if arr.ndim not in (1, 2) or arr.shape[0] < 2:
+                    raise ValueError(f"source {i}: an array must have shape (n,) or (n, c), not {arr.shape}")
+                if dt is None:
+                    raise ValueError(f"source {i} is an array: pass dt= (sampling interval in s) "
+                                     "or give (y, dt) pairs")
+                s = (arr, float(dt))
+            out.append((name or f"array{i:04d}", s))
+    names = [n for n, _ in out]
+    if len(set(names)) != len(names):
+        dup = sorted({n for n in names if names.count(n) > 1})
+        raise ValueError(f"unit names {dup} are not unique: give sources as a dict name -> source")
+    return out
+
+
+def _source_channels(src, column, load_options=()) -> list[tuple[str, Any]]:
+    """[(channel name, column selector)] of one source, read from the file header where needed."""
+    if column is not None:
+        cols = [column] if isinstance(column, (str, int)) else list(column)
+        return [(str(c), c) for c in cols]
+    if isinstance(src, Path):
+        rec = _load_file(str(src), None, load_options)
+        return [(c, c) for c in rec.columns] if np.ndim(rec.y) == 2 else [(rec.columns[0], None)]
+    if isinstance(src, tuple):
+        y = src[0]
+        return [("y", None)] if y.ndim == 1 else [(f"y_{j}", j) for j in range(y.shape[1])]
+    return [("y", None)]
+
+
+_FILE_CACHE: dict = {}
+
+
+def _load_file(path: str, column, load_options: tuple):
+    """noisefit.load with a one-file cache per process (the channels of one file are consecutive
+    tasks, so a worker reads a multi-column file once, not once per channel)."""
+    from noisefit.io import load
+
+    key = (path, os.path.getmtime(path), load_options)
+    if _FILE_CACHE.get("key") != key:
+        _FILE_CACHE.clear()
+        _FILE_CACHE["key"] = key
+        _FILE_CACHE["rec"] = load(path, **dict(load_options))
+    rec = _FILE_CACHE["rec"]
+    if column is None:
+        return rec
+    return rec.channel(column)
+
+
+def _task_data(task: Task) -> tuple[np.ndarray, float, str | None]:
+    src = task.source
+    units = task.units
+    if isinstance(src, Simulated):
+        y, dt = src.load()
+        units = units or src.units
+    elif isinstance(src, (str, Path)):
+        rec = _load_file(str(src), task.column, task.load_options)
+        y, dt = np.asarray(rec.y, dtype=float), float(rec.dt)
+        units = units or rec.units
+    elif isinstance(src, tuple):
+        y, dt = src
+    else:
+        out = src()
+        y, dt = out[0], float(out[1])
+        units = units or getattr(out, "units", None)
+    y = np.asarray(y, dtype=float)
+    if task.column is not None and not isinstance(src, (str, Path)):
+        if y.ndim != 2:
+            raise ValueError(f"column {task.column!r} given but the source has one channel")
+        y = y[:, int(task.column)]
+    if y.ndim == 2 and y.shape[1] == 1:
+        y = y[:, 0]
+    if y.ndim != 1:
+        raise ValueError(f"source has {y.shape[1]} channels: name the one to analyse (column=...)")
+    return y, float(task.dt or dt), units
+
+
+# --------------------------------------------------------------------------------------------
+# The task function (runs in the workers)
+# --------------------------------------------------------------------------------------------
+
+_WORKER = {"tasks": 0}
+
+
+@contextlib.contextmanager
+def _one_numba_thread():
+    try:
+        import numba
+    except ImportError:  # pragma: no cover - numba is a dependency
+        yield
+        return
+    before = numba.get_num_threads()
+    numba.set_num_threads(1)
+    try:
+        yield
+    finally:
+        numba.set_num_threads(before)
+
+
+def _posterior(task: Task, y, dt, units):
+    import noisefit as nf
+
+    opts = dict(task.options)
+    if task.method == "avar":
+        av = nf.allan_variance(y, dt, units=units)
+        return nf.avar_posterior(av, components=task.components, seed=task.seed, **opts)
+    if task.method == "kalman":
+        post = nf.kalman_posterior(y, dt, components=task.components, seed=task.seed, **opts)
+        if getattr(post, "units", None) is None and units is not None:
+            post.units = units
+        return post
+    raise ValueError(f"unknown method {task.method!r}; use one of {METHODS}")
+
+
+def draws_of(post) -> dict[str, np.ndarray]:
+    """What the store keeps of a Posterior: log10 draws (S, d), the unit prior's marginal log
+    densities of each parameter at those draws (S, d; the prior is a product over parameters),
+    the names and the prior's bounds and knees (rate units; knee 0 = none)."""
+    names = tuple(post.names)
+    x = np.asarray(post.chains, dtype=float).reshape(-1, len(names))
+    prior = post.prior
+    lp = np.column_stack([prior.subset([n]).logpdf(x[:, [j]]) for j, n in enumerate(names)])
+    return {"names": np.array(names), "log10": x, "logprior": lp,
+            "prior_bounds": np.array([prior.bounds[n] for n in names], dtype=float),
+            "prior_knee": np.array([prior.knee.get(n, 0.0) for n in names], dtype=float),
+            "units": np.array(post.units or "")}
+
+
+def _summary(post, level: float = 0.9) -> dict:
+    row: dict[str, Any] = {}
+    ivl = post.interval(level)
+    for n in NAMES:
+        if n in post.names:
+            s = np.asarray(post.samples[n])
+            row[f"{n}_median"] = float(np.median(s))
+            row[f"{n}_lo"], row[f"{n}_hi"] = ivl[n]
+            row[f"{n}_upper_limit"] = bool(post.upper_limits.get(n, False))
+        else:
+            row[f"{n}_median"] = row[f"{n}_lo"] = row[f"{n}_hi"] = np.nan
+            row[f"{n}_upper_limit"] = False
+    d = getattr(post, "diagnostics", None)
+
+    def diag(name, default):
+        if isinstance(d, Mapping):
+            return d.get(name, default)
+        return getattr(d, name, default)
+
+    row["converged"] = bool(diag("converged", False))
+    row["acceptance"] = float(np.mean(diag("acceptance_fraction", np.nan)))
+    row["n_draws"] = int(post.n_draws)
+    return row
+
+
+def run_task(task: Task) -> dict:
+    """Run one task; never raises for a bad channel: ``{"row": {...}, "draws": {...} or None}``
+    with ``row["status"]`` ``"ok"`` or ``"failed"`` and ``row["error"]`` the reason."""
+    import noisefit  # noqa: F401  (float64 mode on in this process, once)
+
+    t0 = time.perf_counter()
+    row: dict[str, Any] = dict(key=task.key, unit=task.unit, channel=task.channel, method=task.method,
+                               seed=task.seed, pid=os.getpid(), worker_task=_WORKER["tasks"],
+                               started=time.time())
+    _WORKER["tasks"] += 1
+    draws = None
+    try:
+        with _one_numba_thread():
+            y, dt, units = _task_data(task)
+            row.update(n_samples=int(y.size), dt=dt, units=units or "")
+            post = _posterior(task, y, dt, units)
+        row.update(_summary(post))
+        draws = draws_of(post)
+        row.update(status="ok", error="")
+    except Exception as err:  # a failed channel is recorded and does not stop the rest
+        row.update(status="failed", error=f"{type(err).__name__}: {' '.join(str(err).split())}"[:500])
+    row["seconds"] = time.perf_counter() - t0
+    return {"row": row, "draws": draws}
+
+
+# --------------------------------------------------------------------------------------------
+# Executors
+# --------------------------------------------------------------------------------------------
+
+class SerialExecutor(cf.Executor):
+    """Runs each submitted call at once, in this process (the reference for bit-for-bit checks)."""
+
+    def submit(self, fn, /, *args, **kwargs):
+        fut: cf.Future = cf.Future()
+        try:
+            fut.set_result(fn(*args, **kwargs))
+        except BaseException as err:  # noqa: B036 - handed to the future's owner
+            fut.set_exception(err)
+        return fut
+
+
+@contextlib.contextmanager
+def _executor(executor, scheduler, n_workers):
+    if executor is not None and scheduler is not None:
+        raise ValueError("give executor= or scheduler=, not both")
+    if isinstance(executor, str):
+        if executor != "serial":
+            raise ValueError(f"executor={executor!r}: give a concurrent.futures.Executor, a "
+                             "dask.distributed Client, 'serial', or None (a local dask cluster)")
+        yield SerialExecutor(), "serial"
+        return
+    if executor is not None:
+        if hasattr(executor, "get_executor") and not isinstance(executor, cf.Executor):
+            yield executor.get_executor(), "dask client"  # a distributed.Client
+        elif isinstance(executor, cf.Executor):
+            yield executor, type(executor).__name__
+        else:
+            raise TypeError(f"executor must be a concurrent.futures.Executor, not {type(executor).__name__}")
+        return
+    try:
+        from distributed import Client, LocalCluster
+    except ImportError as err:  # pragma: no cover - a dependency
+        raise ImportError("analyze_many without an executor needs dask.distributed: "
+                          "pip install 'dask[distributed]'") from err
+    if scheduler is not None:
+        if not re.match(r"^(tcp|tls|inproc|ucx|ws|wss)://", str(scheduler)):
+            raise ValueError(f"scheduler={scheduler!r}: give an address such as tcp://host:8786")
+        with Client(str(scheduler)) as client:
+            yield client.get_executor(), f"dask {scheduler}"
+        return
+    n = int(n_workers or os.cpu_count() or 1)
+    with LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
+                      silence_logs=40) as cluster, Client(cluster) as client:
+        yield client.get_executor(), f"dask local cluster, {n} workers"
+
+
+# --------------------------------------------------------------------------------------------
+# Store
+# --------------------------------------------------------------------------------------------
+
+def _safe(key: str) -> str:
+    base = re.sub(r"[^A-Za-z0-9._-]+", "_", key)[:120]
+    return f"{base}-{hashlib.sha1(key.encode()).hexdigest()[:8]}"
+
+
+def _atomic_write(path: Path, write: Callable[[Any], None], mode: str = "wb") -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, mode) as f:
+            write(f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+        raise
+
+
+def _jsonable(v):
+    if isinstance(v, (np.floating, float)):
+        v = float(v)
+        return v if math.isfinite(v) else None
+    if isinstance(v, (np.integer,)):
+        return int(v)
+    if isinstance(v, np.bool_):
+        return bool(v)
+    return v
+
+
+class _Store:
+    def __init__(self, root):
+        self.root = Path(root)
+        (self.root / "records").mkdir(parents=True, exist_ok=True)
+        (self.root / "draws").mkdir(parents=True, exist_ok=True)
+        self._last_parquet = 0.0
+
+    def record_path(self, key):
+        return self.root / "records" / f"{_safe(key)}.json"
+
+    def draws_path(self, key):
+        return self.root / "draws" / f"{_safe(key)}.npz"
+
+    def done(self, key, config) -> dict | None:
+        p = self.record_path(key)
+        if not p.exists():
+            return None
+        try:
+            rec = json.loads(p.read_text())
+        except (OSError, ValueError):
+            return None
+        if rec.get("config") != config:
+            return None
+        return rec
+
+    def write(self, row, draws, config):
+        if draws is not None:
+            _atomic_write(self.draws_path(row["key"]), lambda f: np.savez(f, **draws))
+        rec = {k: _jsonable(v) for k, v in row.items()}
+        rec["config"] = config
+        text = json.dumps(rec, indent=1)
+        _atomic_write(self.record_path(row["key"]), lambda f: f.write(text), mode="w")
+
+    def write_table(self, rows, force=False):
+        if not force and time.monotonic() - self._last_parquet < _PARQUET_EVERY_S:
+            return
+        import pandas as pd
+
+        frame = pd.DataFrame(rows)
+        _atomic_write(self.root / "summary.parquet", lambda f: frame.to_parquet(f, index=False))
+        self._last_parquet = time.monotonic()
+
+    def load_draws(self, key) -> dict:
+        with np.load(self.draws_path(key)) as z:
+            return {k: z[k] for k in z.files}
+
+
+# --------------------------------------------------------------------------------------------
+# Results
+# --------------------------------------------------------------------------------------------
+
+@dataclasses.dataclass
+class FleetResult:
+    """What :func:`analyze_many` returns.
+
+    table : pandas DataFrame, one row per task in task order: key, unit, channel, method, status
+        ("ok" / "failed"), error, Q..R medians and 90% intervals (``N_median``, ``N_lo``,
+        ``N_hi``, ``N_upper_limit``; rate units), units, n_samples, dt, seconds (the task's own
+        wall time), pid, worker_task (tasks that worker ran before this one), seed, skipped
+        (True where a previous run's result was reused).
+    store : the results folder or None.
+    timing : wall time of the run, tasks run and skipped, the executor used.
+    """
+
+    table: Any
+    store: Path | None
+    timing: dict
+    _draws: dict = dataclasses.field(default_factory=dict, repr=False)
+
+    @property
+    def failed(self):
+        return self.table[self.table["status"] != "ok"]
+
+    def draws(self, key: str) -> dict[str, np.ndarray]:
+        """The posterior draws of task `key` (see :func:`draws_of`)."""
+        if key in self._draws:
+            return self._draws[key]
+        if self.store is None:
+            raise KeyError(f"no draws for {key!r}")
+        return _Store(self.store).load_draws(key)
+
+    def compile_cost(self):
+        """Per worker process: seconds of its first task, median of its later tasks, and their
+        difference (the one-off cost of imports, JAX compilation and numba cache loads)."""
+        import pandas as pd
+
+        t = self.table[(self.table["status"] == "ok") & ~self.table["skipped"]]
+        rows = []
+        for pid, g in t.groupby("pid"):
+            first = g[g["worker_task"] == g["worker_task"].min()]["seconds"].iloc[0]
+            rest = g[g["worker_task"] > g["worker_task"].min()]["seconds"]
+            med = float(rest.median()) if len(rest) else np.nan
+            rows.append(dict(pid=pid, tasks=len(g), first_task_s=float(first), later_task_median_s=med,
+                             compile_s=float(first) - med))
+        return pd.DataFrame(rows)
+
+
+def load_store(store) -> FleetResult:
+    """A FleetResult from a results folder written by :func:`analyze_many` (no computing)."""
+    import pandas as pd
+
+    st = _Store(store)
+    recs = []
+    for p in sorted((st.root / "records").glob("*.json")):
+        rec = json.loads(p.read_text())
+        rec.pop("config", None)
+        rec["skipped"] = True
+        recs.append(rec)
+    if not recs:
+        raise FileNotFoundError(f"{store}: no task records (records/*.json)")
+    return FleetResult(pd.DataFrame(recs), st.root, {"tasks_run": 0, "tasks_skipped": len(recs)})
+
+
+# --------------------------------------------------------------------------------------------
+# analyze_many
+# --------------------------------------------------------------------------------------------
+
+def _canon_options(options) -> tuple:
+    return tuple(sorted((str(k), v) for k, v in dict(options or {}).items()))
+
+
+def make_tasks(sources, *, methods=("avar",), column=None, dt=None, units=None, components="QNBKR",
+               seed=0, method_options=None, load_options=None) -> list[Task]:
+    """The task list :func:`analyze_many` runs (one per unit x channel x method)."""
+    if isinstance(methods, str):
+        methods = [m.strip() for m in methods.split(",") if m.strip()]
+    bad = [m for m in methods if m not in METHODS]
+    if bad or not methods:
+        raise ValueError(f"methods={methods!r}: use a subset of {METHODS}")
+    from noisefit.params import parse_components
+
+    comps = "".join(parse_components(components))
+    method_options = dict(method_options or {})
+    extra = sorted(set(method_options) - set(METHODS))
+    if extra:
+        raise ValueError(f"method_options has keys {extra}; use {METHODS}")
+    lopts = _canon_options(load_options)
+    tasks = []
+    for unit, src in _normalise_sources(sources, dt):
+        for ch, col in _source_channels(src, column, lopts):
+            for m in methods:
+                key = f"{unit}/{ch}/{m}"
+                tasks.append(Task(key=key, unit=unit, channel=ch, method=m, source=src, column=col,
+                                  dt=dt if not isinstance(src, tuple) else None, units=units,
+                                  components=comps, options=_canon_options(method_options.get(m)),
+                                  seed=task_seed(seed, key), load_options=lopts))
+    keys = [t.key for t in tasks]
+    if len(set(keys)) != len(keys):
+        raise ValueError("two tasks share a key (unit/channel/method): give unique unit names")
+    return tasks
+
+
+def _config(task: Task) -> str:
+    return hashlib.sha1(repr((task.method, task.components, task.options, task.seed, task.dt,
+                              task.units, task.load_options)).encode()).hexdigest()
+
+
+def analyze_many(sources, *, methods: Sequence[str] | str = ("avar",), column=None, dt: float | None = None,
+                 units: str | None = None, components: str = "QNBKR", executor=None,
+                 scheduler: str | None = None, n_workers: int | None = None, store=None, seed: int = 0,
+                 progress: bool = False, retry_failed: bool = True,
+                 method_options: Mapping[str, Mapping] | None = None,
+                 load_options: Mapping | None = None) -> FleetResult:
+    """Analyse many recordings, one task per (unit, channel, method), in parallel.
+
+    Args:
+        sources: a file, a folder (every recording in it), a glob (``"lot/*.csv.gz"``), an array
+            (n,) or (n, c) (with `dt`), a ``(y, dt)`` pair, a Recording, a :class:`Simulated`, a
+            callable returning ``(y, dt)``; or a list of those, or a dict unit name -> source.
+            Unit names are the file stems, the dict keys, or ``array0000``...
+        methods: subset of ("avar", "kalman"): ``avar_posterior`` of the overlapping AVAR, or
+            ``kalman_posterior`` of the raw series.
+        column: the channel(s) to analyse in every source (name or index, or a list); None:
+            every channel.
+        dt: sampling interval in s for array sources (files carry theirs; see ``load_options``).
+        units: rate units of the data (e.g. "deg/s") where the sources do not say.
+        components: noise terms fitted (letters of "QNBKR").
+        executor: a ``concurrent.futures.Executor`` (thread or process pool, dask's
+            ``Client.get_executor()``), a ``distributed.Client``, ``"serial"`` (this process), or
+            None: a local dask cluster with `n_workers` (default: the number of cores) worker
+            processes of one thread each, closed at the end.
+        scheduler: address of a running dask scheduler, e.g. ``"tcp://10.0.0.5:8786"``.
+        store: results folder (see the module docs); None keeps everything in memory.
+        seed: the run's seed; each task's sampler seed is ``task_seed(seed, key)``.
+        progress: a tqdm bar that counts tasks (resumed ones count as done from the start).
+        retry_failed: on a rerun, run again the tasks whose record says failed.
+        method_options: per method, keyword arguments of the posterior function, e.g.
+            ``{"avar": {"walkers": 16, "steps": 500}}``.
+        load_options: keyword arguments of :func:`noisefit.load` for file sources (rate, ...).
+
+    Returns:
+        :class:`FleetResult`. A task that fails (bad file, unknown column, a sampler error) is a
+        row with ``status="failed"`` and the reason in ``error``; the others complete.
+    """
+    import pandas as pd
+    from tqdm.auto import tqdm
+
+    t_start = time.perf_counter()
+    tasks = make_tasks(sources, methods=methods, column=column, dt=dt, units=units,
+                       components=components, seed=seed, method_options=method_options,
+                       load_options=load_options)
+    st = _Store(store) if store is not None else None
+    rows: dict[str, dict] = {}
+    draws: dict[str, dict] = {}
+    todo = []
+    for t in tasks:
+        rec = st.done(t.key, _config(t)) if st is not None else None
+        if rec is not None and (rec.get("status") == "ok" or not retry_failed) \
+                and (rec.get("status") != "ok" or st.draws_path(t.key).exists()):
+            rec.pop("config", None)
+            rows[t.key] = {**rec, "skipped": True}
+        else:
+            todo.append(t)
+    bar = tqdm(total=len(tasks), initial=len(tasks) - len(todo), desc="fleet", unit="task",
+               disable=not progress)
+    how = "nothing to run"
+    try:
+        if todo:
+            with _executor(executor, scheduler, n_workers) as (ex, how):
+                futures = {ex.submit(run_task, t): t for t in todo}
+                for fut in cf.as_completed(futures):
+                    t = futures[fut]
+                    try:
+                        out = fut.result()
+                    except Exception as err:  # the worker died too often, the pool broke, ...
+                        out = {"row": dict(key=t.key, unit=t.unit, channel=t.channel, method=t.method,
+                                           seed=t.seed, status="failed",
+                                           error=f"{type(err).__name__}: {err}"[:500]),
+                               "draws": None}
+                    row = {**out["row"], "skipped": False}
+                    if st is not None:
+                        st.write(out["row"], out["draws"], _config(t))
+                    elif out["draws"] is not None:
+                        draws[t.key] = out["draws"]
+                    rows[t.key] = row
+                    if st is not None:
+                        st.write_table([rows[k] for k in rows])
+                    bar.update(1)
+    finally:
+        bar.close()
+        if st is not None and rows:
+            st.write_table([rows[k] for k in rows], force=True)
+    table = pd.DataFrame([rows[t.key] for t in tasks if t.key in rows])
+    timing = dict(wall_s=time.perf_counter() - t_start, tasks=len(tasks), tasks_run=len(todo),
+                  tasks_skipped=len(tasks) - len(todo), executor=how)
+    return FleetResult(table, Path(store) if store is not None else None, timing, draws)
+
+
+# --------------------------------------------------------------------------------------------
+# CLI (registered in noisefit.cli)
+# --------------------------------------------------------------------------------------------
+
+def add_cli(subparsers) -> None:
+    """Add ``noisefit fleet`` to the CLI's subparsers (see :func:`cmd_fleet`)."""
+    f = subparsers.add_parser(
+        "fleet", help="analyse a lot of recordings and pool the units",
+        description="Run the AVAR posterior on every channel of every recording (in parallel on "
+        "dask), pool the units (log10 of each parameter normal across units) and check population "
+        "claims such as 'arw:typ<=0.3 deg/sqrt(h)' (the population median) and 'arw:max<=0.5 "
+        "deg/sqrt(h)' (the 95th percentile). Writes units.csv, population.csv, claims.csv, "
+        "fleet.html and the results store (resumable) to --out.")
+    f.add_argument("sources", nargs="*", help="files, folders or globs (quote the glob)")
+    f.add_argument("--demo", action="store_true", help="an embedded simulated lot of gyros")
+    f.add_argument("--column", action="append", metavar="C",
+                   help="channel(s) to analyse (repeat or comma-separate)")
+    f.add_argument("--units", help="rate units of the data where the files do not say (e.g. deg/s)")
+    f.add_argument("--rate", type=float, help="sampling rate in Hz where the files have no time column")
+    f.add_argument("--claims", nargs="+", metavar="CLAIM", default=[],
+                   help="population claims quantity:stat<=value unit, stat typ (median), max "
+                   "(--max-quantile), q99 (a quantile) or all (every unit)")
+    f.add_argument("--max-quantile", type=float, default=0.95, dest="max_quantile",
+                   help="the population quantile a 'max' claim is about (default 0.95)")
+    f.add_argument("--level", type=float, default=0.95, help="verdict level (default 0.95)")
+    f.add_argument("--group-by", dest="group_by", choices=("none", "channel", "unit"), default="channel",
+                   help="pool units per channel (default), every channel together, or axes per unit")
+    f.add_argument("--components", default="QNBKR", help="noise terms fitted (default QNBKR)")
+    f.add_argument("--scheduler", help="dask scheduler address, e.g. tcp://host:8786")
+    f.add_argument("--workers", type=int, help="local workers (default: one per core)")
+    f.add_argument("--serial", action="store_true", help="run in this process (no dask)")
+    f.add_argument("--out", default="noisefit-fleet", help="output folder (default noisefit-fleet)")
+    f.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    f.add_argument("--quiet", action="store_true", help="no progress bar")
+    f.set_defaults(handler=cmd_fleet)
+
+
+DEMO_LOT = dict(units=12, duration=900.0, rate=100.0, arw=(0.25, 0.15), bias_instability=(5.0, 0.2),
+                rrw=(8.0, 0.25))
+
+
+def demo_lot(n_units: int | None = None, seed: int = 0) -> dict[str, Simulated]:
+    """The embedded simulated lot of ``noisefit fleet --demo``: gyros (deg/s) whose ARW, BI and RRW
+    are log-normal across units (median, sd of log10) as in ``DEMO_LOT``; 15 min at 100 Hz."""
+    from noisefit.params import NoiseParams
+
+    n_units = int(n_units or DEMO_LOT["units"])
+    rng = np.random.default_rng(seed)
+    lot = {}
+    for i in range(n_units):
+        q = {k: float(10 ** (math.log10(DEMO_LOT[k][0]) + DEMO_LOT[k][1] * rng.standard_normal()))
+             for k in ("arw", "bias_instability", "rrw")}
+        p = NoiseParams.from_datasheet("deg/s", **q)
+        lot[f"unit{i:02d}"] = Simulated(p, int(DEMO_LOT["duration"] * DEMO_LOT["rate"]),
+                                        1.0 / DEMO_LOT["rate"], seed=1000 + i, units="deg/s")
+    return lot
+
+
+def cmd_fleet(args) -> int:
+    """``noisefit fleet``: numerics imported here, not at CLI start-up."""
+    import sys
+
+    from noisefit import population
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    column = None
+    if args.column:
+        column = [c.strip() for item in args.column for c in item.split(",") if c.strip()]
+        column = [int(c) if c.isdigit() else c for c in column]
+    if args.demo:
+        if args.sources:
+            raise ValueError("give sources or --demo, not both")
+        sources = demo_lot(seed=args.seed)
+        components, units = "NBK", "deg/s"
+    else:
+        if not args.sources:
+            raise ValueError("give files, folders or a glob (or --demo)")
+        sources, components, units = list(args.sources), args.components, args.units
+    claims = [population.parse_population_claim(c) for c in args.claims]
+    if args.demo and not claims:
+        claims = [population.parse_population_claim(c) for c in
+                  ("arw:typ<=0.3 deg/sqrt(h)", "arw:max<=0.5 deg/sqrt(h)", "bias_instability:typ<=6 deg/h")]
+    res = analyze_many(sources, column=column, units=units, components=components,
+                       executor="serial" if args.serial else None, scheduler=args.scheduler,
+                       n_workers=args.workers, store=out / "store", seed=args.seed,
+                       progress=not args.quiet and sys.stderr.isatty(),
+                       load_options={"rate": args.rate} if args.rate else None)
+    res.table.to_csv(out / "units.csv", index=False)
+    nfail = int((res.table["status"] != "ok").sum())
+    group = {"none": None, "channel": "channel", "unit": "unit"}[args.group_by]
+    fits = population.fit(res, group_by=group, max_quantile=args.max_quantile, seed=args.seed)
+    if not isinstance(fits, dict):
+        fits = {"all": fits}
+    pop_rows, claim_rows = [], []
+    for g, pf in fits.items():
+        s = pf.summary()
+        s.insert(0, "group", g)
+        pop_rows.append(s)
+        if claims:
+            c = pf.check(claims, level=args.level)
+            c.insert(0, "group", g)
+            claim_rows.append(c)
+    import pandas as pd
+
+    pop = pd.concat(pop_rows) if pop_rows else pd.DataFrame()
+    pop.to_csv(out / "population.csv", index=False)
+    ctab = pd.concat(claim_rows) if claim_rows else pd.DataFrame()
+    ctab.to_csv(out / "claims.csv", index=False)
+    population.write_html(out / "fleet.html", fits, ctab, res)
+    if not args.quiet:
+        print(f"{len(res.table)} tasks ({res.timing['tasks_skipped']} from the store, {nfail} failed) "
+              f"in {res.timing['wall_s']:.1f} s on {res.timing['executor']}")
+        with pd.option_context("display.width", 160, "display.max_columns", 20):
+            print(pop.to_string(index=False))
+            if len(ctab):
+                cols = ["group", "claim", "estimate", "lo", "hi", "p_holds", "verdict"]
+                print(ctab[cols].to_string(index=False))
+        print(f"wrote {out / 'fleet.html'}, units.csv, population.csv, claims.csv")
+    return 0
