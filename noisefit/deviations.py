@@ -52,6 +52,7 @@ import scipy.special
 import scipy.stats
 from numba import njit, prange
 
+from noisefit.avar import noise_alpha as _avar_noise_alpha
 from noisefit.validation import check_bool, check_dt, check_level
 
 __all__ = [
@@ -536,15 +537,20 @@ def noise_id(x, m, *, kind: str = "adev", tau0: float = 1.0) -> np.ndarray:
     lo_alpha = -4 if kind == "hdev" else -2
     out = np.zeros(m.size, dtype=np.int64)
     N = x.size
+    acf = (N - 1) // m >= _MIN_ACF_POINTS
+    if acf.any():
+        # the compiled lag-1 kernel of noisefit.avar (the same method on the same m-averaged
+        # frequencies, d <= 2, alpha clipped to -2..2); it is scale-free, so y = diff(x)
+        out[acf] = _avar_noise_alpha(np.diff(x), m[acf])
     for i, mi in enumerate(m):
         mi = int(mi)
         K = (N - 1) // mi
         if K >= _MIN_ACF_POINTS:
-            z = x[mi:K * mi + 1:mi] - x[0:(K - 1) * mi + 1:mi]  # m tau0 times the group means
-            a = _acf_alpha(z, 1, dmax)
+            if dmax == 3 and out[i] == -2:  # Hadamard: a third difference may be needed
+                z = x[mi:K * mi + 1:mi] - x[0:(K - 1) * mi + 1:mi]  # m tau0 x group means
+                out[i] = max(lo_alpha, _acf_alpha(z, 1, dmax))
         else:
-            a = _b1_alpha(x, mi, tau0)
-        out[i] = min(2, max(lo_alpha, a))
+            out[i] = min(2, max(lo_alpha, _b1_alpha(x, mi, tau0)))
     return out
 
 
