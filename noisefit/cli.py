@@ -2,25 +2,48 @@
 
     noisefit demo [--kalman] [--out DIR] [--seed S] [--quick] [--quiet]
     noisefit analyze FILE [--column C ...] [--rate HZ | --dt S | --time-column T] [--units U]
-                     [--method slope,lsq,avar,kalman] [--claims CLAIM ...] [--out DIR] [--seed S]
+                     [--time-units s|ms|us|ns] [--gaps error|nan]
+                     [--method slope,lsq,avar,kalman] [--claim CLAIM ...] [--out DIR] [--seed S]
     noisefit simulate [--params P] --rate HZ --duration S --out FILE [--units U] [--seed S]
 
-User errors (a missing file, an unknown column, no sampling rate, a bad claim) end with one
-line on stderr, ``noisefit <command>: error: ...``, and exit status 2; no traceback.
-Progress bars are shown on a terminal unless ``--quiet``.
+Exit status:
+
+* 0: done;
+* 2: a user error (a missing file, an unknown column, no sampling rate, a malformed claim, a
+  simulation too large for this machine): one line on stderr, ``noisefit <command>: error:
+  ...``, no traceback, nothing analysed or written;
+* 3: ``analyze`` of several channels where some could not be analysed (a constant channel,
+  too few samples): each is named with its reason on stderr, the others are analysed and
+  written (the report lists the failures); 3 also when none could be analysed (then nothing
+  is written);
+* 130: interrupted (Ctrl-C); 1: an internal error (a traceback: please report it).
+
+Claims: ``--claim CLAIM`` (repeat it) is the form that cannot swallow the file name;
+``--claims CLAIM [CLAIM ...]`` is kept, and an existing file among its values is taken as
+FILE when FILE is not given first. Each claim is checked by
+:func:`noisefit.datasheet.parse_claim` while the arguments are read, before anything runs;
+claims on one quantity in different units (``bias_instability<=25 deg/h`` for the gyros,
+``bias_instability<=0.2 mg`` for the accelerometers) are all kept, each applied to the
+channels whose units it fits.
+
+Output files are written atomically (:mod:`noisefit._files`); earlier results in ``--out``
+and a symbolic link in the way (replaced by a plain file, its target untouched) are stated
+on stderr. Progress (status lines and the sampler's bar) is shown unless ``--quiet``.
+
+The numerics (numpy, JAX, numba, pandas, matplotlib) are imported inside the commands, after
+the arguments are parsed, so ``noisefit --help`` answers at once.
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+import os
 import re
 import sys
 import time
 import warnings
 from pathlib import Path
-
-import numpy as np
 
 __all__ = ["main", "DEMO_TRUTH", "demo_truth"]
 
@@ -31,6 +54,10 @@ DEMO_RATE = 100.0
 DEMO_DURATION = 3600.0
 QUICK_DURATION = 900.0
 METHODS = ("slope", "lsq", "avar", "kalman")
+EXIT_OK, EXIT_USAGE, EXIT_CHANNEL_FAILED, EXIT_INTERRUPTED = 0, 2, 3, 130
+# simulate: bytes of working memory per output sample (the (c, n) float64 build array, one
+# component's draws, the flicker FFT batch and the transposed result)
+_SIM_BYTES_PER_SAMPLE = 4 * 8
 
 
 class UsageError(Exception):
@@ -54,33 +81,71 @@ def demo_truth():
 # argument parsing helpers
 
 _CLAIM_ARG = re.compile(r"^\s*([A-Za-z_]+)\s*(<=|>=|=<|=>|≤|≥|<|>|=)\s*(.+?)\s*$")
+_CLAIM_OPS = set("<>=≤≥")
+# rate units tried for a claim when the data's units are not known yet: one of each kind
+_KIND_UNITS = ("deg/s", "m/s^2")
 
 
-def _parse_claims(items) -> dict[str, str]:
-    """``["arw<=2 deg/sqrt(h)", "bias_instability <= 25 deg/h"]`` -> ``{quantity: claim}``.
+def _parse_claims(items, units=None) -> list[tuple[str, str, str]]:
+    """``["arw<=2 deg/sqrt(h)", "bias_instability <= 25 deg/h"]`` -> ``[(quantity, claim, text)]``
+    in order, duplicates of a quantity kept (claim: the part after the quantity, for
+    :func:`noisefit.datasheet.parse_claim`; text: as the user wrote it).
 
     ``quantity=VALUE UNIT`` means ``<=``. Several claims may share one argument, split by ';'.
+    Each is checked now with ``parse_claim`` against `units` (the ``--units`` list) or, when the
+    units come from the file later, against each kind of rate unit the quantity applies to; a
+    claim that fits none fails with parse_claim's own message.
     """
-    from noisefit.params import _DATASHEET
+    from noisefit.datasheet import parse_claim
 
-    claims: dict[str, str] = {}
+    candidates = list(dict.fromkeys(units)) if units else list(_KIND_UNITS)
+    claims: list[tuple[str, str, str]] = []
     for item in items or []:
         for part in filter(None, (p.strip() for p in item.split(";"))):
             mt = _CLAIM_ARG.match(part)
             if mt is None:
                 raise UsageError(f"--claims {part!r}: write QUANTITY<=VALUE UNIT, e.g. 'arw<=2 deg/sqrt(h)'")
             key, op, rest = mt.group(1).lower(), mt.group(2), mt.group(3)
-            if key not in _DATASHEET:
-                raise UsageError(f"--claims {part!r}: unknown quantity {key!r}; "
-                                 f"use one of {', '.join(_DATASHEET)}")
-            claims[key] = rest if op == "=" else f"{op} {rest}"
+            claim = rest if op == "=" else f"{op} {rest}"
+            kinds, first = [], None
+            for u in candidates:  # does the quantity apply to data in u at all?
+                try:
+                    parse_claim(key, 1.0, u)
+                    kinds.append(u)
+                except ValueError as err:
+                    first = first or err
+            if not kinds:
+                raise UsageError(f"--claims {part!r}: {first}")
+            errors = []
+            for u in kinds:
+                try:
+                    parse_claim(key, claim, u)
+                    break
+                except (ValueError, TypeError) as err:
+                    errors.append(err)
+            else:
+                raise UsageError(f"--claims {part!r}: {errors[0]}")
+            claims.append((key, claim, part))
     return claims
+
+
+def _claim_applies(key: str, claim: str, units: str | None) -> bool:
+    from noisefit.datasheet import parse_claim
+
+    if units is None:
+        return False
+    try:
+        parse_claim(key, claim, units)
+    except (ValueError, TypeError):
+        return False
+    return True
 
 
 def _parse_params(text: str | None, units: str):
     """``--params`` for simulate: rate-unit letters (``N=0.005,K=1e-5``) and/or datasheet
     quantities with optional units (``arw=0.3,bias_instability=5 deg/h``)."""
-    from noisefit.params import _DATASHEET, NAMES, NoiseParams
+    from noisefit.params import NAMES, NoiseParams
+    from noisefit.quantities import DATASHEET as _DATASHEET
 
     if text is None:
         return NoiseParams.from_datasheet(units, **DEMO_TRUTH) if units == DEMO_UNITS else None
@@ -133,7 +198,8 @@ class _Log:
 
 def _fit_channel(name, y, dt, units, methods, *, components, seed, quick, progress, log, claims,
                  truth=None):
-    """AVAR and every requested method for one channel -> ChannelReport."""
+    """AVAR and every requested method for one channel -> ChannelReport. `claims`: the list of
+    :func:`_parse_claims`; those that do not fit the channel's units are noted, not checked."""
     import noisefit as nf
     from noisefit.report import ChannelReport
 
@@ -144,35 +210,53 @@ def _fit_channel(name, y, dt, units, methods, *, components, seed, quick, progre
     if quick:
         post_kw["max_steps"] = 3000
     for m in methods:
-        log(f"{name}: {m}")
         if m == "slope":
+            log(f"{name}: slope reading")
             results.append(nf.slope_fit(av, components=components))
         elif m == "lsq":
+            log(f"{name}: least squares")
             results.append(nf.lsq_fit(av, components=components))
         elif m == "avar":
+            log(f"{name}: AVAR posterior: optimisation and JIT compilation first (tens of seconds on "
+                "first use), then sampling")
             results.append(nf.avar_posterior(av, **post_kw))
         elif m == "kalman":
+            log(f"{name}: Kalman posterior: optimisation and JIT compilation first (tens of seconds "
+                "on first use), then sampling")
             results.append(nf.kalman_posterior(y, dt, units=units, **post_kw))
     checks, notes = [], []
     if claims:
         if units is None:
             raise UsageError("--claims needs the data's units: pass --units (e.g. --units deg/s)")
-        from noisefit.datasheet import check_datasheet, parse_claim
+        import pandas as pd
 
-        applicable = {}
-        for key, claim in claims.items():
-            try:
-                parse_claim(key, claim, units)
-                applicable[key] = claim
-            except ValueError:
+        from noisefit.datasheet import check_datasheet
+
+        applicable = []
+        for key, claim, text in claims:
+            if _claim_applies(key, claim, units):
+                applicable.append((key, claim))
+            else:
                 kind = nf.units.rate_kind(units)
-                notes.append(f"claim {key} {claim} does not apply to {kind} data in {units}: "
-                             f"not checked on {name}")
+                notes.append(f"claim {text} does not apply to {kind} data in {units}: not checked on {name}")
         if applicable:
-            for r in results:
-                checks.append(check_datasheet(r, **applicable))
+            for r in results:  # one claim a call: claims on one quantity must not collide
+                checks.append(pd.concat([check_datasheet(r, **{key: claim}) for key, claim in applicable]))
     return ChannelReport(name=name, av=av, results=tuple(results), truth=truth, checks=tuple(checks),
                          notes=tuple(notes))
+
+
+def _unusable(y) -> str | None:
+    """Why a channel cannot be analysed before any numerics run, or None."""
+    import numpy as np
+
+    finite = y[np.isfinite(y)]
+    if finite.size < 3:
+        return f"only {finite.size} finite samples"
+    lo, hi = float(finite.min()), float(finite.max())
+    if lo == hi:
+        return f"constant: every sample is {lo:g} (a stuck or disconnected sensor?)"
+    return None
 
 
 def _print_channel(ch, truth=None) -> None:
@@ -194,17 +278,18 @@ def _print_channel(ch, truth=None) -> None:
 
 
 def claims_table(checks):
-    """check_datasheet tables of several results side by side: one row per claim, one column per
-    method with the verdict (and p for posteriors)."""
+    """check_datasheet tables of several results side by side: one row per claim (claims on one
+    quantity in different units are separate rows), one column per method with the verdict
+    (and p for posteriors)."""
     import pandas as pd
 
-    rows = {}
+    rows: dict[tuple, dict] = {}
     for check in checks:
         for quantity, r in check.iterrows():
-            row = rows.setdefault(quantity, {"claim": r["claim"]})
+            row = rows.setdefault((quantity, str(r["claim"])), {"claim": r["claim"]})
             p = r["p_holds"]
             row[r["method"]] = r["verdict"] + ("" if pd.isna(p) else f" (p={p:.2f})")
-    frame = pd.DataFrame.from_dict(rows, orient="index")
+    frame = pd.DataFrame(list(rows.values()), index=[q for q, _ in rows])
     frame.index.name = "quantity"
     return frame
 
@@ -213,6 +298,32 @@ def _check_out(out: Path) -> Path:
     if out.exists() and not out.is_dir():
         raise UsageError(f"--out {out}: exists and is not a folder")
     return out
+
+
+_REPORT_FILES = ("report.html", "results.json", "imu.yaml")
+_REPORT_GLOBS = ("adev_*.png", "corner_*.png")
+
+
+def _prepare_out(out: Path) -> None:
+    """Before the report is written into `out`: say on stderr that earlier results are
+    overwritten, and replace symbolic links among the report's file names by nothing (the
+    report then writes plain files; the links' targets are left untouched), saying so."""
+    if not out.is_dir():
+        return
+    found = [out / n for n in _REPORT_FILES if (out / n).exists() or (out / n).is_symlink()]
+    for pattern in _REPORT_GLOBS:
+        found.extend(sorted(out.glob(pattern)))
+    if not found:
+        return
+    for p in found:
+        if p.is_symlink():
+            target = os.readlink(p)
+            p.unlink()
+            print(f"noisefit: note: {p} was a symbolic link to {target}: it is replaced by a plain file, "
+                  "the target is untouched", file=sys.stderr)
+    shown = ", ".join(p.name for p in found[:4]) + (f" and {len(found) - 4} more" if len(found) > 4 else "")
+    print(f"noisefit: note: --out {out} holds earlier results ({shown}): overwriting them",
+          file=sys.stderr)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -232,13 +343,15 @@ def _cmd_demo(args) -> int:
         + ", ".join(f"{k} {v:g}" for k, v in DEMO_TRUTH.items()))
     y = nf.simulate(truth, n, dt, seed=args.seed)
     methods = ["slope", "lsq", "avar"] + (["kalman"] if args.kalman else [])
-    claims = {"arw": "<= 0.35 deg/sqrt(h)", "bias_instability": "<= 4 deg/h"}
+    claims = [("arw", "<= 0.35 deg/sqrt(h)", "arw<=0.35 deg/sqrt(h)"),
+              ("bias_instability", "<= 4 deg/h", "bias_instability<=4 deg/h")]
     ch = _fit_channel("gyro", y, dt, DEMO_UNITS, methods, components="QNBKR", seed=args.seed,
                       quick=args.quick, progress=args.progress, log=log, claims=claims, truth=truth)
     meta = {"command": "noisefit " + " ".join(args.argv),
             "data": f"simulated, {n} samples at {DEMO_RATE:g} Hz",
             "truth": ", ".join(f"{k} = {v:g}" for k, v in DEMO_TRUTH.items()) + " (datasheet units)",
             "seed": args.seed}
+    _prepare_out(out)
     path = write_report(out, [ch], title="noisefit demo: a simulated MEMS gyro", meta=meta)
     _print_channel(ch, truth)
     print(f"\nreport: {path}  ({time.perf_counter() - log.t0:.0f} s)")
@@ -251,45 +364,100 @@ def _cmd_analyze(args) -> int:
 
     log = _Log(args.quiet)
     methods = _methods(args.method)
-    claims = _parse_claims(args.claims)
+    units = args.units
+    if units is not None and "," in units:
+        units = [u.strip() for u in units.split(",")]
+    claims = args.parsed_claims
     out = _check_out(Path(args.out))
     columns = None
     if args.column:
         columns = [c for item in args.column for c in item.split(",") if c.strip()]
         columns = [int(c) if c.strip().lstrip("-").isdigit() else c.strip() for c in columns]
     log(f"reading {args.file}")
-    units = args.units
-    if units is not None and "," in units:
-        units = [u.strip() for u in units.split(",")]
-    rec = nf.load(args.file, column=columns, rate=args.rate, dt=args.dt, time_column=args.time_column,
-                  units=units, topic=args.topic, nonuniform=args.nonuniform)
+    try:
+        rec = nf.load(args.file, column=columns, rate=args.rate, dt=args.dt, time_column=args.time_column,
+                      units=units, topic=args.topic, nonuniform=args.nonuniform, time_units=args.time_units,
+                      gaps=args.gaps)
+    except TypeError as err:  # load's documented TypeError: a column of complex or object data
+        raise UsageError(str(err)) from None
     y = rec.y[:, None] if rec.y.ndim == 1 else rec.y
+    meta = {"command": "noisefit " + " ".join(args.argv), "data": str(rec.source),
+            "columns": ", ".join(rec.columns), "dt": f"{rec.dt:g} s", "seed": args.seed}
+    if rec.n_missing:
+        longest = max(length for _, length in rec.gaps)
+        text = (f"{rec.n_missing} of {rec.n_samples} samples missing in {len(rec.gaps)} gaps "
+                f"(longest {longest} samples, first at index {rec.gaps[0][0]})")
+        log(text)
+        meta["missing samples"] = text
     if claims:
         missing = [c for c, u in zip(rec.columns, rec.column_units) if u is None]
         if missing:
             raise UsageError(f"--claims needs the units of columns {missing}: pass --units (e.g. deg/s)")
-    channels = []
+        for key, claim, text in claims:  # before any analysis: a claim no channel can check
+            if not any(_claim_applies(key, claim, u) for u in rec.column_units):
+                raise UsageError(f"--claims {text!r} applies to none of the channels (units "
+                                 f"{sorted(set(map(str, rec.column_units)))})")
+    channels, failed = [], []
     for i, name in enumerate(rec.columns):
-        channels.append(_fit_channel(name, y[:, i], rec.dt, rec.column_units[i], methods,
-                                     components=args.components, seed=args.seed, quick=args.quick,
-                                     progress=args.progress, log=log, claims=claims))
-    if claims:
-        checked = {q for ch in channels for c in ch.checks for q in c.index}
-        unused = sorted(set(claims) - checked)
-        if unused:
-            raise UsageError(f"--claims {unused} apply to none of the channels (units "
-                             f"{sorted(set(map(str, rec.column_units)))})")
-    meta = {"command": "noisefit " + " ".join(args.argv), "data": str(rec.source),
-            "columns": ", ".join(rec.columns), "dt": f"{rec.dt:g} s", "seed": args.seed}
+        reason = _unusable(y[:, i])
+        if reason is None:
+            try:
+                channels.append(_fit_channel(name, y[:, i], rec.dt, rec.column_units[i], methods,
+                                             components=args.components, seed=args.seed, quick=args.quick,
+                                             progress=args.progress, log=log, claims=claims))
+                continue
+            except ValueError as err:  # the documented error of a series that cannot be fitted
+                if type(err).__name__ == "LinAlgError" and err.__class__.__module__.startswith("numpy"):
+                    reason = f"numerical failure ({err})"
+                else:
+                    reason = " ".join(str(err).split()) or type(err).__name__
+        failed.append((name, reason))
+        print(f"noisefit analyze: error: channel {name!r} not analysed: {reason}", file=sys.stderr)
+    if not channels:
+        print(f"noisefit analyze: error: no channel could be analysed; nothing written to {out}",
+              file=sys.stderr)
+        return EXIT_CHANNEL_FAILED
+    if failed:
+        meta["channels not analysed"] = "; ".join(f"{n}: {r}" for n, r in failed)
+    _prepare_out(out)
     path = write_report(out, channels, title=f"noisefit: {Path(args.file).name}", meta=meta)
     for ch in channels:
         _print_channel(ch)
     print(f"\nreport: {path}  ({time.perf_counter() - log.t0:.0f} s)")
-    return 0
+    if failed:
+        print(f"noisefit analyze: error: {len(failed)} of {len(rec.columns)} channels not analysed "
+              f"({', '.join(n for n, _ in failed)}); the others are in {path}", file=sys.stderr)
+        return EXIT_CHANNEL_FAILED
+    return EXIT_OK
+
+
+def _available_memory() -> int | None:
+    """Bytes of memory available now (Linux MemAvailable), else the physical memory, else None."""
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return int(os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
+def _size(nbytes: float) -> str:
+    for unit in ("bytes", "KiB", "MiB", "GiB", "TiB", "PiB"):
+        if nbytes < 1024 or unit == "PiB":
+            return f"{nbytes:.3g} {unit}"
+        nbytes /= 1024
+    return f"{nbytes:.3g} PiB"
+
+
+_SERIES_SUFFIXES = (".csv", ".csv.gz", ".tsv", ".txt", ".parquet", ".npz", ".npy")
 
 
 def _cmd_simulate(args) -> int:
-    import noisefit as nf
     from noisefit import units as _units
 
     try:
@@ -303,51 +471,89 @@ def _cmd_simulate(args) -> int:
         raise UsageError(f"--rate {args.rate}: give a positive rate in Hz")
     if not (args.duration > 0 and math.isfinite(args.duration)):
         raise UsageError(f"--duration {args.duration}: give a positive duration in s")
+    if args.channels is not None and args.channels < 1:
+        raise UsageError(f"--channels {args.channels}: give 1 or more")
+    out = Path(args.out)
+    suffix = "".join(out.suffixes[-2:]).lower()
+    if not suffix.endswith(_SERIES_SUFFIXES):
+        raise UsageError(f"--out {out}: use .csv, .csv.gz, .tsv, .txt, .npz, .npy or .parquet")
+    if not out.parent.exists():
+        raise UsageError(f"--out {out}: the folder {out.parent} does not exist")
     dt = 1.0 / args.rate
     n = int(round(args.duration * args.rate))
     if n < 3:
         raise UsageError(f"--duration {args.duration} s at {args.rate} Hz gives {n} samples: too few")
+    c = args.channels or 1
+    need = n * c * _SIM_BYTES_PER_SAMPLE
+    avail = _available_memory()
+    if avail is not None and need > 0.8 * avail:
+        most = int(0.8 * avail // (c * _SIM_BYTES_PER_SAMPLE))
+        raise UsageError(f"--rate {args.rate:g} Hz for --duration {args.duration:g} s is {n:.4g} samples"
+                         + (f" x {c} channels" if c > 1 else "") + f": simulating them needs about "
+                         f"{_size(need)} of memory ({_SIM_BYTES_PER_SAMPLE} bytes a sample) and this "
+                         f"machine has {_size(avail)} available; lower --rate or --duration (at most "
+                         f"about {most:.3g} samples here, e.g. --duration {most / args.rate / c:.4g})")
+    import noisefit as nf
+
     y = nf.simulate(params, n, dt, seed=args.seed, channels=args.channels)
-    out = Path(args.out)
     _write_series(out, y, dt, args.units)
     if not args.quiet:
         print(f"wrote {out}: {n} samples at {args.rate:g} Hz in {args.units}, "
               + ", ".join(f"{k}={v:.4g}" for k, v in params.as_dict().items() if v), file=sys.stderr)
-    return 0
+    return EXIT_OK
 
 
-def _write_series(path: Path, y: np.ndarray, dt: float, units: str) -> None:
-    """Write simulated samples so that ``noisefit.load(path)`` reads them back with dt and units."""
+def _announce_replace(path: Path) -> None:
+    from noisefit._files import Replaced, existing
+
+    before = existing(path)
+    if before is Replaced.SYMLINK:
+        print(f"noisefit: note: {path} is a symbolic link to {os.readlink(path)}: replacing the link by a "
+              "plain file, the target is untouched", file=sys.stderr)
+    elif before is Replaced.FILE:
+        print(f"noisefit: note: overwriting {path}", file=sys.stderr)
+
+
+def _write_series(path: Path, y, dt: float, units: str) -> None:
+    """Write simulated samples so that ``noisefit.load(path)`` reads them back with dt and units;
+    atomically (:func:`noisefit._files.atomic_open`), never through a symbolic link."""
+    import numpy as np
+
+    from noisefit._files import atomic_open
+
     ycols = y[:, None] if y.ndim == 1 else y
     names = ["y"] if ycols.shape[1] == 1 else [f"y{i}" for i in range(ycols.shape[1])]
     suffix = "".join(path.suffixes[-2:]).lower()
     if not path.parent.exists():
         raise UsageError(f"--out {path}: the folder {path.parent} does not exist")
-    if suffix.endswith(".npz"):
-        np.savez(path, y=y, dt=dt, units=units)
-    elif suffix.endswith(".npy"):
-        np.save(path, y)
+    if not suffix.endswith(_SERIES_SUFFIXES):
+        raise UsageError(f"--out {path}: use .csv, .csv.gz, .tsv, .txt, .npz, .npy or .parquet")
+    _announce_replace(path)
+    with atomic_open(path, "wb") as fh:
+        if suffix.endswith(".npz"):
+            np.savez(fh, y=y, dt=dt, units=units)
+        elif suffix.endswith(".npy"):
+            np.save(fh, y)
+        else:
+            import pandas as pd
+
+            frame = pd.DataFrame({"t_s": np.arange(ycols.shape[0]) * dt})
+            for i, name in enumerate(names):
+                frame[f"{name} [{units}]"] = ycols[:, i]
+            if suffix.endswith(".parquet"):
+                frame.to_parquet(fh, index=False)
+            else:
+                frame.to_csv(fh, index=False, sep="\t" if suffix.endswith(".tsv") else ",",
+                             float_format="%.10g", compression="gzip" if suffix.endswith(".gz") else None)
+    if suffix.endswith(".npy"):
         print(f"note: {path.name} holds only the samples: load it with rate={1 / dt:g} units={units!r}",
               file=sys.stderr)
-    elif suffix.endswith((".csv", ".csv.gz", ".tsv", ".txt", ".parquet")):
-        import pandas as pd
-
-        frame = pd.DataFrame({"t_s": np.arange(ycols.shape[0]) * dt})
-        for i, name in enumerate(names):
-            frame[f"{name} [{units}]"] = ycols[:, i]
-        if suffix.endswith(".parquet"):
-            frame.to_parquet(path, index=False)
-        else:
-            frame.to_csv(path, index=False, sep="\t" if suffix.endswith(".tsv") else ",",
-                         float_format="%.10g")
-    else:
-        raise UsageError(f"--out {path}: use .csv, .csv.gz, .tsv, .txt, .npz, .npy or .parquet")
 
 
 # ----------------------------------------------------------------------------------------------
 
 def _build_parser() -> argparse.ArgumentParser:
-    from noisefit import __version__
+    from noisefit._version import __version__
 
     p = _Parser(prog="noisefit", description="Bayesian noise-model estimation for gyros, accelerometers "
                 "and oscillators (Allan variance, eq. (14): Q N B K R).")
@@ -369,25 +575,36 @@ def _build_parser() -> argparse.ArgumentParser:
     common(d, "noisefit-demo")
 
     a = sub.add_parser("analyze", help="analyse a recording", description="Fit the noise model to each "
-                       "channel of a recording and write a report (one section per channel).")
-    a.add_argument("file", help="CSV/TSV (.gz), .npy, .npz, .parquet or ROS bag")
+                       "channel of a recording and write a report (one section per channel). Exit "
+                       "status 0: done; 2: a user error, nothing written; 3: some channels could not "
+                       "be analysed (named on stderr and in the report), the others are written.")
+    a.add_argument("file", nargs="?", metavar="FILE", help="CSV/TSV (.gz), .npy, .npz, .parquet or ROS bag")
     a.add_argument("--column", action="append", metavar="C",
                    help="column name or index (repeat, or comma-separate, for several)")
     g = a.add_mutually_exclusive_group()
     g.add_argument("--rate", type=float, help="sampling rate in Hz")
     g.add_argument("--dt", type=float, help="sampling interval in s")
     g.add_argument("--time-column", dest="time_column", metavar="T", help="column of time stamps")
+    a.add_argument("--time-units", dest="time_units", choices=("s", "ms", "us", "ns"),
+                   help="unit of the time stamps (default: from the column name, else s)")
     a.add_argument("--units", help="rate units of the data, e.g. deg/s, rad/s, deg/h, m/s^2, g, mg "
                    "(comma-separated: one per column)")
+    a.add_argument("--gaps", choices=("error", "nan"), default="error",
+                   help="missing or non-numeric samples and dropped time stamps: stop (default) or "
+                   "read them as NaN gaps")
     a.add_argument("--method", default="slope,lsq,avar", help="comma-separated subset of "
                    "slope,lsq,avar,kalman (default slope,lsq,avar)")
     a.add_argument("--components", default="QNBKR", help="noise terms to fit (default QNBKR)")
+    a.add_argument("--claim", action="append", metavar="CLAIM",
+                   help="a datasheet claim, e.g. 'arw<=2 deg/sqrt(h)'; repeat for several (claims on "
+                   "one quantity in different units are all kept)")
     a.add_argument("--claims", nargs="+", metavar="CLAIM",
-                   help="datasheet claims, e.g. 'arw<=2 deg/sqrt(h)' 'bias_instability<=25 deg/h'")
+                   help="several claims at once, e.g. 'arw<=2 deg/sqrt(h)' 'bias_instability<=25 deg/h'")
     a.add_argument("--topic", help="Imu topic of a ROS bag with several")
     a.add_argument("--nonuniform", choices=("raise", "warn"), default="raise",
                    help="non-uniform time stamps: stop (default) or warn and use the median dt")
     common(a, "noisefit-report")
+    a.set_defaults(quiet=False)
 
     s = sub.add_parser("simulate", help="write a simulated recording",
                        description="Simulate the noise model and write it to a file that "
@@ -409,8 +626,39 @@ def _showwarning(message, category, filename, lineno, file=None, line=None):
     print(f"noisefit: warning: {message}", file=sys.stderr)
 
 
+def _finish_analyze_args(args) -> None:
+    """FILE, taken back from --claims if argparse gave it to them, and the claims, parsed and
+    checked now (before any analysis)."""
+    claims = list(args.claims or [])
+    if args.file is None:
+        # 'analyze --claims A B file.csv': nargs='+' took the file; a claim has an operator
+        for i in range(len(claims) - 1, -1, -1):
+            item = claims[i]
+            if not (_CLAIM_OPS & set(item)) and Path(item).expanduser().exists():
+                args.file = claims.pop(i)
+                break
+    if args.file is None:
+        raise UsageError("the following arguments are required: FILE (see 'noisefit analyze --help')")
+    units = None
+    if args.units is not None:
+        units = [u.strip() for u in args.units.split(",") if u.strip()]
+        from noisefit import units as _units
+
+        for u in units:
+            try:
+                _units.rate_kind(u)
+            except ValueError as err:
+                raise UsageError(f"--units {u!r}: {err}") from None
+    args.parsed_claims = _parse_claims(claims + list(args.claim or []), units)
+
+
+def _is_numpy_linalg_error(err) -> bool:
+    numpy = sys.modules.get("numpy")
+    return numpy is not None and isinstance(err, numpy.linalg.LinAlgError)
+
+
 def main(argv=None) -> int:
-    """Entry point of the ``noisefit`` console script; returns the exit status."""
+    """Entry point of the ``noisefit`` console script; returns the exit status (module docs)."""
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = _build_parser()
     prog = "noisefit"
@@ -418,10 +666,12 @@ def main(argv=None) -> int:
         args = parser.parse_args(argv)
         if args.command is None:
             parser.print_help(sys.stderr)
-            return 2
+            return EXIT_USAGE
         prog = f"noisefit {args.command}"
         args.argv = argv
-        args.progress = not getattr(args, "quiet", False) and sys.stderr.isatty()
+        args.progress = not getattr(args, "quiet", False)
+        if args.command == "analyze":
+            _finish_analyze_args(args)
         import matplotlib
 
         matplotlib.use("Agg")
@@ -431,16 +681,16 @@ def main(argv=None) -> int:
             return handler(args)
     except UsageError as err:
         print(f"{prog}: error: {err}", file=sys.stderr)
-        return 2
+        return EXIT_USAGE
     except (ValueError, FileNotFoundError, IsADirectoryError, PermissionError, ImportError) as err:
-        if isinstance(err, np.linalg.LinAlgError):  # a numerical failure inside, not the user's input
+        if _is_numpy_linalg_error(err):  # a numerical failure inside, not the user's input
             raise
         text = " ".join(str(err).split()) or type(err).__name__
         print(f"{prog}: error: {text}", file=sys.stderr)
-        return 2
+        return EXIT_USAGE
     except KeyboardInterrupt:
         print(f"{prog}: interrupted", file=sys.stderr)
-        return 130
+        return EXIT_INTERRUPTED
 
 
 if __name__ == "__main__":
