@@ -284,3 +284,32 @@ def test_report_symlink_replaced_not_written_through(imu_csv, tmp_path, capsys):
     assert "was a symbolic link to" in err and "overwriting them" in err
     assert target.read_text() == "earlier report elsewhere"
     assert not (out / "report.html").is_symlink() and "<html" in (out / "report.html").read_text()
+
+
+def test_atomic_write_helpers(tmp_path):
+    import os
+
+    from noisefit._files import Replaced, atomic_open, atomic_write_bytes, atomic_write_text
+
+    path = tmp_path / "a.txt"
+    assert atomic_write_text(path, "one\n") is Replaced.NOTHING
+    assert atomic_write_text(path, "two\n") is Replaced.FILE and path.read_text() == "two\n"
+    umask = os.umask(0o022)
+    os.umask(umask)
+    assert path.stat().st_mode & 0o777 == 0o666 & ~umask  # as open() would, not mkstemp's 0o600
+    target = tmp_path / "target.bin"
+    target.write_bytes(b"keep")
+    link = tmp_path / "link.bin"
+    link.symlink_to(target)
+    assert atomic_write_bytes(link, b"new") is Replaced.SYMLINK
+    assert target.read_bytes() == b"keep" and link.read_bytes() == b"new" and not link.is_symlink()
+    # an interrupted write leaves the old content and no temporary file
+    with pytest.raises(RuntimeError), atomic_open(path, "w") as fh:
+        fh.write("half")
+        raise RuntimeError("interrupted")
+    assert path.read_text() == "two\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.txt", "link.bin", "target.bin"]
+    with pytest.raises(IsADirectoryError):
+        atomic_write_text(tmp_path, "x")
+    with pytest.raises(FileNotFoundError, match="does not exist"):
+        atomic_write_text(tmp_path / "no" / "x.txt", "x")
