@@ -41,15 +41,22 @@ non-positive ``tau`` and ``tau`` that are not positive multiples of ``dt`` raise
 
 from __future__ import annotations
 
+import dataclasses
 import math
+import numbers
+from collections.abc import Mapping
+from typing import Any, ClassVar
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from noisefit.params import NAMES, NoiseParams
+from noisefit.validation import check_dt
 
-__all__ = ["FLICKER_COEF", "avar", "component_avar", "flicker_unit", "gauss_markov_avar"]
+__all__ = ["EXTRA_TERMS", "FLICKER_COEF", "GaussMarkov", "LowPass", "MovingAverage", "Sinusoid",
+           "avar", "check_extra", "component_avar", "extra_autocovariance", "extra_avar",
+           "extra_names", "flicker_unit", "gauss_markov_avar", "term_from_dict"]
 
 FLICKER_COEF = 2.0 * math.log(2.0) / math.pi
 """AVAR of flicker rate noise per B^2 (eq. (14)): 2 ln2 / pi = 0.4413."""
@@ -67,7 +74,7 @@ _REL_TOL_MULTIPLE = 1e-8  # how close tau/dt must be to an integer (relative)
 # ----------------------------------------------------------------------------- public
 
 
-def avar(params: NoiseParams, tau, *, dt: float | None = None) -> jax.Array:
+def avar(params: NoiseParams, tau, *, dt: float | None = None, extra=()) -> jax.Array:
     """Theoretical AVAR of the five-term model, in ``u^2``.
 
     Parameters
@@ -82,27 +89,39 @@ def avar(params: NoiseParams, tau, *, dt: float | None = None) -> jax.Array:
         Sampling interval. ``None``: eq. (14) of Siraya 2020 exactly as printed. Given: the
         exact expected AVAR of interval-mean samples from :func:`noisefit.simulate` (only the
         flicker term differs: ``B^2 F(tau/dt)``, see the module docstring).
+    extra : tuple of terms, optional
+        Terms beyond eq. (14) (:class:`GaussMarkov`, :class:`Sinusoid`, and at most one
+        filter, :class:`MovingAverage` or :class:`LowPass`); see :func:`extra_avar`. The
+        additive terms add their AVAR; a filter changes the white (N) term. ``()`` (the
+        default): exactly the five-term curve.
 
     Returns
     -------
-    jax.Array of shape ``P + tau.shape`` (``tau.shape`` for scalar fields), ``u^2``.
+    jax.Array of shape ``P + tau.shape`` (``tau.shape`` for scalar fields), ``u^2``
+    (broadcast with the extra terms' batch shapes, if any).
     """
-    terms = component_avar(params, tau, dt=dt)
+    terms = component_avar(params, tau, dt=dt, extra=extra)
     total = terms["Q"]
-    for name in NAMES[1:]:
+    for name in list(terms)[1:]:
         total = total + terms[name]
     return total
 
 
-def component_avar(params: NoiseParams, tau, *, dt: float | None = None) -> dict[str, jax.Array]:
+def component_avar(params: NoiseParams, tau, *, dt: float | None = None, extra=()
+                   ) -> dict[str, jax.Array]:
     """Each term of :func:`avar` separately: ``{"Q": 3Q^2/tau^2, "N": N^2/tau, "B": ...,
     "K": K^2 tau/3, "R": R^2 tau^2/2}``, every array of shape ``P + tau.shape`` in ``u^2``
     (a ``None`` or zero parameter gives zeros). Same arguments as :func:`avar`.
+
+    With `extra`, the additive terms follow under the keys of :func:`extra_names`
+    (``"GaussMarkov"``, ``"Sinusoid"``, ``"GaussMarkov_2"``, ...), and a filter (with `dt`)
+    turns ``"N"`` into ``N^2 * extra_avar(filter, tau, dt=dt)``, the filtered white noise.
 
     AVAR is linear in the squared parameters, so the unit curves are
     ``component_avar(NoiseParams(1, 1, 1, 1, 1), tau, dt=dt)``.
     """
     values = _check_params(params)
+    terms = check_extra(extra)
     tau_arr, m = _check_tau(tau, dt)
     if m is None:
         tau_j = tau_arr
@@ -123,6 +142,14 @@ def component_avar(params: NoiseParams, tau, *, dt: float | None = None) -> dict
     for name in NAMES:
         p2 = jnp.broadcast_to(jnp.asarray(values[name], dtype=jnp.float64) ** 2, batch)
         out[name] = jnp.reshape(p2, batch + tail) * units[name]
+    if not terms:
+        return out
+    filt = [t for t in terms if t.IS_FILTER]
+    if filt and dt is not None:
+        n2 = jnp.broadcast_to(jnp.asarray(values["N"], dtype=jnp.float64) ** 2, batch)
+        out["N"] = jnp.reshape(n2, batch + tail) * extra_avar(filt[0], tau, dt=dt)
+    for key, t in zip(extra_names(terms), [t for t in terms if not t.IS_FILTER]):
+        out[key] = extra_avar(t, tau, dt=dt)
     return out
 
 
@@ -202,6 +229,377 @@ def gauss_markov_avar(sigma, T, tau, *, dt: float | None = None) -> jax.Array:
         return s2 * _gm_continuous_unit(r)
     a = float(dt) / T_b
     return s2 * _ar1_unit(a, jnp.asarray(m, dtype=jnp.float64))
+
+
+# ----------------------------------------------------------------------------- extra terms
+#
+# Terms beyond eq. (14) (IEEE Std 952-1997 Annex C.1.6 and C.1.7, and the sensor's own
+# filter). Each is a frozen dataclass and a JAX pytree (its float fields are leaves, so it
+# can be traced, differentiated and vmapped; MovingAverage.L is static). ``as_dict`` and
+# :func:`term_from_dict` give a self-describing, JSON-ready form; ``UNITS`` names the unit of
+# every field (``u`` the data's rate unit).
+
+
+class _Term:
+    """Shared behaviour of the extra terms (not public)."""
+
+    KIND: ClassVar[str]
+    LONG_NAME: ClassVar[str]
+    UNITS: ClassVar[dict[str, str]]
+    IS_FILTER: ClassVar[bool] = False
+
+    def __post_init__(self):
+        for f in dataclasses.fields(self):
+            _check_term_field(self.KIND, f.name, getattr(self, f.name), self._RULES[f.name])
+
+    def as_dict(self) -> dict[str, Any]:
+        """``{"term": KIND, field: value, ...}`` (plain floats/ints where concrete): JSON-ready,
+        read back by :func:`term_from_dict`."""
+        out: dict[str, Any] = {"term": self.KIND}
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            concrete = isinstance(v, (numbers.Number, np.generic, np.ndarray, jax.Array))
+            if concrete and not _is_tracer(v) and np.ndim(v) == 0:
+                v = int(v) if f.name == "L" else float(v)
+            out[f.name] = v
+        return out
+
+
+@dataclasses.dataclass(frozen=True)
+class GaussMarkov(_Term):
+    """First-order Gauss-Markov (exponentially correlated) rate noise, IEEE Std 952-1997
+    Annex C.1.7: a stationary rate of standard deviation ``sigma`` [u] and autocovariance
+    ``sigma^2 exp(-|t|/Tc)``, correlation time ``Tc`` [s].
+
+    Samples follow the data convention: each is the exact mean of the continuous process over
+    its interval (what :func:`noisefit.simulate` draws), so the continuous AVAR below is exact
+    at every ``tau = m dt`` (:func:`extra_avar`). This differs from :func:`gauss_markov_avar`
+    with ``dt``, which is the point-sampled AR(1) of design.md.
+    """
+
+    sigma: Any
+    Tc: Any
+    KIND: ClassVar[str] = "GaussMarkov"
+    LONG_NAME: ClassVar[str] = "exponentially correlated (Gauss-Markov) noise"
+    UNITS: ClassVar[dict[str, str]] = {"sigma": "u", "Tc": "s"}
+    _RULES: ClassVar[dict[str, str]] = {"sigma": ">=0", "Tc": ">0"}
+
+
+@dataclasses.dataclass(frozen=True)
+class Sinusoid(_Term):
+    """Sinusoidal rate ``A sin(2 pi f0 t + phase)`` with a uniformly random phase, IEEE Std
+    952-1997 Annex C.1.6: amplitude ``A`` [u] (zero to peak), frequency ``f0`` [Hz].
+
+    ADEV = A sin^2(pi f0 tau) / (pi f0 tau); exact for interval-mean samples at every
+    ``tau = m dt`` (the samples are ``A sinc(f0 dt) sin(2 pi f0 (k + 1/2) dt + phase)``).
+    """
+
+    A: Any
+    f0: Any
+    KIND: ClassVar[str] = "Sinusoid"
+    LONG_NAME: ClassVar[str] = "sinusoidal noise"
+    UNITS: ClassVar[dict[str, str]] = {"A": "u", "f0": "Hz"}
+    _RULES: ClassVar[dict[str, str]] = {"A": ">=0", "f0": ">0"}
+
+
+@dataclasses.dataclass(frozen=True)
+class MovingAverage(_Term):
+    """The sensor's filter as a moving average of ``L`` samples (L >= 1, an integer, static):
+    ``x[k] = (w[k] + ... + w[k-L+1]) / L``, applied to the white rate noise (the N term) only.
+
+    A filter is not an added noise: in :func:`avar` / :func:`component_avar` it replaces the
+    ``"N"`` curve by the AVAR of the filtered white noise (exact for m >= 1:
+    ``N^2/tau - N^2 dt (L^2 - 1) / (2 L tau^2)`` for m >= L), and it needs ``dt`` (without
+    ``dt`` the asymptote ``N^2/tau`` is returned).
+    """
+
+    L: int
+    KIND: ClassVar[str] = "MovingAverage"
+    LONG_NAME: ClassVar[str] = "moving-average filter on the white noise"
+    UNITS: ClassVar[dict[str, str]] = {"L": "samples"}
+    IS_FILTER: ClassVar[bool] = True
+    _RULES: ClassVar[dict[str, str]] = {"L": "int>=1"}
+
+
+@dataclasses.dataclass(frozen=True)
+class LowPass(_Term):
+    """The sensor's filter as a first-order low-pass (one pole, unit DC gain) on the white rate
+    noise: ``x[k] = a x[k-1] + (1 - a) w[k]``, ``0 <= a < 1`` (a = 0: no filter; for a
+    continuous RC filter of time constant T sampled at dt, ``a = exp(-dt/T)``).
+
+    Like :class:`MovingAverage`, it replaces the ``"N"`` curve (an AR(1) with phi = a and
+    variance ``(N^2/dt) (1 - a)/(1 + a)``) and needs ``dt``.
+    """
+
+    a: Any
+    KIND: ClassVar[str] = "LowPass"
+    LONG_NAME: ClassVar[str] = "first-order low-pass filter on the white noise"
+    UNITS: ClassVar[dict[str, str]] = {"a": "1"}
+    IS_FILTER: ClassVar[bool] = True
+    _RULES: ClassVar[dict[str, str]] = {"a": "[0,1)"}
+
+
+EXTRA_TERMS = (GaussMarkov, Sinusoid, MovingAverage, LowPass)
+"""The term classes that ``extra=`` accepts."""
+
+
+
+def _register(cls, data: tuple[str, ...], meta: tuple[str, ...]) -> None:
+    """A pytree whose unflatten skips the validation: JAX rebuilds terms from cotangents
+    (a gradient of Tc may be negative) and from placeholder leaves."""
+
+    def flatten(t):
+        return tuple(getattr(t, n) for n in data), tuple(getattr(t, n) for n in meta)
+
+    def unflatten(aux, leaves):
+        t = object.__new__(cls)
+        for n, v in zip(data, leaves):
+            object.__setattr__(t, n, v)
+        for n, v in zip(meta, aux):
+            object.__setattr__(t, n, v)
+        return t
+
+    jax.tree_util.register_pytree_node(cls, flatten, unflatten)
+
+
+_register(GaussMarkov, ("sigma", "Tc"), ())
+_register(Sinusoid, ("A", "f0"), ())
+_register(MovingAverage, (), ("L",))
+_register(LowPass, ("a",), ())
+
+
+def term_from_dict(d: Mapping[str, Any]):
+    """Rebuild a term from its :meth:`as_dict` form (``{"term": "GaussMarkov", "sigma": ..,
+    "Tc": ..}``)."""
+    if not isinstance(d, Mapping) or "term" not in d:
+        raise TypeError(f"a term dict needs a 'term' key naming one of "
+                        f"{[c.KIND for c in EXTRA_TERMS]}, got {d!r}")
+    kinds = {c.KIND: c for c in EXTRA_TERMS}
+    if d["term"] not in kinds:
+        raise ValueError(f"unknown term {d['term']!r}; use one of {sorted(kinds)}")
+    cls = kinds[d["term"]]
+    names = [f.name for f in dataclasses.fields(cls)]
+    extra_keys = set(d) - {"term", *names}
+    if extra_keys or set(names) - set(d):
+        raise ValueError(f"{cls.KIND} takes exactly the fields {names}, got {sorted(set(d) - {'term'})}")
+    return cls(**{n: d[n] for n in names})
+
+
+def extra_names(extra) -> tuple[str, ...]:
+    """The keys that :func:`component_avar` gives the additive terms of `extra` (filters have
+    none: they change ``"N"``): the term's KIND, with ``_2``, ``_3``, ... for repeats, e.g.
+    ``("GaussMarkov", "Sinusoid", "GaussMarkov_2")``."""
+    terms = check_extra(extra)
+    seen: dict[str, int] = {}
+    out = []
+    for t in terms:
+        if t.IS_FILTER:
+            continue
+        seen[t.KIND] = seen.get(t.KIND, 0) + 1
+        out.append(t.KIND if seen[t.KIND] == 1 else f"{t.KIND}_{seen[t.KIND]}")
+    return tuple(out)
+
+
+def check_extra(extra) -> tuple:
+    """`extra` as a tuple of terms: a term, or a sequence of them; at most one filter."""
+    if extra is None:
+        return ()
+    if isinstance(extra, _Term):
+        extra = (extra,)
+    if isinstance(extra, (str, bytes, Mapping)) or not isinstance(extra, (tuple, list)):
+        raise TypeError("extra must be a tuple of terms such as (theory.GaussMarkov(sigma, Tc), "
+                        f"theory.Sinusoid(A, f0), theory.MovingAverage(L)), not {type(extra).__name__}")
+    for i, t in enumerate(extra):
+        if not isinstance(t, _Term):
+            raise TypeError(f"extra[{i}] is a {type(t).__name__}, not a term; use one of "
+                            f"{[c.__name__ for c in EXTRA_TERMS]} (noisefit.theory)")
+    filters = [t for t in extra if t.IS_FILTER]
+    if len(filters) > 1:
+        raise ValueError(f"extra holds {len(filters)} filters ({[t.KIND for t in filters]}); "
+                         "at most one filter (MovingAverage or LowPass) is supported")
+    return tuple(extra)
+
+
+def extra_avar(term, tau, *, dt: float | None = None) -> jax.Array:
+    """AVAR of one extra term, in ``u^2`` (differentiable in the term's float fields).
+
+    Parameters
+    ----------
+    term : GaussMarkov | Sinusoid | MovingAverage | LowPass
+    tau : array_like, s
+        Averaging times (> 0); with `dt` concrete positive multiples of `dt`.
+    dt : float, optional, s
+        ``None``: the continuous forms. Given: the exact expectation of the AVAR estimator
+        for interval-mean samples (the data convention, and what :func:`noisefit.simulate`
+        draws).
+
+    The forms (``r = tau/Tc``, ``x = pi f0 tau``, ``m = tau/dt``):
+
+    * GaussMarkov (IEEE 952 C.1.7): ``sigma^2 (2 r - 3 + 4 e^-r - e^-2r) / r^2``, with and
+      without `dt` (interval means of the continuous process: exact at every m).
+    * Sinusoid (IEEE 952 C.1.6): ``A^2 sin^4(x) / x^2``, with and without `dt` (same reason).
+    * MovingAverage(L), LowPass(a): the AVAR of white noise with ``N = 1 u s^1/2``
+      (variance ``1/dt`` per sample) after the filter, per unit ``N^2``. MovingAverage, from
+      the structure function ``AVAR(m) = (4 D(m) - D(2m)) / (2 m^2)`` with
+      ``D(m) L^2 / s2 = sum_{|h|<m} (m - |h|)(L - |h|)^+`` (exact integers in NumPy; for
+      m >= L it is ``1/m - (L^2 - 1)/(2 L m^2)`` per s2). LowPass: an AR(1) with phi = a and
+      variance ``(1-a)/(1+a)`` per s2, the AR(1) formula of :func:`gauss_markov_avar`.
+      Without `dt` both return the white asymptote ``1/tau``.
+
+    Returns
+    -------
+    jax.Array of shape ``term-batch + tau.shape`` (``tau.shape`` for scalar fields).
+    """
+    (term,) = check_extra((term,))
+    tau_arr, m = _check_tau(tau, dt)
+    tail_shape = np.shape(tau_arr) if m is None else np.shape(m)
+    tail = (1,) * len(tail_shape)
+    tau_j = tau_arr if m is None else jnp.asarray(m * float(dt), dtype=jnp.float64)
+
+    def leaf(v):
+        v = jnp.asarray(v, dtype=jnp.float64)
+        return jnp.reshape(v, jnp.shape(v) + tail)
+
+    if isinstance(term, GaussMarkov):
+        sigma, Tc = leaf(term.sigma), leaf(term.Tc)
+        return sigma**2 * _gm_continuous_unit(tau_j / Tc)
+    if isinstance(term, Sinusoid):
+        A, f0 = leaf(term.A), leaf(term.f0)
+        x = math.pi * f0 * tau_j
+        return A**2 * jnp.sin(x) ** 4 / x**2
+    if m is None:
+        return 1.0 / tau_j if isinstance(term, MovingAverage) else \
+            1.0 / tau_j + jnp.zeros_like(leaf(term.a))
+    if isinstance(term, MovingAverage):
+        return jnp.asarray(_moving_average_unit(m, term.L) / float(dt), dtype=jnp.float64)
+    a = leaf(term.a)
+    return _low_pass_unit(a, jnp.asarray(m, dtype=jnp.float64)) / float(dt)
+
+
+def extra_autocovariance(term, lags, *, dt: float) -> jax.Array:
+    """Autocovariance of the interval-mean samples of one extra term at integer `lags`
+    (samples, any sign), in ``u^2``: what the AVAR likelihood needs (``Cov(y[k], y[k+h])``).
+
+    * GaussMarkov, ``a = dt/Tc``: ``r_0 = 2 sigma^2 (a - 1 + e^-a) / a^2``,
+      ``r_h = sigma^2 ((1 - e^-a)/a)^2 e^{-(|h|-1) a}`` for h != 0 (an ARMA(1, 1)).
+    * Sinusoid: ``(A^2/2) sinc(f0 dt)^2 cos(2 pi f0 h dt)``, ``sinc(x) = sin(pi x)/(pi x)``.
+    * MovingAverage(L), per unit N^2: ``(1/dt) (L - |h|) / L^2`` for |h| < L, else 0.
+    * LowPass(a), per unit N^2: ``(1/dt) (1 - a)/(1 + a) a^|h|``.
+
+    The AVAR follows by the structure function (design.md): ``D(m) = sum_{|h|<m} (m-|h|) r_h``,
+    ``AVAR(m) = (4 D(m) - D(2m)) / (2 m^2)``; that equals :func:`extra_avar` with `dt`.
+
+    Returns
+    -------
+    jax.Array of shape ``term-batch + lags.shape``.
+    """
+    (term,) = check_extra((term,))
+    dt_f = check_dt(dt)
+    h = np.asarray(lags)
+    if h.dtype.kind not in "iu":
+        if h.dtype.kind != "f" or not np.all(np.isfinite(h)) or not np.all(h == np.round(h)):
+            raise ValueError("lags must be integers (samples)")
+    h = np.abs(h.astype(np.int64))
+    tail = (1,) * h.ndim
+    hj = jnp.asarray(h, dtype=jnp.float64)
+
+    def leaf(v):
+        v = jnp.asarray(v, dtype=jnp.float64)
+        return jnp.reshape(v, jnp.shape(v) + tail)
+
+    if isinstance(term, GaussMarkov):
+        sigma, Tc = leaf(term.sigma), leaf(term.Tc)
+        a = dt_f / Tc
+        c1 = -jnp.expm1(-a) / a
+        r0 = 2.0 * _am1_over_a2(a)
+        rh = c1**2 * jnp.exp(-(jnp.maximum(hj, 1.0) - 1.0) * a)
+        return sigma**2 * jnp.where(hj == 0, r0, rh)
+    if isinstance(term, Sinusoid):
+        A, f0 = leaf(term.A), leaf(term.f0)
+        return 0.5 * A**2 * jnp.sinc(f0 * dt_f) ** 2 * jnp.cos(2.0 * math.pi * f0 * dt_f * hj)
+    if isinstance(term, MovingAverage):
+        L = term.L
+        return jnp.asarray(np.maximum(L - h, 0) / (L * L * dt_f), dtype=jnp.float64)
+    a = leaf(term.a)
+    a_safe = jnp.where(a > 0, a, 0.5)
+    power = jnp.where(hj == 0, 1.0, jnp.where(a > 0, a_safe ** hj, 0.0))
+    return (1.0 - a) / (1.0 + a) * power / dt_f
+
+
+def _moving_average_unit(m: np.ndarray, L: int) -> np.ndarray:
+    """AVAR per s2 = 1 of the L-sample moving average of unit white noise at m (NumPy,
+    exact integer sums; float only in the final division)."""
+    m = np.asarray(m, dtype=np.int64)
+    big = m >= L
+    out = np.empty(m.shape, dtype=np.float64)
+    mb = m[big].astype(np.float64)
+    out[big] = 1.0 / mb - (L * L - 1) / (2.0 * L * mb * mb)
+    ms = m[~big]
+    if ms.size:
+        num = 4 * _ma_sum6(ms, L) - _ma_sum6(2 * ms, L)      # 6 L^2 (4 D(m) - D(2m))
+        out[~big] = num.astype(np.float64) / (12.0 * L * L * ms.astype(np.float64) ** 2)
+    return out
+
+
+def _ma_sum6(m: np.ndarray, L: int) -> np.ndarray:
+    """6 * sum_{|h|<m} (m - |h|)(L - |h|)^+ (int64), i.e. 6 L^2 D(m)/s2 for the L-point mean."""
+    m = np.asarray(m, dtype=np.int64)
+    j = np.minimum(m, L)          # |h| < j contribute
+    # sum_{h=1}^{j-1} (m - h)(L - h) = (j-1) m L - (m + L) S1 + S2, S1 = (j-1) j / 2,
+    # S2 = (j-1) j (2j-1) / 6
+    s1x6 = 3 * (j - 1) * j
+    s2x6 = (j - 1) * j * (2 * j - 1)
+    return 6 * m * L + 2 * (6 * (j - 1) * m * L - (m + L) * s1x6 + s2x6)
+
+
+def _low_pass_unit(a, m):
+    """AVAR per s2 = 1 of x[k] = a x[k-1] + (1-a) w[k]: an AR(1) with phi = a and variance
+    (1-a)/(1+a), so AVAR = tanh(alpha/2) * _ar1_unit(alpha, m), alpha = -ln a; 1/m at a = 0."""
+    pos = a > 0
+    a_s = jnp.where(pos, a, 0.5)
+    alpha = -jnp.log(a_s)
+    val = (1.0 - a_s) / (1.0 + a_s) * _ar1_unit(alpha, m)
+    return jnp.where(pos, val, 1.0 / m)
+
+
+# (a - 1 + e^-a)/a^2 = sum_{k>=2} (-1)^k a^(k-2) / k!, for a < 1
+_AM1_SERIES = tuple((-1) ** k / math.factorial(k) for k in range(2, 22))
+
+
+def _am1_over_a2(a):
+    """(a - 1 + e^-a) / a^2 for a > 0 without cancellation (series below 1)."""
+    small = a < 1.0
+    a_s = jnp.where(small, a, 0.5)
+    a_l = jnp.where(small, 2.0, a)
+    return jnp.where(small, _horner(_AM1_SERIES, a_s), (a_l + jnp.expm1(-a_l)) / a_l**2)
+
+
+def _check_term_field(kind: str, name: str, v, rule: str) -> None:
+    if rule == "int>=1":
+        if isinstance(v, (bool, np.bool_)) or not isinstance(v, numbers.Integral):
+            raise TypeError(f"{kind}.{name} must be an integer number of samples, not "
+                            f"{type(v).__name__} ({v!r})")
+        if v < 1:
+            raise ValueError(f"{kind}.{name} = {v} must be >= 1 (L = 1 is no filter)")
+        return
+    if isinstance(v, (str, bytes, bool, np.bool_, Mapping, set, frozenset)) or v is None:
+        raise TypeError(f"{kind}.{name} must be a number, not {type(v).__name__} ({v!r})")
+    if not isinstance(v, (int, float, np.number, np.ndarray, list, tuple, jax.Array)) \
+            or _is_tracer(v):
+        return   # tracers and JAX's placeholder leaves
+    arr = np.asarray(v)
+    if not np.issubdtype(arr.dtype, np.number):
+        raise TypeError(f"{kind}.{name} must be a number, not {type(v).__name__}")
+    if arr.size and not np.all(np.isfinite(arr)):
+        raise ValueError(f"{kind}.{name} = {v!r} must be finite")
+    unit = {"sigma": " u", "A": " u", "Tc": " s", "f0": " Hz"}.get(name, "")
+    if rule == ">=0" and np.any(arr < 0):
+        raise ValueError(f"{kind}.{name} = {v!r} must be >= 0{unit} (an amplitude, not signed)")
+    if rule == ">0" and np.any(arr <= 0):
+        raise ValueError(f"{kind}.{name} = {v!r} must be > 0{unit}")
+    if rule == "[0,1)" and np.any((arr < 0) | (arr >= 1)):
+        raise ValueError(f"{kind}.{name} = {v!r} must be in [0, 1) (0: no filter; "
+                         "a = exp(-dt/T) for a time constant T)")
 
 
 # ----------------------------------------------------------------------------- numerics

@@ -28,10 +28,13 @@ REPS = 400
 
 def _mc_avar(y, dt, **kw):
     """Mean and standard error over channels of the empirical AVAR (alpha fixed: the edf is
-    not used here, only the point estimates)."""
-    av = allan_variance(y, dt, taus="octave", alpha=0, **kw)
-    reps = y.shape[1]
-    return av, av.avar.mean(axis=1), av.avar.std(axis=1, ddof=1) / math.sqrt(reps)
+    not used here, only the point estimates). allan_variance refuses more channels than
+    samples (a transposed array's sign), so short records go in blocks of n channels."""
+    n, reps = y.shape
+    blocks = [allan_variance(y[:, j:j + n], dt, taus="octave", alpha=0, **kw)
+              for j in range(0, reps, n)]
+    avar = np.concatenate([b.avar for b in blocks], axis=1)
+    return blocks[0], avar.mean(axis=1), avar.std(axis=1, ddof=1) / math.sqrt(reps)
 
 
 # ------------------------------------------------------------------- shapes, seeds, structure
