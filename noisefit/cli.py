@@ -19,8 +19,8 @@ Exit status:
 * 130: interrupted (Ctrl-C); 1: an internal error (a traceback: please report it).
 
 Claims: ``--claim CLAIM`` (repeat it) is the form that cannot swallow the file name;
-``--claims CLAIM [CLAIM ...]`` is kept, and an existing file among its values is taken as
-FILE when FILE is not given first. Each claim is checked by
+``--claims CLAIM [CLAIM ...]`` is kept, and when FILE is not given before it, the last of its
+values without a comparison operator (every claim has one) is taken as FILE. Each claim is checked by
 :func:`noisefit.datasheet.parse_claim` while the arguments are read, before anything runs;
 claims on one quantity in different units (``bias_instability<=25 deg/h`` for the gyros,
 ``bias_instability<=0.2 mg`` for the accelerometers) are all kept, each applied to the
@@ -631,10 +631,11 @@ def _finish_analyze_args(args) -> None:
     checked now (before any analysis)."""
     claims = list(args.claims or [])
     if args.file is None:
-        # 'analyze --claims A B file.csv': nargs='+' took the file; a claim has an operator
+        # 'analyze --claims A B file.csv': nargs='+' took the file. Every claim has an operator
+        # (<, >, =, ≤, ≥), so the last value without one is the file
         for i in range(len(claims) - 1, -1, -1):
             item = claims[i]
-            if not (_CLAIM_OPS & set(item)) and Path(item).expanduser().exists():
+            if not (_CLAIM_OPS & set(item)):
                 args.file = claims.pop(i)
                 break
     if args.file is None:
