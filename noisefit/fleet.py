@@ -93,7 +93,7 @@ class Simulated:
     units: str = "deg/s"
 
     def load(self):
-        from noisefit.simulate import simulate
+        from noisefit.simulation import simulate
 
         return simulate(self.params, int(self.n), float(self.dt), seed=int(self.seed)), float(self.dt)
 
@@ -616,7 +616,7 @@ def _config(task: Task) -> str:
 def analyze_many(sources, *, methods: Sequence[str] | str = ("avar",), column=None, dt: float | None = None,
                  units: str | None = None, components: str = "QNBKR", executor=None,
                  scheduler: str | None = None, n_workers: int | None = None, store=None, seed: int = 0,
-                 progress: bool = False, retry_failed: bool = True,
+                 progress: bool = False, retry_failed: bool = True, max_retries: int = 2,
                  method_options: Mapping[str, Mapping] | None = None,
                  load_options: Mapping | None = None) -> FleetResult:
     """Analyse many recordings, one task per (unit, channel, method), in parallel.
@@ -642,6 +642,9 @@ def analyze_many(sources, *, methods: Sequence[str] | str = ("avar",), column=No
         seed: the run's seed; each task's sampler seed is ``task_seed(seed, key)``.
         progress: a tqdm bar that counts tasks (resumed ones count as done from the start).
         retry_failed: on a rerun, run again the tasks whose record says failed.
+        max_retries: a task whose future raises (its worker died, the pool broke) is submitted
+            again up to this many times before it is recorded as failed. (A task that raises
+            inside is recorded at once: it would fail again.)
         method_options: per method, keyword arguments of the posterior function, e.g.
             ``{"avar": {"walkers": 16, "steps": 500}}``.
         load_options: keyword arguments of :func:`noisefit.load` for file sources (rate, ...).
@@ -676,24 +679,31 @@ def analyze_many(sources, *, methods: Sequence[str] | str = ("avar",), column=No
         if todo:
             with _executor(executor, scheduler, n_workers) as (ex, how):
                 futures = {ex.submit(run_task, t): t for t in todo}
-                for fut in cf.as_completed(futures):
-                    t = futures[fut]
-                    try:
-                        out = fut.result()
-                    except Exception as err:  # the worker died too often, the pool broke, ...
-                        out = {"row": dict(key=t.key, unit=t.unit, channel=t.channel, method=t.method,
-                                           seed=t.seed, status="failed",
-                                           error=f"{type(err).__name__}: {err}"[:500]),
-                               "draws": None}
-                    row = {**out["row"], "skipped": False}
-                    if st is not None:
-                        st.write(out["row"], out["draws"], _config(t))
-                    elif out["draws"] is not None:
-                        draws[t.key] = out["draws"]
-                    rows[t.key] = row
-                    if st is not None:
-                        st.write_table([rows[k] for k in rows])
-                    bar.update(1)
+                attempts = dict.fromkeys((t.key for t in todo), 1)
+                while futures:
+                    done, _ = cf.wait(list(futures), return_when=cf.FIRST_COMPLETED)
+                    for fut in done:
+                        t = futures.pop(fut)
+                        try:
+                            out = fut.result()
+                        except Exception as err:  # the worker died, the pool broke, a result was lost
+                            if attempts[t.key] <= max_retries:
+                                attempts[t.key] += 1
+                                futures[ex.submit(run_task, t)] = t
+                                continue
+                            out = {"row": dict(key=t.key, unit=t.unit, channel=t.channel, method=t.method,
+                                               seed=t.seed, status="failed",
+                                               error=f"{type(err).__name__}: {err}"[:500]),
+                                   "draws": None}
+                        row = {**out["row"], "skipped": False}
+                        if st is not None:
+                            st.write(out["row"], out["draws"], _config(t))
+                        elif out["draws"] is not None:
+                            draws[t.key] = out["draws"]
+                        rows[t.key] = row
+                        if st is not None:
+                            st.write_table([rows[k] for k in rows])
+                        bar.update(1)
     finally:
         bar.close()
         if st is not None and rows:
