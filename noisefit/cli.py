@@ -619,6 +619,7 @@ def _build_parser() -> argparse.ArgumentParser:
     s.add_argument("--channels", type=int, default=None, help="number of independent channels")
     s.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     s.add_argument("--quiet", action="store_true", help="no status line")
+    __import__("noisefit.fleet", fromlist=["add_cli"]).add_cli(sub)  # noisefit fleet (issue 14)
     return p
 
 
@@ -676,7 +677,8 @@ def main(argv=None) -> int:
         import matplotlib
 
         matplotlib.use("Agg")
-        handler = {"demo": _cmd_demo, "analyze": _cmd_analyze, "simulate": _cmd_simulate}[args.command]
+        handler = getattr(args, "handler", None) or {"demo": _cmd_demo, "analyze": _cmd_analyze,
+                                                      "simulate": _cmd_simulate}[args.command]
         with warnings.catch_warnings():
             warnings.showwarning = _showwarning
             return handler(args)
