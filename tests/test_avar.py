@@ -508,10 +508,11 @@ def test_bad_samples():
     y = random_series(1000)
     bad = y.copy()
     bad[[17, 40, 41]] = [np.nan, np.inf, -np.inf]
-    with pytest.raises(ValueError, match=r"3 NaN or infinite sample\(s\), the first at index 17"):
+    # NaN marks a missing sample (tests/test_avar_gaps.py); infinities are refused
+    with pytest.raises(ValueError, match=r"2 infinite sample\(s\), the first at index 40"):
         allan_variance(bad, 1.0)
     two = np.column_stack([y, y])
-    two[5, 1] = np.nan
+    two[5, 1] = np.inf
     with pytest.raises(ValueError, match="row 5, channel 1"):
         allan_variance(two, 1.0)
     with pytest.raises(ValueError, match=r"shape \(10, 10, 10\)"):
@@ -584,9 +585,11 @@ def test_bad_other_arguments():
     with pytest.raises(TypeError, match="units"):
         allan_variance(y, 1.0, units=3)
     av = allan_variance(y, 1.0)
-    for level in (0, 1, 1.5, -0.1, "0.9"):
+    for level in (0, 1, 1.5, -0.1):
         with pytest.raises(ValueError, match="level"):
             av.ci(level)
+    with pytest.raises(TypeError, match="level"):  # a string is the wrong kind, not a bad value
+        av.ci("0.9")
     with pytest.raises(ValueError, match="channel"):
         av.channel(1)
     with pytest.raises(TypeError, match="channel"):
