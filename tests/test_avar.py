@@ -598,3 +598,92 @@ def test_bad_other_arguments():
         av.select(1e6, 2e6)
     with pytest.raises(ValueError, match="alpha"):
         greenhall_edf(-3, 1, 100)
+
+
+# --------------------------------------------------------------------------------------------
+# hostile input (issue 12): constant channels, transposed arrays, extreme magnitudes, dtypes
+# --------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("y", [np.full(10000, 3.0), np.zeros(10000),
+                               1e6 + 1e-12 * np.random.default_rng(0).standard_normal(10000)],
+                         ids=["threes", "zeros", "offset-below-ulp"])
+def test_constant_channel_clear_error(y):
+    from noisefit.avar import ConstantChannelError
+
+    for _ in range(2):  # the same answer every call (it used to change between calls)
+        with pytest.raises(ConstantChannelError, match="y is constant") as info:
+            allan_variance(y, 0.01)
+        assert info.value.channels == (0,)
+    with pytest.raises(ValueError, match="constant"):  # a ValueError for callers that catch those
+        allan_variance(np.where(np.arange(y.size) % 7 == 0, np.nan, y), 0.01)
+
+
+def test_constant_channel_in_multichannel_names_every_one():
+    from noisefit.avar import ConstantChannelError
+
+    y = random_series(5000)
+    three = np.column_stack([y, np.full(5000, 3.0), y[::-1], np.zeros(5000)])
+    with pytest.raises(ConstantChannelError, match=r"channels \[1, 3\] are constant") as info:
+        allan_variance(three, 0.01)
+    assert info.value.channels == (1, 3)
+    rest = allan_variance(np.delete(three, info.value.channels, axis=1), 0.01)  # as the message says
+    np.testing.assert_allclose(rest.channel(0).avar, allan_variance(y, 0.01).avar, rtol=1e-12)
+
+
+def test_nearly_constant_and_degenerate_series_are_finite():
+    # a step of one ulp, a pure ramp (no residual after the line: lag-1 0/0), a period-2 signal
+    rng = np.random.default_rng(1)
+    cases = [1e6 + 1e-10 * rng.standard_normal(4000),  # a few representable levels
+             np.arange(4000.0), np.tile([1.0, -1.0], 2000)]
+    for y in cases:
+        av = allan_variance(y, 1.0, taus="all")
+        assert np.all(np.isfinite(av.avar)) and np.all(av.avar >= 0)
+        assert np.all(np.isfinite(av.edf)) and np.isin(av.alpha, ALPHAS).all()
+
+
+def test_transposed_array_refused():
+    y = random_series(3000).reshape(3, 1000)
+    with pytest.raises(ValueError, match=r"shape \(3, 1000\).*pass y\.T"):
+        allan_variance(y, 1.0)
+    allan_variance(y.T, 1.0)  # 1000 samples of 3 channels
+
+
+@pytest.mark.parametrize("scale", [1e-150, 1e-100, 1e-20, 1e20, 1e100, 1e150])
+def test_scale_covariant(scale):
+    """AVAR(c y) = c^2 AVAR(y); alpha and edf unchanged. Scaling is by a power of two
+    internally, so only the user's multiplication by c rounds: 1e-14 relative."""
+    y = random_series(4000)
+    ref = allan_variance(y, 0.1)
+    av = allan_variance(scale * y, 0.1)
+    np.testing.assert_allclose(av.avar / scale**2, ref.avar, rtol=1e-13)
+    np.testing.assert_array_equal(av.alpha, ref.alpha)
+    np.testing.assert_allclose(av.edf, ref.edf, rtol=1e-12)
+
+
+@pytest.mark.parametrize("scale", [1e-160, 1e300])
+def test_magnitude_beyond_float64_clear_error(scale):
+    y = scale * random_series(4000)
+    with pytest.raises(ValueError, match="leaves the float64 range.*other units"):
+        allan_variance(y, 0.1)
+
+
+def test_dtypes():
+    """Real numbers are converted to float64 (int16 counts, float16/32); complex, boolean,
+    object and datetime data raise TypeError."""
+    rng = np.random.default_rng(2)
+    counts = rng.integers(-3000, 3000, 3000)
+    ref = allan_variance(counts.astype(np.float64), 1.0)
+    for dt in (np.int16, np.int32, np.int64, np.float16, np.float32):
+        y = counts.astype(dt)
+        np.testing.assert_allclose(allan_variance(y, 1.0).avar,
+                                   allan_variance(y.astype(np.float64), 1.0).avar, rtol=1e-14)
+    np.testing.assert_allclose(allan_variance(counts.astype(np.int16), 1.0).avar, ref.avar,
+                               rtol=1e-14)
+    np.testing.assert_allclose(allan_variance(list(counts.astype(float)), 1.0).avar, ref.avar,
+                               rtol=1e-14)
+    for bad, word in [(counts.astype(complex), "y.real"), (counts > 0, "boolean"),
+                      (counts.astype(object), "object"),
+                      (np.arange(3000).astype("datetime64[s]"), "timestamps")]:
+        with pytest.raises(TypeError, match=word):
+            allan_variance(bad, 1.0)
