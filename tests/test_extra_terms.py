@@ -29,7 +29,7 @@ import pytest
 from noisefit import theory
 from noisefit.avar import allan_variance
 from noisefit.params import NoiseParams
-from noisefit.simulate import simulate
+from noisefit.simulation import simulate
 
 GM, SIN, MA, LP = theory.GaussMarkov, theory.Sinusoid, theory.MovingAverage, theory.LowPass
 DT = 0.1

@@ -19,7 +19,7 @@ import scipy.signal
 from noisefit import theory
 from noisefit.avar import allan_variance
 from noisefit.params import NoiseParams
-from noisefit.simulate import simulate
+from noisefit.simulation import simulate
 
 DT = 0.1
 N_SAMPLES = 2048
