@@ -1,0 +1,109 @@
+"""Calibration of the population answers: coverage of the 90% intervals of the population
+median and 95th percentile over simulated lots, and pooled vs unpooled per-unit error.
+
+    python benchmarks/calibration_fleet.py --mode gaussian --sizes 10,30,100 --lots 100
+    python benchmarks/calibration_fleet.py --mode avar --sizes 10 --lots 20 [--scheduler tcp://...]
+
+--mode gaussian: each unit's log10 parameter is observed through a Gaussian likelihood
+  (sd 0.1-0.4 decade, as the AVAR posteriors of one-hour recordings give for N, B, K) with
+  exact posterior draws under a non-flat unit prior: it checks the population layer alone,
+  fast enough for hundreds of lots.
+--mode avar: simulated 15-minute 100 Hz gyros whose N, B, K are log-normal across units
+  (median arw 0.25 deg/sqrt(h), BI 5 deg/h, RRW 8; sd 0.15, 0.2, 0.25 decade), each analysed by
+  avar_posterior through analyze_many (local cluster or --scheduler), then pooled: end to end.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+import warnings
+
+import numpy as np
+from scipy import stats
+
+MU = {"N": math.log10(0.25 / 60), "B": math.log10(5 / 3600 / 0.6643), "K": math.log10(8 / 216000)}
+SD = {"N": 0.15, "B": 0.2, "K": 0.25}
+
+
+def _cover(draws, truth, level=0.9):
+    lo, hi = np.quantile(draws, [(1 - level) / 2, (1 + level) / 2])
+    return lo <= truth <= hi
+
+
+def gaussian_lot(J, rng):
+    from noisefit import population as pop
+
+    x = MU["N"] + SD["N"] * rng.standard_normal(J)
+    s = rng.uniform(0.1, 0.4, J)
+    y = x + s * rng.standard_normal(J)
+    units = []
+    for i in range(J):
+        v = 1 / (1 / s[i] ** 2 + 1 / 2.0 ** 2)
+        m = v * (y[i] / s[i] ** 2 + MU["N"] / 2.0 ** 2)
+        d = m + math.sqrt(v) * rng.standard_normal(400)
+        units.append(pop.UnitDraws(f"u{i}", "g", ("N",), d[:, None],
+                                   stats.norm.logpdf(d, MU["N"], 2.0)[:, None], np.array([[-8.0, 2.0]]), "deg/s"))
+    return units, {"N": x}
+
+
+def run(mode, sizes, lots, seed, scheduler):
+    from noisefit import fleet, population
+
+    rows = []
+    for J in sizes:
+        for lot in range(lots):
+            rng = np.random.default_rng([seed, J, lot])
+            if mode == "gaussian":
+                units, truth = gaussian_lot(J, rng)
+                names = ["N"]
+            else:
+                from noisefit.params import NoiseParams
+                names = ["N", "B", "K"]
+                truth = {n: MU[n] + SD[n] * rng.standard_normal(J) for n in names}
+                src = {f"u{i:03d}": fleet.Simulated(NoiseParams(**{n: 10 ** truth[n][i] for n in names}),
+                                                    90000, 0.01, seed=int(rng.integers(2**31)))
+                       for i in range(J)}
+                res = fleet.analyze_many(src, components="NBK", scheduler=scheduler, seed=lot)
+                units = population.from_fleet(res)
+            f = population.fit(units, seed=lot)
+            sh = f.shrunken()
+            for n in names:
+                pf = f.params[n]
+                s = sh[sh["param"] == n]
+                raw = np.log10(s["median"].to_numpy())
+                pooled = np.log10(s["pooled_median"].to_numpy())
+                rows.append(dict(J=J, lot=lot, param=n,
+                                 cover_median=_cover(pf.quantile_draws(0.5), MU[n]),
+                                 cover_q95=_cover(pf.quantile_draws(0.95), MU[n] + 1.6449 * SD[n]),
+                                 mse_raw=float(np.mean((raw - truth[n]) ** 2)),
+                                 mse_pooled=float(np.mean((pooled - truth[n]) ** 2))))
+    return rows
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--mode", choices=("gaussian", "avar"), default="gaussian")
+    ap.add_argument("--sizes", default="10,30,100")
+    ap.add_argument("--lots", type=int, default=100)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--scheduler")
+    args = ap.parse_args()
+    warnings.simplefilter("ignore")
+    import pandas as pd
+
+    t0 = time.perf_counter()
+    rows = run(args.mode, [int(v) for v in args.sizes.split(",")], args.lots, args.seed, args.scheduler)
+    df = pd.DataFrame(rows)
+    g = df.groupby(["J", "param"])
+    out = pd.DataFrame({"lots": g.size(), "cover_median_90": g["cover_median"].mean(),
+                        "cover_q95_90": g["cover_q95"].mean(), "mse_log_raw": g["mse_raw"].mean(),
+                        "mse_log_pooled": g["mse_pooled"].mean()})
+    out["cover_se"] = np.sqrt(0.9 * 0.1 / out["lots"])
+    print(f"mode {args.mode}, {time.perf_counter() - t0:.0f} s")
+    print(out.round(4).to_string())
+
+
+if __name__ == "__main__":
+    main()
