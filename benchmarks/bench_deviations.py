@@ -69,11 +69,11 @@ def main() -> None:
             note = f"  (allantools took {t_at:.0f} s at n = {args.n:.0e}: rerun at 10^6)"
             taus = D.deviation(x, 1.0, kind=kind, alpha=0).tau
             ref = at_fn(x, rate=1.0, data_type="phase", taus=taus)
-        t_nf = _time(lambda: D.deviation(x, 1.0, kind=kind), args.rounds)
-        t_nf0 = _time(lambda: D.deviation(x, 1.0, kind=kind, alpha=0, bias_correction=False),
+        t_nf = _time(lambda x=x, kind=kind: D.deviation(x, 1.0, kind=kind), args.rounds)
+        t_nf0 = _time(lambda x=x, kind=kind: D.deviation(x, 1.0, kind=kind, alpha=0, bias_correction=False),
                       args.rounds)
         t_at = min(t_at if not note else np.inf,
-                   _time(lambda: at_fn(x, rate=1.0, data_type="phase", taus=taus),
+                   _time(lambda at_fn=at_fn, x=x, taus=taus: at_fn(x, rate=1.0, data_type="phase", taus=taus),
                          max(1, args.rounds - 1)))
         ours = D.deviation(x, 1.0, kind=kind, alpha=0, bias_correction=False).dev
         diff = np.max(np.abs(ours / ref[1] - 1))

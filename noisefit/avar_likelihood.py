@@ -381,7 +381,6 @@ def _flicker_exact(h):
 # The gamma-copula likelihood (JAX)
 # ------------------------------------------------------------------------------------------
 
-_TRACES = {"loglik": 0}  # incremented at trace time: tests guard against silent retracing
 
 
 def _zscore_rstar(k, x):
@@ -489,9 +488,11 @@ def _loglik_one(x, T, U, avar, P, ex_idx):
 
 @jax.jit
 def _loglik_batch(x, T, U, avar, P, ex_idx):
-    _TRACES["loglik"] += 1
     return jax.vmap(_loglik_one, in_axes=(0, None, None, None, None, None))(x, T, U, avar, P,
                                                                             ex_idx)
+
+
+_value_and_grad = jax.jit(jax.value_and_grad(_loglik_one))
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -599,11 +600,16 @@ class AvarLikelihood:
     def __call__(self, x) -> np.ndarray:
         return self.log_likelihood(x)
 
-    def batch_function(self):
+    def batch(self, x) -> np.ndarray:
         """The vectorised log-likelihood without argument checks: (W, d) float64 NumPy array
         of log10 parameters -> (W,) NumPy array (what the sampler calls every step)."""
+        return np.asarray(_loglik_batch(x, *self._device()))
+
+    def value_and_grad(self, x) -> tuple[float, np.ndarray]:
+        """log L and its gradient (JAX autodiff) at one log10 point `x` (d,)."""
         dev = self._device()
-        return lambda x: np.asarray(_loglik_batch(x, *dev))
+        v, g = _value_and_grad(jnp.asarray(np.asarray(x, dtype=float)), *dev)
+        return float(v), np.asarray(g)
 
     def log_likelihood_params(self, params: NoiseParams) -> float:
         """log L at NoiseParams (the sampled names must be > 0)."""
@@ -635,7 +641,7 @@ class AvarLikelihood:
     def replicate(self, theta, seed=None) -> np.ndarray:
         """(S, n) replicated AVAR curves: one draw of the gamma-copula per row of `theta`
         (linear parameters (S, 5), NAMES order)."""
-        from noisefit._rng import as_generator
+        from noisefit.validation import as_generator
 
         rng = as_generator(seed)
         mu, V = self.moments(theta)

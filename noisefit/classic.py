@@ -23,19 +23,22 @@ cover the truth.
 
 from __future__ import annotations
 
-import dataclasses
 import math
-from typing import Any
+import warnings
+from typing import Any, NamedTuple
 
 import numpy as np
-import pandas as pd
 import scipy.optimize
 import scipy.stats
 
-from noisefit import units as _units
 from noisefit.params import BI_FACTOR, NAMES, NoiseParams, parse_components
+from noisefit.predictive import EdfPredictive
+from noisefit.quantities import datasheet_values  # noqa: F401  (its old home, for one release)
+from noisefit.results import Estimate
+from noisefit.validation import check_bool, check_level, check_units
 
-__all__ = ["Estimate", "slope_fit", "lsq_fit", "SLOPES", "READ_TAU"]
+__all__ = ["Estimate", "slope_fit", "lsq_fit", "lsq_params", "SLOPES", "READ_TAU",
+           "SlopeDiagnostics", "LsqDiagnostics", "ModelRejectedWarning"]
 
 #: ADEV log-log slope of each term of eq. (14) (IEEE Std 952-1997 Annex C, table C.1).
 SLOPES = {"Q": -1.0, "N": -0.5, "B": 0.0, "K": 0.5, "R": 1.0}
@@ -56,123 +59,58 @@ _MAX_IRLS = 50
 # ----------------------------------------------------------------------------- result type
 
 
-@dataclasses.dataclass(frozen=True, eq=False)
-class Estimate:
-    """A point estimate of the noise parameters with classic intervals.
-
-    Attributes
-    ----------
-    params : NoiseParams
-        Estimates in the data's rate units ``u`` and seconds (Q u s, N u s^1/2, B u,
-        K u s^-1/2, R u s^-1). ``None`` for a term the method could not identify (the reason
-        is in ``details["reasons"]``); 0.0 for a term left out of ``components``.
-    intervals : dict name -> (lo, hi) or None
-        Interval at confidence ``level`` in the same units; ``None`` where there is none.
-    method : str
-        e.g. ``"slope_fit"``, ``"lsq_fit[edf]"``.
-    details : dict
-        Method-specific: taus used, fitted lines, covariance, bootstrap draws, ...
-    units : str or None
-        Rate units of the data (``"deg/s"``, ``"m/s^2"``, ...), from the AllanVariance.
-    level : float
-        Confidence level of ``intervals``.
-    """
-
-    params: NoiseParams
-    intervals: dict
-    method: str
-    details: dict = dataclasses.field(default_factory=dict)
-    units: str | None = None
-    level: float = 0.9
-
-    @property
-    def upper_limits(self) -> dict[str, bool]:
-        """Which parameters are reported only as upper limits: none, for classic estimates."""
-        return {n: False for n in NAMES}
-
-    def to_frame(self, datasheet: bool = False) -> pd.DataFrame:
-        """A table, one row per parameter: value, lo, hi, unit.
-
-        ``datasheet=True`` converts to datasheet quantities (ARW, bias instability as the ADEV
-        floor 0.664 B, RRW, ...; :meth:`NoiseParams.to_datasheet`), which needs ``units``.
-        """
-        rows = []
-        for name in NAMES:
-            value = getattr(self.params, name)
-            iv = self.intervals.get(name)
-            lo, hi = (None, None) if iv is None else iv
-            if datasheet:
-                if self.units is None:
-                    raise ValueError("to_frame(datasheet=True) needs the data's rate units; this "
-                                     "estimate has units=None (give units= to allan_variance)")
-                quantity, value, lo, hi, unit = datasheet_values(name, value, lo, hi, self.units)
-                rows.append({"parameter": name, "quantity": quantity, "value": value, "lo": lo,
-                             "hi": hi, "unit": unit})
-            else:
-                unit = _units.param_unit(name, self.units) if self.units else "-"
-                rows.append({"parameter": name, "value": value, "lo": lo, "hi": hi, "unit": unit})
-        return pd.DataFrame(rows).set_index("parameter")
-
-    def __str__(self) -> str:
-        lines = [f"{self.method}: {100 * self.level:g}% intervals, rate units "
-                 f"{self.units or '(not given)'}"]
-        rate = self.to_frame()
-        sheet = self.to_frame(datasheet=True) if self.units is not None else None
-        fitted = self.details.get("components", NAMES)
-        for name in NAMES:
-            if name not in fitted:
-                lines.append(f"  {name}  fixed at 0 (not in components)")
-                continue
-            r = rate.loc[name]
-            text = f"  {name}  {_fmt(r['value'], r['lo'], r['hi'], r['unit'])}"
-            if sheet is not None:
-                s = sheet.loc[name]
-                text += f"   | {s['quantity']} {_fmt(s['value'], s['lo'], s['hi'], s['unit'])}"
-            reason = self.details.get("reasons", {}).get(name)
-            if getattr(self.params, name) is None and reason:
-                text += f"   ({reason})"
-            lines.append(text)
-        return "\n".join(lines)
+class ModelRejectedWarning(UserWarning):
+    """The fitted model does not explain the AVAR curve (chi-square p-value below 0.001)."""
 
 
-def datasheet_values(name: str, value, lo, hi, units: str):
-    """(quantity, value, lo, hi, unit) of parameter `name` as a datasheet writes it, for data
-    in rate `units` (:meth:`NoiseParams.to_datasheet`).
+class SlopeDiagnostics(NamedTuple):
+    """The slope reading's own numbers: ``components`` looked for; per identified term
+    ``regions`` (taus the line was fitted on), ``windows`` (the region's full tau span) and
+    ``lines`` (slope, log10_intercept, tau, read_tau, read_adev: for plotting); ``reasons``
+    why a term has no region; ``tau_range`` (s) of the curve read."""
 
-    One quantity per parameter: quantization, arw (vrw for linear units), bias_instability
-    (the ADEV floor 0.664 B), rrw, rate_ramp. ``None`` and NaN stay ``None``.
-    """
-    if name not in NAMES:
-        raise ValueError(f"unknown parameter {name!r}; expected one of {NAMES}")
-    sheet = NoiseParams(**{name: 1.0}).to_datasheet(units)
-    quantity = next(k for k, v in _DATASHEET_KEYS.items() if v == name and k in sheet)
-    factor, unit = sheet[quantity]
-
-    def conv(v):
-        if v is None or not math.isfinite(float(v)):
-            return None
-        return float(v) * factor  # every datasheet conversion is a pure scale factor
-
-    return quantity, conv(value), conv(lo), conv(hi), unit
+    components: tuple
+    regions: dict
+    windows: dict
+    lines: dict
+    reasons: dict
+    tau_range: tuple
 
 
-_DATASHEET_KEYS = {"quantization": "Q", "arw": "N", "vrw": "N", "bias_instability": "B",
-                   "rrw": "K", "rate_ramp": "R"}
+class LsqDiagnostics(NamedTuple):
+    """The least squares' own numbers: ``theta2`` (squared parameters, ``components``
+    order) and their linearised ``covariance``; the fitted AVAR ``prediction`` at ``tau``;
+    IRLS ``iterations``; ``chi2`` on ``dof`` degrees of freedom (edf weights: the chi-square
+    variance of each estimate; taus treated as independent) and its ``p_value``; ``warning``
+    ("" or why the model is rejected); ``bootstrap`` draws and ``linearised_intervals`` with
+    a bootstrap (else None)."""
+
+    components: tuple
+    weights: str
+    theta2: np.ndarray
+    covariance: np.ndarray
+    prediction: np.ndarray
+    tau: np.ndarray
+    iterations: int
+    chi2: float
+    dof: int
+    p_value: float
+    warning: str
+    tau_range: tuple
+    bootstrap: np.ndarray | None = None
+    linearised_intervals: dict | None = None
 
 
-def _fmt(value, lo, hi, unit) -> str:
-    if value is None or (isinstance(value, float) and math.isnan(value)):
-        return "not identified"
-    text = f"{value:.4g}"
-    if lo is not None and hi is not None and not (isinstance(lo, float) and math.isnan(lo)):
-        text += f" [{lo:.4g}, {hi:.4g}]"
-    return f"{text} {unit}"
+#: lsq_fit warns (ModelRejectedWarning) when the chi-square p-value is below this
+REJECT_P = 1e-3
 
 
 # ----------------------------------------------------------------------------- slope reading
 
 
-def slope_fit(av, *, components="QNBKR", level: float = 0.9, refine: bool = True) -> Estimate:
+def slope_fit(av, *, components="QNBKR", level: float = 0.9, refine: bool = True,
+              tau_min: float | None = None, tau_max: float | None = None,
+              units: str | None = None) -> Estimate:
     """IEEE Std 952-1997 Annex C slope reading of an Allan deviation curve.
 
     Parameters
@@ -187,6 +125,9 @@ def slope_fit(av, *, components="QNBKR", level: float = 0.9, refine: bool = True
         Subtract the other identified terms' lines before fitting each line (default). Plain
         reading (``False``) leaves each line raised by its neighbours, by up to
         ``1/sqrt(share)`` where the term is only that share of the AVAR.
+    tau_min, tau_max : float or None, s
+        Read only this part of the curve (default: all of it).
+    units : rate units of the data; None: ``av.units``.
 
     Method
     ------
@@ -214,19 +155,20 @@ def slope_fit(av, *, components="QNBKR", level: float = 0.9, refine: bool = True
        if the AVAR errors over the region were fully correlated (neighbouring taus nearly
        are). It does not include the bias of a line that its neighbours still raise.
 
-    A requested term without a region is ``None`` with the reason in ``details["reasons"]``,
-    never 0. ``details["regions"][name]`` holds the taus used and ``details["lines"][name]``
-    the slope, log10 intercept, taus, read-off tau and read-off ADEV, for plotting.
+    A requested term without a region is ``None`` with the reason in
+    ``diagnostics.reasons``, never 0. ``diagnostics.regions[name]`` holds the taus used and
+    ``diagnostics.lines[name]`` the slope, log10 intercept, taus, read-off tau and read-off
+    ADEV, for plotting (:class:`SlopeDiagnostics`).
 
     Returns
     -------
     Estimate with method ``"slope_fit"`` (``"slope_fit[plain]"`` without refine).
     """
-    av = _check_av(av, "slope_fit", min_taus=3)
+    av = _check_av(_select(av, tau_min, tau_max), "slope_fit", min_taus=3)
     comps = parse_components(components)
-    level = _check_level(level)
-    if not isinstance(refine, (bool, np.bool_)):
-        raise TypeError(f"refine must be True or False, not {refine!r}")
+    level = check_level(level)
+    refine = check_bool(refine, "refine")
+    units = av.units if units is None else check_units(units)
     x = np.log10(av.tau)
     y = np.log10(av.adev)
     lo68, hi68 = av.ci(0.683)
@@ -270,12 +212,11 @@ def slope_fit(av, *, components="QNBKR", level: float = 0.9, refine: bool = True
         lines[name] = {"slope": p, "log10_intercept": c, "tau": av.tau[sl].copy(),
                        "read_tau": tau0,
                        "read_adev": 10 ** c if tau0 is None else 10 ** (c + p * math.log10(tau0))}
-    details = {"regions": regions, "windows": windows, "lines": lines, "reasons": reasons,
-               "components": comps,
-               "level": level}
+    diag = SlopeDiagnostics(components=comps, regions=regions, windows=windows, lines=lines,
+                            reasons=reasons, tau_range=(float(av.tau[0]), float(av.tau[-1])))
     method = "slope_fit" if refine else "slope_fit[plain]"
     return Estimate(params=NoiseParams(**values), intervals=intervals, method=method,
-                    details=details, units=av.units, level=level)
+                    diagnostics=diag, units=units, level=level)
 
 
 def _read_lines(x, y, w, chosen, refine) -> tuple[dict, dict]:
@@ -385,8 +326,9 @@ def _assign_regions(candidates, comps) -> dict[str, tuple[int, int]]:
 # ----------------------------------------------------------------------------- least squares
 
 
-def lsq_fit(av, *, components="QNBKR", weights: str = "edf", bootstrap: int = 0, seed=None,
-            level: float = 0.9) -> Estimate:
+def lsq_fit(av, *, components="QNBKR", weights: str = "edf", bootstrap: int = 0, seed=0,
+            level: float = 0.9, tau_min: float | None = None, tau_max: float | None = None,
+            units: str | None = None) -> Estimate:
     """Non-negative least squares of eq. (14) on an Allan variance curve.
 
     The AVAR is linear in the squared parameters, ``AVAR(tau) = A(tau) @ theta^2`` with the
@@ -419,21 +361,29 @@ def lsq_fit(av, *, components="QNBKR", weights: str = "edf", bootstrap: int = 0,
         For the bootstrap.
     level : float
         Confidence level of the intervals.
+    tau_min, tau_max : float or None, s
+        Fit only this part of the curve (default: all of it).
+    units : rate units of the data; None: ``av.units``.
 
     Returns
     -------
     Estimate with method ``"lsq_fit[edf]"`` / ``"lsq_fit[relative]"`` (``+bootstrap``).
-    A term estimated at the bound is 0.0 with an interval ``(0, hi)``.
+    A term estimated at the bound is 0.0 with an interval ``(0, hi)``, marked as an upper
+    limit. ``diagnostics`` (:class:`LsqDiagnostics`) has the chi-square of the fit with its
+    degrees of freedom and p-value; below ``REJECT_P = 0.001`` a ModelRejectedWarning says
+    that eq. (14) does not explain the curve (edf weights), and ``predictive``
+    (:class:`~noisefit.predictive.EdfPredictive`) names the taus it misses.
     """
     comps = parse_components(components)
-    av = _check_av(av, "lsq_fit", min_taus=len(comps) + 1)
+    av = _check_av(_select(av, tau_min, tau_max), "lsq_fit", min_taus=len(comps) + 1)
+    units = av.units if units is None else check_units(units)
     if weights not in WEIGHTS:
         raise ValueError(f"weights={weights!r}: use 'edf' (chi-square variance of each AVAR "
                          "estimate, the default) or 'relative' (the allan-variance package)")
     if isinstance(bootstrap, bool) or not isinstance(bootstrap, (int, np.integer)) or bootstrap < 0:
         raise ValueError(f"bootstrap={bootstrap!r} must be a non-negative int (number of "
                          "simulated refits, e.g. 200)")
-    level = _check_level(level)
+    level = check_level(level)
     A = _design(av.tau, comps)
     x, sigma, n_iter = _nnls(A, av.avar, av.edf, weights)
     cov = _covariance(A, av.avar, x, sigma, weights)
@@ -445,21 +395,46 @@ def lsq_fit(av, *, components="QNBKR", weights: str = "edf", bootstrap: int = 0,
         values[name] = float(math.sqrt(x[k]))
     intervals.update(_lin_intervals(x, sd, z, comps))
     method = f"lsq_fit[{weights}]"
-    details = {"components": comps, "weights": weights, "theta2": x, "covariance": cov,
-               "prediction": A @ x, "tau": av.tau.copy(), "iterations": n_iter, "level": level,
-               "chi2": float(np.sum(((A @ x - av.avar) / sigma) ** 2))}
+    chi2 = float(np.sum(((A @ x - av.avar) / sigma) ** 2))
+    dof = max(av.tau.size - len(comps), 1)
+    p_value = float(scipy.stats.chi2.sf(chi2, dof)) if weights == "edf" else math.nan
+    warning = ""
+    if p_value < REJECT_P:
+        warning = (f"eq. (14) with {''.join(comps)} does not explain this curve: chi-square "
+                   f"{chi2:.4g} on {dof} degrees of freedom (chi2/dof = {chi2 / dof:.3g}, "
+                   f"p = {p_value:.2g}); the values are not to be trusted where the predictive "
+                   "check flags misfit (a filter, a sinusoid, a term the model lacks)")
+        warnings.warn(f"lsq_fit: {warning}", ModelRejectedWarning, stacklevel=2)
     params = NoiseParams(**values)
+    boot, lin = None, None
     if bootstrap:
-        draws = _bootstrap(av, params, comps, weights, int(bootstrap), seed)
+        boot = _bootstrap(av, params, comps, weights, int(bootstrap), seed)
         q = [50 * (1 - level), 50 * (1 + level)]
         for k, name in enumerate(comps):
-            lo, hi = np.percentile(draws[:, k], q)
+            lo, hi = np.percentile(boot[:, k], q)
             intervals[name] = (float(lo), float(hi))
-        details["bootstrap"] = draws
-        details["linearised_intervals"] = _lin_intervals(x, sd, z, comps)
+        lin = _lin_intervals(x, sd, z, comps)
         method += "+bootstrap"
-    return Estimate(params=params, intervals=intervals, method=method, details=details,
-                    units=av.units, level=level)
+    diag = LsqDiagnostics(components=comps, weights=weights, theta2=x, covariance=cov,
+                          prediction=A @ x, tau=av.tau.copy(), iterations=n_iter, chi2=chi2,
+                          dof=dof, p_value=p_value, warning=warning,
+                          tau_range=(float(av.tau[0]), float(av.tau[-1])), bootstrap=boot,
+                          linearised_intervals=lin)
+    upper = {n: bool(n in comps and values[n] == 0.0) for n in NAMES}
+    return Estimate(params=params, intervals=intervals, method=method, diagnostics=diag,
+                    units=units, level=level, upper_limits=upper,
+                    predictive=EdfPredictive(av, np.maximum(A @ x, 1e-300 * av.avar)))
+
+
+def lsq_params(av, components="QNBKR") -> NoiseParams:
+    """The lsq_fit point estimate (edf weights) alone, without intervals or warnings: a start
+    point or a reference line for the Bayesian paths, which judge the fit by their own
+    predictive check."""
+    comps = parse_components(components)
+    av = _check_av(av, "lsq_params", min_taus=len(comps) + 1)
+    x, _, _ = _nnls(_design(av.tau, comps), av.avar, av.edf, "edf")
+    return NoiseParams(**{n: (float(math.sqrt(x[comps.index(n)])) if n in comps else 0.0)
+                          for n in NAMES})
 
 
 def _lin_intervals(x, sd, z, comps):
@@ -520,9 +495,9 @@ def _covariance(A, avar, x, sigma, weights) -> np.ndarray:
 
 def _bootstrap(av, params, comps, weights, n_boot, seed) -> np.ndarray:
     """(n_boot, len(comps)) refitted parameters from series simulated at `params`."""
-    from noisefit._rng import as_generator
     from noisefit.avar import allan_variance
-    from noisefit.simulate import simulate
+    from noisefit.simulation import simulate
+    from noisefit.validation import as_generator
 
     rng = as_generator(seed)
     A = _design(av.tau, comps)
@@ -536,6 +511,14 @@ def _bootstrap(av, params, comps, weights, n_boot, seed) -> np.ndarray:
 
 
 # ----------------------------------------------------------------------------- validation
+
+
+def _select(av, tau_min, tau_max):
+    if tau_min is None and tau_max is None:
+        return av
+    if not hasattr(av, "select"):
+        return av  # _check_av names the type
+    return av.select(tau_min=tau_min, tau_max=tau_max)
 
 
 def _check_av(av, func: str, *, min_taus: int):
@@ -557,11 +540,3 @@ def _check_av(av, func: str, *, min_taus: int):
         raise ValueError(f"{func}: av.avar must be positive and finite; {int(bad.sum())} value(s) "
                          f"are not (first at tau = {av.tau[i]:g} s): is the signal constant?")
     return av
-
-
-def _check_level(level) -> float:
-    if isinstance(level, bool) or not isinstance(level, (int, float, np.floating)) \
-            or not 0 < float(level) < 1:
-        raise ValueError(f"level={level!r} must be a probability strictly between 0 and 1, "
-                         "e.g. 0.9")
-    return float(level)

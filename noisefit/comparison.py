@@ -1,9 +1,7 @@
 """Side-by-side comparison of noise-parameter estimates, optionally against a known truth.
 
-Works by duck typing with every result type: a result has ``.params`` (NoiseParams, a field
-may be None for "not identified"), ``.intervals`` (dict name -> (lo, hi) or None),
-``.method`` (str), ``.units`` (str or None) and ``.upper_limits`` (dict name -> bool);
-:class:`noisefit.Estimate` and :class:`noisefit.Posterior` both do.
+Reads only the result protocol (:class:`noisefit.results.Result`): ``params``, ``intervals``
+at ``level``, ``upper_limits``, ``method`` and ``units``.
 """
 
 from __future__ import annotations
@@ -18,7 +16,7 @@ from noisefit.params import NAMES, NoiseParams
 
 __all__ = ["compare"]
 
-_REQUIRED = ("params", "intervals", "method")
+_REQUIRED = ("params", "intervals", "level", "method", "units", "upper_limits")
 
 
 def compare(*results, truth=None, datasheet: bool = False) -> pd.DataFrame:
@@ -73,12 +71,12 @@ def compare(*results, truth=None, datasheet: bool = False) -> pd.DataFrame:
 
 
 def _row(name, r, method, units, truth_d, datasheet) -> dict:
-    from noisefit.classic import datasheet_values
+    from noisefit.quantities import datasheet_values
 
     value = _num(getattr(r.params, name))
     iv = (r.intervals or {}).get(name)
     lo, hi = (math.nan, math.nan) if iv is None else (_num(iv[0]), _num(iv[1]))
-    upper = bool((getattr(r, "upper_limits", None) or {}).get(name, False))
+    upper = bool((r.upper_limits or {}).get(name, False))
     if upper and iv is not None:
         lo = 0.0
     t = None if truth_d is None else _num(truth_d.get(name, 0.0))
@@ -98,7 +96,7 @@ def _row(name, r, method, units, truth_d, datasheet) -> dict:
     else:
         unit = _units.param_unit(name, units) if units else "-"
     row = {"parameter": name, "method": method, "value": value, "lo": lo, "hi": hi,
-           "level": _num(getattr(r, "level", None)), "upper_limit": upper,
+           "level": _num(r.level), "upper_limit": upper,
            "identified": not math.isnan(value), "unit": unit}
     if t is not None:
         row["truth"] = t
@@ -114,7 +112,7 @@ def _num(v) -> float:
 
 
 def _common_units(results):
-    found = {getattr(r, "units", None) for r in results} - {None}
+    found = {r.units for r in results} - {None}
     if len(found) > 1:
         raise ValueError(f"compare: the results are in different units {sorted(found)}; convert "
                          "them to one rate unit first")

@@ -5,9 +5,8 @@ claims; :func:`kalibr_yaml` writes the noise model in the form Kalibr, OpenVINS,
 similar tools read (``imu.yaml``); :func:`results_dict` / :func:`write_results_json` serialise
 every result with its intervals, datasheet values and diagnostics.
 
-Results are duck-typed: anything with ``.params`` (a :class:`~noisefit.params.NoiseParams` in
-the data's rate units), ``.intervals`` (name -> (lo, hi) or None), ``.method``, ``.units`` and
-``.upper_limits``; a posterior also has ``.samples`` (name -> draws in rate units).
+Results follow the result protocol (:class:`noisefit.results.Result`); a posterior also has
+``.samples`` (name -> draws in rate units). Quantities and factors: :mod:`noisefit.quantities`.
 
 Datasheet quantities (keys of ``NoiseParams.to_datasheet``): ``quantization`` (Q),
 ``arw``/``vrw``/``noise_density`` (N), ``bias_instability`` (B; read as the ADEV floor
@@ -29,7 +28,11 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from noisefit import units as _units
-from noisefit.params import _DATASHEET, BI_FACTOR, NAMES, NoiseParams
+from noisefit._files import atomic_write_text
+from noisefit.params import NAMES, NoiseParams
+from noisefit.quantities import BI_FACTOR, datasheet_factor, default_unit
+from noisefit.results import is_posterior
+from noisefit.validation import check_level
 
 __all__ = ["Claim", "parse_claim", "check_datasheet", "datasheet_factor", "kalibr_yaml",
            "write_kalibr_yaml", "results_dict", "write_results_json", "VERDICTS"]
@@ -53,19 +56,6 @@ class Claim(NamedTuple):
         return f"{self.quantity} {self.op} {self.value:g} {self.unit}"
 
 
-def _default_unit(quantity: str, rate_unit: str) -> str:
-    if quantity not in _DATASHEET:
-        raise ValueError(f"unknown datasheet quantity {quantity!r}; use one of {', '.join(_DATASHEET)}")
-    _, ang, lin = _DATASHEET[quantity]
-    kind = _units.rate_kind(rate_unit)
-    unit = ang if kind == "angular" else lin
-    if unit is None:
-        other = "vrw" if quantity == "arw" else "arw"
-        raise ValueError(f"{quantity} does not apply to {kind} data in {rate_unit}: use {other} "
-                         f"(or noise_density)")
-    return unit
-
-
 def parse_claim(quantity: str, claim, rate_unit: str) -> Claim:
     """Read a claim given as ``"<= 0.15 deg/sqrt(h)"``, ``("<=", 8, "deg/h")``, ``(8, "deg/h")``,
     ``"8"`` or ``8``.
@@ -74,7 +64,7 @@ def parse_claim(quantity: str, claim, rate_unit: str) -> Claim:
     a missing unit means the quantity's datasheet unit for data in `rate_unit` (deg/sqrt(h),
     deg/h, ... for gyros; m/s/sqrt(h), ug, ... for accelerometers).
     """
-    default = _default_unit(quantity, rate_unit)
+    default = default_unit(quantity, rate_unit)
     if isinstance(claim, str):
         mt = _CLAIM.match(claim)
         if mt is None:
@@ -110,21 +100,6 @@ def parse_claim(quantity: str, claim, rate_unit: str) -> Claim:
     return Claim(quantity, op, value, unit)
 
 
-def datasheet_factor(quantity: str, rate_unit: str, unit: str | None = None, *,
-                     bias_convention: str = "adev_floor") -> tuple[str, float]:
-    """``(parameter name, factor)`` with ``datasheet value in unit = factor * parameter``.
-
-    The parameter is in the units of :func:`noisefit.units.param_unit` for data in `rate_unit`;
-    `unit` defaults to the quantity's datasheet unit. For ``bias_instability`` the factor
-    includes ``BI_FACTOR = 0.664`` with ``bias_convention="adev_floor"``.
-    Example: ``datasheet_factor("arw", "deg/s") == ("N", 60.0)``.
-    """
-    default = _default_unit(quantity, rate_unit)  # raises for unknown or inapplicable quantities
-    name = _DATASHEET[quantity][0]
-    value, _ = NoiseParams(**{name: 1.0}).to_datasheet(rate_unit, bias_convention=bias_convention)[quantity]
-    return name, float(value * _units.convert(1.0, default, unit or default))
-
-
 def _units_of(result, units: str | None) -> str:
     u = units if units is not None else getattr(result, "units", None)
     if u is None:
@@ -134,12 +109,9 @@ def _units_of(result, units: str | None) -> str:
     return u
 
 
-def _is_posterior(result) -> bool:
-    return isinstance(getattr(result, "samples", None), Mapping) and bool(result.samples)
-
-
 def check_datasheet(result, *, level: float = 0.95, bias_convention: str = "adev_floor",
-                    interval: float = 0.9, units: str | None = None, **claims):
+                    interval_level: float | None = None, units: str | None = None,
+                    interval: float | None = None, **claims):
     """Check datasheet claims against a result; one row per claim (a pandas DataFrame).
 
     Args:
@@ -152,7 +124,9 @@ def check_datasheet(result, *, level: float = 0.95, bias_convention: str = "adev
             identify (None) -> ``"not identified"``.
         bias_convention: how a ``bias_instability`` claim is read: ``"adev_floor"`` (the ADEV
             minimum 0.664 B, what datasheets quote) or ``"coefficient"`` (B itself).
-        interval: level of the posterior's central interval shown in ``lo``/``hi``.
+        interval_level: level of the posterior's central interval shown in ``lo``/``hi``
+            (default: the result's own ``level``). ``interval=`` is its old name, kept as an
+            alias for one release.
         units: the data's rate units if the result does not carry them.
         **claims: ``quantity=claim`` (see :func:`parse_claim`), e.g.
             ``arw="<= 0.15 deg/sqrt(h)"``, ``bias_instability=("<=", 8, "deg/h")``.
@@ -167,15 +141,18 @@ def check_datasheet(result, *, level: float = 0.95, bias_convention: str = "adev
 
     if not claims:
         raise ValueError("no claims given: e.g. check_datasheet(post, arw='<= 0.15 deg/sqrt(h)')")
-    if not 0.5 < level < 1:
+    level = check_level(level)
+    if not level > 0.5:
         raise ValueError(f"level={level!r} must be in (0.5, 1), e.g. 0.95")
-    if not 0 < interval < 1:
-        raise ValueError(f"interval={interval!r} must be in (0, 1), e.g. 0.9")
+    if interval is not None and interval_level is not None:
+        raise TypeError("give interval_level only (interval is its old name)")
+    interval = interval_level if interval_level is not None else interval
+    interval = check_level(result.level if interval is None else interval, "interval_level")
     rate_unit = _units_of(result, units)
-    posterior = _is_posterior(result)
-    method = getattr(result, "method", type(result).__name__)
+    posterior = is_posterior(result)
+    method = result.method
     fitted = getattr(result, "names", None)
-    upper = getattr(result, "upper_limits", None) or {}
+    upper = result.upper_limits or {}
     rows = []
     for quantity, raw in claims.items():
         claim = parse_claim(quantity, raw, rate_unit)
@@ -202,7 +179,7 @@ def check_datasheet(result, *, level: float = 0.95, bias_convention: str = "adev
                               else "undecided")
             notes.append(f"{interval:.0%} interval; p from {draws.size} draws")
         else:
-            row["level"] = float(getattr(result, "level", np.nan) or np.nan)
+            row["level"] = float(result.level)
             value = getattr(result.params, name)
             ivl = (getattr(result, "intervals", None) or {}).get(name)
             if value is None:
@@ -236,7 +213,7 @@ _KALIBR = {  # (parameter, unit for angular data, unit for linear data)
 
 def _param_value(result, name: str, quantile: float) -> tuple[float | None, str]:
     """The value of parameter `name` (rate units) to export, and how it was obtained."""
-    if _is_posterior(result):
+    if is_posterior(result):
         draws = np.asarray(result.samples[name], dtype=float)
         return float(np.quantile(draws, quantile)), f"posterior {quantile:g} quantile"
     v = getattr(result.params, name)
@@ -328,7 +305,7 @@ def kalibr_yaml(gyro=None, accel=None, *, quantile: float = 0.5, update_rate: fl
 def write_kalibr_yaml(path, gyro=None, accel=None, **kwargs) -> Path:
     """Write :func:`kalibr_yaml` to `path`; returns the path."""
     path = Path(path)
-    path.write_text(kalibr_yaml(gyro, accel, **kwargs), encoding="utf-8")
+    atomic_write_text(path, kalibr_yaml(gyro, accel, **kwargs))
     return path
 
 
@@ -349,6 +326,8 @@ def _jsonable(obj: Any, depth: int = 0):
         return bool(obj)
     if isinstance(obj, NoiseParams):
         return {k: _jsonable(v, depth + 1) for k, v in obj.as_dict().items()}
+    if isinstance(obj, tuple) and hasattr(obj, "_asdict"):  # a NamedTuple: keep its names
+        return {k: _jsonable(v, depth + 1) for k, v in obj._asdict().items()}
     if hasattr(obj, "to_dict") and hasattr(obj, "columns"):  # DataFrame
         return _jsonable(obj.reset_index().to_dict(orient="records"), depth + 1)
     if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
@@ -369,28 +348,29 @@ def _jsonable(obj: Any, depth: int = 0):
 def results_dict(result, *, bias_convention: str = "adev_floor", interval: float = 0.9) -> dict:
     """One result as a JSON-safe dict: method, units, params and intervals in rate units, the
     parameter units, upper limits, datasheet values (with intervals) and diagnostics."""
-    u = getattr(result, "units", None)
+    u = result.units
     params = result.params
-    intervals = dict(getattr(result, "intervals", None) or {})
+    intervals = dict(result.intervals or {})
     out: dict[str, Any] = {
-        "method": getattr(result, "method", type(result).__name__),
+        "method": result.method,
         "type": type(result).__name__,
         "units": u,
         "params": _jsonable(params),
         "param_units": {n: (_units.param_unit(n, u) if u else None) for n in NAMES},
         "intervals": {n: (None if intervals.get(n) is None else [float(x) for x in intervals[n]])
                       for n in NAMES},
-        "upper_limits": _jsonable(dict(getattr(result, "upper_limits", None) or {})),
+        "upper_limits": _jsonable(dict(result.upper_limits or {})),
+        "level": float(result.level),
         "bias_convention": bias_convention,
     }
-    if _is_posterior(result):
+    if is_posterior(result):
         out["interval_level"] = interval
     if u is not None:
         sheet = {}
-        posterior = _is_posterior(result)
+        posterior = is_posterior(result)
         for quantity in params.to_datasheet(u, bias_convention=bias_convention):
             name, factor = datasheet_factor(quantity, u, bias_convention=bias_convention)
-            unit = _default_unit(quantity, u)
+            unit = default_unit(quantity, u)
             v = getattr(params, name)
             ivl = intervals.get(name)
             entry = {"value": None if v is None else float(v) * factor, "unit": unit, "parameter": name,
@@ -400,9 +380,12 @@ def results_dict(result, *, bias_convention: str = "adev_floor", interval: float
                 entry["median"] = float(np.median(np.asarray(result.samples[name]))) * factor
             sheet[quantity] = entry
         out["datasheet"] = _jsonable(sheet)
-    for attr in ("diagnostics", "details"):
+    for attr in ("diagnostics", "fit"):
         if getattr(result, attr, None) is not None:
             out[attr] = _jsonable(getattr(result, attr))
+    if result.predictive is not None:
+        chk = result.predictive.check()
+        out["misfit_taus"] = [float(t) for t in chk["tau"][chk["misfit"].astype(bool)]]
     return out
 
 
@@ -431,5 +414,5 @@ def write_results_json(path, channels, *, truth=None, meta: Mapping | None = Non
                                 "results": [results_dict(r, bias_convention=bias_convention)
                                             for r in results]})
     path = Path(path)
-    path.write_text(json.dumps(doc, indent=2, allow_nan=False), encoding="utf-8")
+    atomic_write_text(path, json.dumps(doc, indent=2, allow_nan=False))
     return path

@@ -21,13 +21,14 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from typing import Any
 
 import jax
 import numpy as np
 
 from noisefit import units as _units
+from noisefit.quantities import BI_FACTOR, BIAS_CONVENTIONS, DATASHEET, bias_factor  # noqa: F401
 
 NAMES = ("Q", "N", "B", "K", "R")
 LONG_NAMES = {
@@ -36,19 +37,6 @@ LONG_NAMES = {
     "B": "bias instability",
     "K": "rate random walk",
     "R": "rate ramp",
-}
-BI_FACTOR = math.sqrt(2 * math.log(2) / math.pi)  # ADEV floor of flicker noise / B = 0.6643
-BIAS_CONVENTIONS = ("adev_floor", "coefficient")
-
-# Datasheet quantities: key -> (parameter, default unit for angular data, for linear data).
-_DATASHEET = {
-    "quantization": ("Q", "arcsec", "m/s"),
-    "arw": ("N", "deg/sqrt(h)", None),
-    "vrw": ("N", None, "m/s/sqrt(h)"),
-    "noise_density": ("N", "deg/s/sqrt(Hz)", "ug/sqrt(Hz)"),
-    "bias_instability": ("B", "deg/h", "ug"),
-    "rrw": ("K", "deg/h/sqrt(h)", "m/s/h/sqrt(h)"),
-    "rate_ramp": ("R", "deg/h^2", "m/s^2/h"),
 }
 
 
@@ -91,8 +79,9 @@ class NoiseParams:
     def __post_init__(self):
         for name in NAMES:
             v = getattr(self, name)
-            if isinstance(v, (str, bytes)):
-                raise TypeError(f"NoiseParams.{name} must be a number, not {v!r}")
+            if isinstance(v, (str, bytes, bool, np.bool_, Mapping, set, frozenset)):
+                raise TypeError(f"NoiseParams.{name} must be a number (in the data's rate units "
+                                f"and seconds) or None, not {type(v).__name__} ({v!r})")
             if not isinstance(v, (int, float, np.number, np.ndarray, list, tuple, jax.Array)) \
                     or isinstance(v, jax.core.Tracer):
                 # None (not identified), tracers, and the placeholders JAX puts in leaves when
@@ -133,19 +122,14 @@ class NoiseParams:
         `bias_convention`: ``"adev_floor"`` reports the ADEV minimum 0.664 B (what datasheets
         quote), ``"coefficient"`` reports B itself.
         """
-        factor = _bias_factor(bias_convention)
-        kind = _units.rate_kind(units)
+        from noisefit.quantities import datasheet_factor, default_unit, quantities_for
+
+        bias_factor(bias_convention)
         out = {}
-        for key, (name, ang, lin) in _DATASHEET.items():
-            target = ang if kind == "angular" else lin
-            if target is None:
-                continue
+        for key in quantities_for(units):
+            name, factor = datasheet_factor(key, units, bias_convention=bias_convention)
             v = getattr(self, name)
-            if v is not None:
-                v = float(_units.convert(v, _units.param_unit(name, units), target))
-                if name == "B":
-                    v *= factor
-            out[key] = (v, target)
+            out[key] = (None if v is None else float(v) * factor, default_unit(key, units))
         return out
 
     @classmethod
@@ -161,32 +145,23 @@ class NoiseParams:
         >>> NoiseParams.from_datasheet("deg/s", arw=0.15).N     # 0.15/60 deg/s/sqrt(Hz)
         0.0025
         """
-        factor = _bias_factor(bias_convention)
-        kind = _units.rate_kind(units)
+        from noisefit.quantities import datasheet_factor
+
+        bias_factor(bias_convention)
         values: dict[str, float] = {}
         for key, q in quantities.items():
-            if key not in _DATASHEET:
+            if key not in DATASHEET:
                 raise ValueError(f"unknown datasheet quantity {key!r}; use one of "
-                                 f"{', '.join(_DATASHEET)}")
-            name, ang, lin = _DATASHEET[key]
-            default = ang if kind == "angular" else lin
+                                 f"{', '.join(DATASHEET)}")
+            name, ang, lin = DATASHEET[key]
+            default = ang if _units.rate_kind(units) == "angular" else lin
             value, unit = _quantity(q, default, key)
-            v = float(_units.convert(value, unit, _units.param_unit(name, units)))
-            if name == "B":
-                v /= factor
+            _, factor = datasheet_factor(key, units, unit, bias_convention=bias_convention)
+            v = value / factor
             if name in values and not math.isclose(values[name], v, rel_tol=1e-9):
                 raise ValueError(f"{key}={q!r} disagrees with another quantity given for {name}")
             values[name] = v
         return cls(**values)
-
-
-def _bias_factor(bias_convention: str) -> float:
-    if bias_convention == "adev_floor":
-        return BI_FACTOR
-    if bias_convention == "coefficient":
-        return 1.0
-    raise ValueError(f"bias_convention={bias_convention!r}: use 'adev_floor' (the ADEV minimum, "
-                     f"{BI_FACTOR:.4f} B, as datasheets quote it) or 'coefficient' (B itself)")
 
 
 def _quantity(q, default_unit: str | None, key: str) -> tuple[float, str]:

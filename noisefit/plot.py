@@ -1,8 +1,9 @@
 """Figures: the Allan deviation with every result on it, and corner plots of posteriors.
 
-matplotlib is imported when a function is called, not with the module. Results are used by
-duck typing (``.params``, ``.method``, ``.units``; ``.details["lines"]`` of a slope reading;
-``.predictive_avar`` and ``.predictive_check`` of a posterior), so every result type works.
+matplotlib is imported when a function is called, not with the module. Results are read
+through the result protocol (:class:`noisefit.results.Result`: ``params``, ``method``,
+``units``, ``diagnostics.lines`` of a slope reading, ``predictive``), so every result type
+works.
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ import numpy as np
 
 from noisefit import units as _units
 from noisefit.params import NAMES, NoiseParams
+from noisefit.results import Result, is_posterior, misfit_taus
 
 __all__ = ["adev", "corner"]
 
@@ -35,10 +37,10 @@ def adev(av, *results, ax=None, components: bool = True, level: float = 0.683):
         - a slope reading's fixed-slope lines over the taus used, ``"<method> slope <name>"``,
           and the read-off points (Q at sqrt(3) s, N at 1 s, K at 3 s, R at sqrt(2) s; the
           floor 0.664 B), ``"<method> read <name>"``;
-        - a posterior (has ``predictive_avar``): the 90% band of the model ADEV,
+        - a posterior (``samples`` and a ``predictive``): the 90% band of the model ADEV,
           ``"<method> 90% band"``, its median, ``"<method> median"``, and the 90% band of a
           replicated empirical ADEV, ``"<method> replicated 90%"``, at the observed taus;
-        - a result with ``predictive_check()``: the taus it flags as misfit, crossed,
+        - a result with a ``predictive``: the taus its check flags as misfit, crossed,
           ``"<method> misfit"``.
     ax : matplotlib Axes, optional
         Drawn into; a new figure otherwise.
@@ -55,9 +57,9 @@ def adev(av, *results, ax=None, components: bool = True, level: float = 0.683):
 
     av = _check_av(av)
     for k, r in enumerate(results):
-        if not hasattr(r, "params") or not hasattr(r, "method"):
-            raise TypeError(f"plot.adev: result {k} ({type(r).__name__}) has no .params/.method; "
-                            "pass the outputs of slope_fit, lsq_fit or a posterior")
+        if not isinstance(r, Result):
+            raise TypeError(f"plot.adev: result {k} ({type(r).__name__}) is not a noisefit "
+                            "result; pass the outputs of slope_fit, lsq_fit or a posterior")
     if ax is None:
         _, ax = plt.subplots(figsize=(7, 5))
     lo, hi = av.ci(level)
@@ -83,8 +85,8 @@ def _draw_result(ax, av, r, grid, color, components):
 
     method = str(r.method)
     params = r.params.filled()
-    if hasattr(r, "predictive_avar"):
-        pa = r.predictive_avar(av.tau, levels=_BAND_LEVELS)
+    if is_posterior(r) and r.predictive is not None:
+        pa = r.predictive.band(av.tau, levels=_BAND_LEVELS)
         model = np.sqrt(np.asarray(pa.model))
         rep = np.sqrt(np.asarray(pa.replicated))
         ax.fill_between(av.tau, rep[0], rep[-1], color=color, alpha=0.12, lw=0,
@@ -101,16 +103,12 @@ def _draw_result(ax, av, r, grid, color, components):
             if float(getattr(params, name)) > 0:
                 ax.plot(grid, np.sqrt(np.asarray(comp[name])), color=color, lw=1,
                         dashes=_DASHES[name], alpha=0.8, label=f"{method} {name}")
-    lines = (getattr(r, "details", None) or {}).get("lines", {})
-    for name, line in lines.items():
+    for name, line in (getattr(r.diagnostics, "lines", None) or {}).items():
         _draw_slope_line(ax, method, name, line, color)
-    if hasattr(r, "predictive_check"):
-        check = r.predictive_check()
-        bad = np.asarray(check["misfit"], dtype=bool)
-        if bad.any():
-            taus = np.asarray(check["tau"], dtype=float)[bad]
-            ys = np.exp(np.interp(np.log(taus), np.log(av.tau), np.log(av.adev)))
-            ax.plot(taus, ys, "x", ms=11, mew=2, color="red", zorder=6, label=f"{method} misfit")
+    taus = misfit_taus(r)
+    if taus.size:
+        ys = np.exp(np.interp(np.log(taus), np.log(av.tau), np.log(av.adev)))
+        ax.plot(taus, ys, "x", ms=11, mew=2, color="red", zorder=6, label=f"{method} misfit")
 
 
 def _draw_slope_line(ax, method, name, line, color):

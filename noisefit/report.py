@@ -24,8 +24,11 @@ from pathlib import Path
 import numpy as np
 
 from noisefit import units as _units
-from noisefit.datasheet import _default_unit, _is_posterior, datasheet_factor, kalibr_yaml, write_results_json
-from noisefit.params import BI_FACTOR, LONG_NAMES, NAMES
+from noisefit._files import atomic_write_bytes, atomic_write_text
+from noisefit.datasheet import kalibr_yaml, write_results_json
+from noisefit.params import LONG_NAMES, NAMES
+from noisefit.quantities import BI_FACTOR, datasheet_factor, default_unit, quantities_for
+from noisefit.results import is_posterior, misfit_taus
 
 __all__ = ["ChannelReport", "datasheet_table", "rate_table", "write_report"]
 
@@ -55,13 +58,6 @@ class ChannelReport:
         return getattr(self.av, "units", None)
 
 
-def _quantities(units: str) -> list[str]:
-    """Datasheet quantities shown for data in `units`, one per parameter (+ noise density)."""
-    kind = _units.rate_kind(units)
-    return ["quantization", "arw" if kind == "angular" else "vrw", "noise_density", "bias_instability",
-            "rrw", "rate_ramp"]
-
-
 def _cell(value, interval, upper: bool, factor: float) -> str:
     if value is None or (isinstance(value, float) and math.isnan(value)):
         return "not identified"
@@ -75,7 +71,7 @@ def _cell(value, interval, upper: bool, factor: float) -> str:
 
 
 def _label(result, i: int, taken: set) -> str:
-    label = str(getattr(result, "method", f"result {i}"))
+    label = str(result.method)
     while label in taken:
         label += "'"
     taken.add(label)
@@ -93,13 +89,13 @@ def datasheet_table(results: Sequence, *, truth=None, units: str | None = None,
     """
     import pandas as pd
 
-    units = units or next((r.units for r in results if getattr(r, "units", None)), None)
+    units = units or next((r.units for r in results if r.units), None)
     if units is None:
         raise ValueError("datasheet_table needs rate units (the results have units=None)")
     rows = []
-    for quantity in _quantities(units):
+    for quantity in quantities_for(units):
         name, factor = datasheet_factor(quantity, units, bias_convention=bias_convention)
-        unit = _default_unit(quantity, units)
+        unit = default_unit(quantity, units)
         row = {"quantity": quantity, "unit": unit + (" (ADEV floor)" if name == "B"
                                                      and bias_convention == "adev_floor" else "")}
         if truth is not None:
@@ -116,7 +112,7 @@ def rate_table(results: Sequence, *, truth=None, units: str | None = None):
     """Results side by side in the data's rate units (Q u s, N u s^1/2, B u, K u s^-1/2, R u s^-1)."""
     import pandas as pd
 
-    units = units or next((r.units for r in results if getattr(r, "units", None)), None)
+    units = units or next((r.units for r in results if r.units), None)
     rows = []
     for name in NAMES:
         row = {"parameter": f"{name} ({LONG_NAMES[name]})",
@@ -144,7 +140,7 @@ def _save(fig, path: Path) -> bytes:
     buf = _io.BytesIO()
     fig.savefig(buf, format="png")
     data = buf.getvalue()
-    path.write_bytes(data)
+    atomic_write_bytes(path, data)
     return data
 
 
@@ -203,14 +199,10 @@ class _Truth:
 def _corner_figure(post, ch: ChannelReport):
     from noisefit import plot
 
-    points = [r for r in ch.results if r is not post and not _is_posterior(r)]
+    points = [r for r in ch.results if r is not post and not is_posterior(r)]
     if ch.truth is not None:
         points = [_Truth(ch.truth), *points]
-    try:
-        out = plot.corner(post, *points)
-    except TypeError:  # a plot.corner that takes no extra points
-        out = plot.corner(post)
-    return _as_figure(out)
+    return _as_figure(plot.corner(post, *points))
 
 
 # ----------------------------------------------------------------------------------------------
@@ -259,50 +251,54 @@ def _img(data: bytes, name: str, alt: str) -> str:
 
 
 def _diagnostics_html(result) -> str:
-    diag = getattr(result, "diagnostics", None)
-    parts = []
-    if isinstance(diag, Mapping) and diag:
-        rows = []
-        for k, v in diag.items():
-            arr = np.asarray(v) if not isinstance(v, (str, Mapping)) else None
-            if arr is not None and arr.dtype.kind in "biuf" and arr.size <= 20:
-                text = ", ".join(f"{x:.4g}" for x in np.ravel(arr))
-            elif arr is not None and arr.dtype.kind in "biuf":
-                text = f"array {arr.shape}"
-            else:
-                text = str(v)
-            rows.append(f"<tr><td>{html.escape(str(k))}</td><td>{html.escape(text)}</td></tr>")
-        parts.append(f"<table><tbody>{''.join(rows)}</tbody></table>")
-    elif diag is not None:
-        parts.append(f"<pre>{html.escape(str(diag))}</pre>")
-    summary = getattr(result, "summary", None)
-    if callable(summary):
-        try:
-            parts.append(_html_table(summary()))
-        except Exception as err:  # noqa: BLE001 - a report must not die on a summary
-            parts.append(f'<p class="note">summary() failed: {html.escape(str(err))}</p>')
-    check = getattr(result, "predictive_check", None)
-    if callable(check):
-        try:
-            pc = check()
-            if "misfit" in pc:
-                bad = pc[pc["misfit"].astype(bool)]
-                taus = ", ".join(f"{t:g}" for t in bad["tau"]) if len(bad) else "none"
-                parts.append(f'<p>Posterior predictive check: {len(bad)} of {len(pc)} taus flagged as '
-                             f"misfit ({html.escape(taus)} s).</p>")
-        except Exception as err:  # noqa: BLE001
-            parts.append(f'<p class="note">predictive_check() failed: {html.escape(str(err))}</p>')
+    """The result's diagnostics (a NamedTuple, nested ones flattened), its summary table and
+    its predictive check."""
+    rows = []
+    for head in ("diagnostics", "fit"):
+        diag = getattr(result, head, None)
+        items = diag._asdict().items() if hasattr(diag, "_asdict") else []
+        for k, v in items:
+            if hasattr(v, "_asdict"):
+                v = ", ".join(f"{a}={_short(b)}" for a, b in v._asdict().items())
+            rows.append(f"<tr><td>{html.escape(f'{head}.{k}')}</td>"
+                        f"<td>{html.escape(_short(v))}</td></tr>")
+    parts = [f"<table><tbody>{''.join(rows)}</tbody></table>"] if rows else []
+    if is_posterior(result):
+        parts.append(_html_table(result.summary()))
+    if result.predictive is not None:
+        n = len(result.predictive.check())
+        bad = misfit_taus(result)
+        taus = ", ".join(f"{t:g}" for t in bad) if bad.size else "none"
+        parts.append(f"<p>Predictive check: {bad.size} of {n} taus flagged as misfit "
+                     f"({html.escape(taus)} s).</p>")
     return "".join(parts)
 
 
+def _short(v) -> str:
+    """A table cell for a diagnostic value: numbers to 4 digits, long arrays by shape."""
+    if isinstance(v, (str, Mapping)) or v is None:
+        return str(v)
+    arr = np.asarray(v)
+    if arr.dtype.kind in "biuf":
+        return ", ".join(f"{x:.4g}" for x in np.ravel(arr)) if arr.size <= 20 else f"array {arr.shape}"
+    return str(v)
+
+
 def _results_for_export(results):
-    """The result to export per channel: Kalman posterior > AVAR posterior > lsq > slope."""
-    def rank(r):
-        m = str(getattr(r, "method", "")).lower()
-        return (_is_posterior(r), "kalman" in m, "lsq" in m)
-    ok = [r for r in results if getattr(r.params, "N", None) is not None
-          and getattr(r.params, "K", None) is not None]
-    return max(ok, key=rank) if ok else None
+    """The result to export per channel: a posterior over a point estimate, one whose model
+    passes its predictive check at more taus over one that passes at fewer, a result with a
+    predictive over one without, and the later of equals (the CLI lists the Kalman path
+    last)."""
+    ok = [(k, r) for k, r in enumerate(results)
+          if getattr(r.params, "N", None) is not None and getattr(r.params, "K", None) is not None]
+    if not ok:
+        return None
+
+    def rank(item):
+        k, r = item
+        return (is_posterior(r), r.predictive is not None, -misfit_taus(r).size, k)
+
+    return max(ok, key=rank)[1]
 
 
 def write_report(out_dir, channels: Sequence[ChannelReport], *, title: str = "noisefit report",
@@ -342,7 +338,7 @@ def write_report(out_dir, channels: Sequence[ChannelReport], *, title: str = "no
         main = _results_for_export(ch.results) or (ch.results[-1] if ch.results else None)
         if main is not None:
             fig = _adev_figure(ch, [main], components=True,
-                               title=f"{ch.name}: the terms of eq. (14), {getattr(main, 'method', '')}")
+                               title=f"{ch.name}: the terms of eq. (14), {main.method}")
             name = f"adev_{slug}_components.png"
             body.append(_img(_save(fig, out / name), name, "Allan deviation by component"))
         if ch.results:
@@ -354,10 +350,10 @@ def write_report(out_dir, channels: Sequence[ChannelReport], *, title: str = "no
         if ch.checks:
             body.append("<h3>Datasheet claims</h3>")
             body.append(_html_table(pd.concat(list(ch.checks)), verdicts=True))
-        for i, r in enumerate(ch.results):
-            if not _is_posterior(r):
+        for r in ch.results:
+            if not is_posterior(r):
                 continue
-            method = str(getattr(r, "method", f"posterior{i}"))
+            method = str(r.method)
             body.append(f"<h3>{html.escape(method)}: posterior</h3>")
             fig = _corner_figure(r, ch)
             name = f"corner_{slug}_{_slug(method)}.png"
@@ -372,7 +368,7 @@ def write_report(out_dir, channels: Sequence[ChannelReport], *, title: str = "no
     if gyro or accel:
         rate = 1.0 / channels[0].av.dt
         text = kalibr_yaml(gyro or None, accel or None, quantile=quantile, update_rate=rate)
-        (out / "imu.yaml").write_text(text, encoding="utf-8")
+        atomic_write_text(out / "imu.yaml", text)
         body.append("<h2>imu.yaml (Kalibr)</h2>")
         body.append(f"<pre>{html.escape(text)}</pre>")
     write_results_json(out / "results.json", {ch.name: list(ch.results) for ch in channels},
@@ -382,5 +378,5 @@ def write_report(out_dir, channels: Sequence[ChannelReport], *, title: str = "no
     page = (f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>{html.escape(title)}</title>"
             f"<style>{_CSS}</style></head><body>{''.join(body)}</body></html>")
     path = out / "report.html"
-    path.write_text(page, encoding="utf-8")
+    atomic_write_text(path, page)
     return path

@@ -88,6 +88,7 @@ import numpy as np
 
 from noisefit import theory
 from noisefit.params import NAMES, NoiseParams, parse_components
+from noisefit.validation import check_dt, check_series
 
 __all__ = [
     "BLOCK", "FLICKER_TOLERANCE", "MAX_SEGMENTS", "FlickerBasis", "KalmanLikelihood",
@@ -305,7 +306,7 @@ def build_model(components="QNBKR", dt: float = 1.0, n: int = 1024, *,
     """The StateSpaceModel for `components`, sample interval `dt` (s) and a record of `n`
     samples (the flicker basis spans ``flicker_span(n)`` samples). Cached."""
     comps = parse_components(components)
-    dt = _check_dt(dt)
+    dt = check_dt(dt)
     basis = flicker_basis(flicker_span(n), float(flicker_per_decade)) if "B" in comps else None
     return StateSpaceModel(components=comps, dt=dt, flicker=basis, n_span=flicker_span(n))
 
@@ -614,14 +615,35 @@ def _sums_for(st: _Structure, params: NoiseParams, data) -> _Sums:
 
 
 @functools.lru_cache(maxsize=64)
-def _compiled(st: _Structure):
+def _compiled(st: _Structure, names: tuple | None = None) -> dict:
+    """The one jit cache of the Kalman path, per record structure (every dataset of that
+    shape reuses it): ``loglik`` and ``trend`` of NoiseParams; with `names` (sampled log10
+    parameters, :func:`noisefit.priors.to_params`) also ``batch`` (vmapped loglik),
+    ``value_grad`` (of minus loglik) and ``drift`` (vmapped GLS slope and sd, u/s)."""
+    from noisefit.priors import to_params
+
     def loglik(params, data):
         return _reml(_sums_for(st, params, data), st)
 
     def trend(params, data):
         return _gls(_sums_for(st, params, data))
 
-    return jax.jit(loglik), jax.jit(trend)
+    fns = {"loglik": jax.jit(loglik), "trend": jax.jit(trend)}
+    if names is None:
+        return fns
+
+    def one(x, data):
+        return loglik(to_params(x, names), data)
+
+    def drift(x, data):
+        beta, cov = trend(to_params(x, names), data)
+        scale = _drift_scale(st)
+        return beta[1] * scale, jnp.sqrt(cov[1, 1]) * scale
+
+    fns["batch"] = jax.jit(jax.vmap(one, in_axes=(0, None)))
+    fns["value_grad"] = jax.jit(jax.value_and_grad(lambda x, data: -one(x, data)))
+    fns["drift"] = jax.jit(jax.vmap(drift, in_axes=(0, None)))
+    return fns
 
 
 def _gls(sums: _Sums):
@@ -660,14 +682,14 @@ class KalmanLikelihood:
 
     def __call__(self, params: NoiseParams) -> jax.Array:
         theta = _check_params(params, self.model.components)
-        return _compiled(self.structure)[0](theta, self.data)
+        return _compiled(self.structure)["loglik"](theta, self.data)
 
     def trend(self, params: NoiseParams) -> TrendEstimate:
         """GLS estimate of the bias (u, at mid-record) and drift slope (u/s) at `params`:
         the smoothed estimate of the diffuse regression states, with its standard deviation
         (``(X' Sigma^-1 X)^-1``)."""
         theta = _check_params(params, self.model.components)
-        beta, cov = _compiled(self.structure)[1](theta, self.data)
+        beta, cov = _compiled(self.structure)["trend"](theta, self.data)
         beta = np.asarray(beta)
         sd = np.sqrt(np.diag(np.asarray(cov)))
         if self.structure.p == 1:
@@ -675,6 +697,53 @@ class KalmanLikelihood:
         scale = _drift_scale(self.structure)
         return TrendEstimate(float(beta[0]), float(sd[0]), float(beta[1] * scale),
                              float(sd[1] * scale))
+
+
+    def log10(self, names, batch: int = 16) -> Log10Kalman:
+        """This likelihood over log10 parameters `names` (the sampled ones; R is a
+        regression, never among them): :class:`Log10Kalman`."""
+        names = tuple(names)
+        bad = [n for n in names if n not in self.model.components or n == "R"]
+        if bad:
+            raise ValueError(f"names {bad} are not sampled noise components of this model "
+                             f"({''.join(self.model.components)}; R is a regression)")
+        return Log10Kalman(self, names, int(batch))
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Log10Kalman:
+    """The Kalman likelihood as the samplers see it: a function of log10 parameters.
+
+    ``batch(X)``: (W, d) -> (W,) log-likelihoods, evaluated in chunks of exactly
+    ``batch_size`` rows (one compiled shape), -inf where not finite; ``value_and_grad(x)``:
+    log L and its JAX gradient at one point; ``drift(X)``: the GLS drift slope (u/s) and its
+    sd at each row. One jit cache per record structure (:func:`_compiled`).
+    """
+
+    likelihood: KalmanLikelihood
+    names: tuple
+    batch_size: int = 16
+
+    def _fns(self) -> dict:
+        return _compiled(self.likelihood.structure, self.names)
+
+    def batch(self, X) -> np.ndarray:
+        from noisefit._batching import in_batches
+
+        fn, data = self._fns()["batch"], self.likelihood.data
+        out = in_batches(lambda c: fn(jnp.asarray(c), data), X, self.batch_size)[0]
+        return np.where(np.isnan(out), -np.inf, out)
+
+    def value_and_grad(self, x) -> tuple[float, np.ndarray]:
+        v, g = self._fns()["value_grad"](jnp.asarray(x, dtype=jnp.float64), self.likelihood.data)
+        return -float(v), -np.asarray(g, dtype=np.float64)
+
+    def drift(self, X) -> tuple[np.ndarray, np.ndarray]:
+        from noisefit._batching import in_batches
+
+        fn, data = self._fns()["drift"], self.likelihood.data
+        drift, sd = in_batches(lambda c: fn(jnp.asarray(c), data), X, self.batch_size)
+        return drift, sd
 
 
 def build_loglik(y, dt: float, *, components="QNBKR", method: str = "auto",
@@ -688,8 +757,8 @@ def build_loglik(y, dt: float, *, components="QNBKR", method: str = "auto",
     block length of the fast path.
     """
     comps = parse_components(components)
-    dt = _check_dt(dt)
-    y = _check_series(y, "y")
+    dt = check_dt(dt)
+    y = check_series(y, "y")
     n = y.shape[0]
     if method not in ("auto", "exact", "fast"):
         raise ValueError(f"method={method!r}: use 'auto', 'exact' or 'fast'")
@@ -779,6 +848,19 @@ def block_means(y, m: int) -> np.ndarray:
     return y[: nb * m].reshape(nb, m).mean(axis=1)
 
 
+def longest_run(y) -> np.ndarray:
+    """The longest stretch of `y` without a NaN (all of `y` when there is none)."""
+    y = np.asarray(y, dtype=np.float64)
+    ok = ~np.isnan(y)
+    if ok.all():
+        return y
+    if not ok.any():
+        raise ValueError("y has no sample that is not NaN")
+    starts, lengths, _ = _runs(ok)
+    k = int(np.argmax(lengths))
+    return y[starts[k]:starts[k] + lengths[k]]
+
+
 def _columns(model: StateSpaceModel, n: int, k0: int) -> tuple:
     """Regression columns in a run starting at sample k0, as ``c0 + c1 j`` (j = k - k0):
     the constant (1, 0) and, with R, the scaled time ((k0 + 1/2 - n/2)/n, 1/n)."""
@@ -798,39 +880,6 @@ def _runs(ok: np.ndarray):
     prev_end = np.concatenate([[0], ends[:-1]])
     gaps = starts - prev_end
     return [int(v) for v in starts], [int(v) for v in lengths], [int(v) for v in gaps]
-
-
-def _check_dt(dt) -> float:
-    if isinstance(dt, jax.core.Tracer):
-        raise TypeError("dt must be a concrete number (seconds), not a traced value")
-    try:
-        dt = float(dt)
-    except (TypeError, ValueError):
-        raise TypeError(f"dt must be a number of seconds, not {type(dt).__name__}") from None
-    if not (math.isfinite(dt) and dt > 0):
-        raise ValueError(f"dt={dt}: the sample interval must be a positive finite number of seconds")
-    return dt
-
-
-def _check_series(y, name: str) -> np.ndarray:
-    if isinstance(y, jax.core.Tracer):
-        raise TypeError(f"{name} must be a concrete array (numpy), not a traced value: build "
-                        "the likelihood once with build_loglik(y, dt) and trace the parameters")
-    try:
-        arr = np.asarray(y, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise TypeError(f"{name} must be a 1-D array of numbers") from None
-    if arr.ndim == 2 and arr.shape[1] == 1:
-        arr = arr[:, 0]
-    if arr.ndim != 1:
-        raise ValueError(f"{name} has shape {arr.shape}: the Kalman likelihood is per channel; pass "
-                         f"a 1-D series (for several channels: y[:, i] for each i)")
-    bad = np.isinf(arr)
-    if bad.any():
-        where = np.flatnonzero(bad)[:5].tolist()
-        raise ValueError(f"{name} has {int(bad.sum())} infinite samples (first at indices {where}); "
-                         "remove them or replace them by NaN to mark gaps")
-    return arr
 
 
 def _check_params(params, components: Iterable[str]) -> NoiseParams:

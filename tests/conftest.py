@@ -28,3 +28,29 @@ def shared_data() -> Path:
         pytest.skip(f"reference data folder not found at {looked} (a plain clone has no "
                     "../shared; set NOISEFIT_SHARED_DATA to its data folder to run this test)")
     return path
+
+
+@pytest.fixture
+def count_compiles():
+    """A context manager factory counting XLA compilations through JAX's public
+    ``jax.log_compiles`` log (the "Compiling jit(...)" records), as chex's
+    assert_max_traces does for traces: ``with count_compiles() as log: ...; len(log)``."""
+    import contextlib
+    import logging
+
+    import jax
+
+    @contextlib.contextmanager
+    def counter():
+        records = []
+        handler = logging.Handler(logging.DEBUG)
+        handler.emit = lambda r: records.append(r) if r.getMessage().startswith("Compiling") else None
+        logger = logging.getLogger("jax")
+        logger.addHandler(handler)
+        try:
+            with jax.log_compiles(True):
+                yield records
+        finally:
+            logger.removeHandler(handler)
+
+    return counter

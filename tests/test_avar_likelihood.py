@@ -124,7 +124,7 @@ def test_no_nan_on_a_grid_of_extreme_parameters():
     assert isinstance(lik.debug(bad)["reason"], str)
 
 
-def test_jit_compiles_once_per_shape():
+def test_jit_compiles_once_per_shape(count_compiles):
     # emcee calls the likelihood ~10^4 times: a retrace per call would be a silent 100x
     # slowdown (blackjax's test_compilation). Two datasets of the same shape share one trace.
     p = nf.NoiseParams(N=0.01, K=1e-4)
@@ -132,11 +132,11 @@ def test_jit_compiles_once_per_shape():
     av2, lik2 = _sim_lik(p, seed=2, names="NK")
     x = np.log10([[0.01, 1e-4]] * 8) + 0.01
     lik1.log_likelihood(x)
-    before = al._TRACES["loglik"]
-    for _ in range(5):
-        lik1.log_likelihood(x)
-        lik2.log_likelihood(x + 0.001)
-    assert al._TRACES["loglik"] == before
+    with count_compiles() as compiled:
+        for _ in range(5):
+            lik1.log_likelihood(x)
+            lik2.log_likelihood(x + 0.001)
+    assert [r.getMessage() for r in compiled if "_loglik_batch" in r.getMessage()] == []
 
 
 def test_replicate_has_the_model_moments():

@@ -1,4 +1,5 @@
-"""Priors, the emcee driver, Posterior and avar_posterior (noisefit.bayes).
+"""Priors, the emcee driver, Posterior and avar_posterior (priors, sampler, posterior,
+avar_posterior).
 
 Oracles: the simulation truth (fixed seeds), the scaling of the AVAR information with the
 record length (x4 samples -> x2 narrower interval for N), a white-noise line fitted by
@@ -12,8 +13,10 @@ import pandas as pd
 import pytest
 
 import noisefit as nf
-from noisefit import bayes
+from noisefit import posterior as nfpost
+from noisefit import priors as nfpriors
 from noisefit.params import NAMES
+from noisefit.sampler import ConvergenceWarning
 
 DT = 0.01
 TAUS = DT * 2.0 ** np.arange(15)  # one octave grid for the N-only posteriors: one jit compile
@@ -46,7 +49,7 @@ def test_single_component_posterior_covers_truth(white_posteriors):
     post = white_posteriors[2**18]
     lo, hi = post.interval(0.9)["N"]
     assert lo < 0.01 < hi
-    assert post.diagnostics["converged"]
+    assert post.diagnostics.converged
     assert set(post.samples) >= set(NAMES)
     assert np.all(post.samples["K"] == 0.0)          # fixed component
     assert post.median().K == 0.0
@@ -113,25 +116,25 @@ def test_summary_has_units_datasheet_and_predictive_rows(multi_posterior):
 
 def test_short_chain_warns_with_the_numbers():
     y = nf.simulate(nf.NoiseParams(N=0.01), 2**16, DT, seed=4)
-    with pytest.warns(bayes.ConvergenceWarning, match=r"autocorrelation times .*tau = N"):
+    with pytest.warns(ConvergenceWarning, match=r"autocorrelation times .*tau = N"):
         post = nf.avar_posterior(nf.allan_variance(y, DT, taus=TAUS), components="N", steps=20)
-    assert not post.diagnostics["converged"]
-    assert post.diagnostics["n_steps"] == 20
+    assert not post.diagnostics.converged
+    assert post.diagnostics.n_steps == 20
 
 
 def test_driver_on_a_known_gaussian():
     # sample_posterior alone (the Kalman path uses it): a Gaussian in log10 space with
     # known mean and sd; the posterior mean within 5 MC standard errors (ESS from the
     # autocorrelation time) and the sd within 10%.
-    prior = bayes.LogUniformPrior({"N": (1e-4, 1.0), "K": (1e-7, 1e-1)})
+    prior = nfpriors.LogUniformPrior({"N": (1e-4, 1.0), "K": (1e-7, 1e-1)})
     mu, sd = np.array([-2.0, -4.0]), np.array([0.01, 0.2])
-    post = bayes.sample_posterior(lambda x: -0.5 * np.sum(((x - mu) / sd) ** 2, axis=1),
+    post = nfpost.sample_posterior(lambda x: -0.5 * np.sum(((x - mu) / sd) ** 2, axis=1),
                                   ("N", "K"), prior, mu + 0.05, seed=2, method="test")
     flat = post.chains.reshape(-1, 2)
-    ess = min(post.diagnostics["ess"].values())
+    ess = min(post.diagnostics.ess.values())
     assert np.all(np.abs(flat.mean(0) - mu) < 5 * sd / np.sqrt(ess))
     np.testing.assert_allclose(flat.std(0), sd, rtol=0.1)
-    assert post.method == "test" and post.diagnostics["converged"]
+    assert post.method == "test" and post.diagnostics.converged
 
 
 def test_driver_keeps_a_skewed_target():
@@ -144,15 +147,15 @@ def test_driver_keeps_a_skewed_target():
     import scipy.special as sp
 
     names = ("N", "B", "K", "R")
-    prior = bayes.LogUniformPrior({n: (1e-4, 1e3) for n in names})
+    prior = nfpriors.LogUniformPrior({n: (1e-4, 1e3) for n in names})
     g = lambda x: 10.0 ** x  # noqa: E731
-    post = bayes.sample_posterior(lambda x: np.sum(2 * np.log(g(x)) - g(x), axis=1), names,
+    post = nfpost.sample_posterior(lambda x: np.sum(2 * np.log(g(x)) - g(x), axis=1), names,
                                   prior, np.zeros(4), steps=12000, seed=5, method="test")
     flat = post.chains.reshape(-1, 4)
     ln10 = np.log(10.0)
     mean, var = sp.digamma(2) / ln10, sp.polygamma(1, 2) / ln10**2
     excess = sp.polygamma(3, 2) / sp.polygamma(1, 2) ** 2
-    ess = np.array([post.diagnostics["ess"][n] for n in names])
+    ess = np.array([post.diagnostics.ess[n] for n in names])
     assert np.all(np.abs(flat.mean(0) - mean) < 4 * np.sqrt(var / ess))
     assert np.all(np.abs(flat.var(0) - var) < 4 * var * np.sqrt((2 + excess) / ess))
 
@@ -181,15 +184,15 @@ def test_snooker_move_alone_keeps_the_target():
 
 def test_prior_and_driver_validation():
     with pytest.raises(ValueError, match="0 < lo < hi"):
-        bayes.LogUniformPrior({"N": (1.0, 0.5)})
+        nfpriors.LogUniformPrior({"N": (1.0, 0.5)})
     with pytest.raises(TypeError, match="dict"):
-        bayes.LogUniformPrior([(1, 2)])
-    prior = bayes.LogUniformPrior({"N": (1e-3, 1e-1)})
+        nfpriors.LogUniformPrior([(1, 2)])
+    prior = nfpriors.LogUniformPrior({"N": (1e-3, 1e-1)})
     x = prior.sample(100, seed=0)
     assert x.shape == (100, 1) and np.all(np.isfinite(prior.logpdf(x)))
     assert prior.logpdf(np.array([[0.5]]))[0] == -np.inf
     with pytest.raises(ValueError, match="walkers"):
-        bayes.sample_posterior(lambda x: np.zeros(len(x)), ("N",), prior, [-2.0], walkers=1)
+        nfpost.sample_posterior(lambda x: np.zeros(len(x)), ("N",), prior, [-2.0], walkers=1)
     y = nf.simulate(nf.NoiseParams(N=0.01), 4096, DT, seed=0, channels=2)
     with pytest.raises(ValueError, match=r"channel\(i\)"):
         nf.avar_posterior(nf.allan_variance(y, DT))
@@ -208,7 +211,7 @@ def test_knee_prior_density_and_draws_against_closed_form():
     import scipy.stats
 
     lo, hi, k = 1e-7, 1e-1, 1e-3
-    prior = bayes.LogUniformPrior({"N": (1e-4, 1.0), "K": (lo, hi)}, knee={"K": k})
+    prior = nfpriors.LogUniformPrior({"N": (1e-4, 1.0), "K": (lo, hi)}, knee={"K": k})
 
     def cdf(t):
         return np.log((10 ** (2 * t) + k**2) / (lo**2 + k**2)) / np.log((hi**2 + k**2) / (lo**2 + k**2))
@@ -227,9 +230,9 @@ def test_knee_prior_density_and_draws_against_closed_form():
     # subset keeps the knee; a knee without bounds is refused with the names
     assert prior.subset(["K"]).knee == {"K": k}
     with pytest.raises(ValueError, match="no bounds"):
-        bayes.LogUniformPrior({"N": (1e-4, 1.0)}, knee={"K": 1e-3})
+        nfpriors.LogUniformPrior({"N": (1e-4, 1.0)}, knee={"K": 1e-3})
     with pytest.raises(ValueError, match="theta_0 > 0"):
-        bayes.LogUniformPrior({"N": (1e-4, 1.0)}, knee={"N": -1.0})
+        nfpriors.LogUniformPrior({"N": (1e-4, 1.0)}, knee={"N": -1.0})
 
 
 def test_upper_limit_rule_on_constructed_draws():
@@ -246,19 +249,19 @@ def test_upper_limit_rule_on_constructed_draws():
         samples = {n: np.zeros(n_draws) for n in NAMES}
         samples["N"] = np.full(n_draws, 1e-2)
         samples["K"] = k
-        assert bayes._upper_limits(samples, ["N", "K"], av)["K"] is expect
-        assert bayes._upper_limits(samples, ["N", "K"], av)["N"] is False
+        assert nfpost.upper_limits_from_avar(samples, ["N", "K"], av)["K"] is expect
+        assert nfpost.upper_limits_from_avar(samples, ["N", "K"], av)["N"] is False
 
 
 def test_default_prior_brackets_the_lsq_fit():
     y = nf.simulate(nf.NoiseParams(N=0.01, K=1e-4, B=1e-3), 2**16, DT, seed=9)
     av = nf.allan_variance(y, DT)
-    prior = bayes.default_prior(av, "QNBKR")
+    prior = nfpriors.default_prior(av, "QNBKR")
     fit = nf.lsq_fit(av, components="NBK").params
     for name in [n for n in "NBK" if getattr(fit, n) > 0]:
         lo, hi = prior.bounds[name]
         assert lo < getattr(fit, name) < hi
-        assert hi / lo == pytest.approx(bayes.PRIOR_HI / bayes.PRIOR_LO)
+        assert hi / lo == pytest.approx(nfpriors.PRIOR_HI / nfpriors.PRIOR_LO)
         # the knee sits below the lsq value of every identified term: it is a decade under
         # the smallest detectable value (below lo for N, measured at edf 5e4: no effect)
         assert prior.knee[name] < getattr(fit, name) / 3
@@ -275,12 +278,12 @@ def test_adis16405_gyro_x(shared_data):
     sel = (av.tau >= 0.5) & (av.tau <= 4.0)
     n_line = np.sqrt(np.sum(av.avar[sel] * av.tau[sel] * av.edf[sel]) / np.sum(av.edf[sel]))
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore", bayes.ConvergenceWarning)
+        warnings.simplefilter("ignore", ConvergenceWarning)
         post = nf.avar_posterior(av, seed=0, max_steps=6000)
-    assert post.diagnostics["tau_range"][0] >= 0.16
+    assert post.fit.tau_range[0] >= 0.16
     assert abs(post.median().N / n_line - 1) < 0.05
     chk = post.predictive_check()
     short = chk[chk["tau"] <= 0.04]
     assert short["misfit"].all() and (short["direction"] == "low").all()
     note = post.summary().loc["predictive_check", "note"]
-    assert "misfit at tau = 0.01" in note
+    assert "MISFIT at tau = 0.01" in note

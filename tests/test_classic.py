@@ -15,7 +15,7 @@ import pytest
 from noisefit.avar import AllanVariance, allan_variance
 from noisefit.classic import Estimate, lsq_fit, slope_fit
 from noisefit.params import BI_FACTOR, NAMES, NoiseParams
-from noisefit.simulate import simulate
+from noisefit.simulation import simulate
 from noisefit.theory import avar as theory_avar
 
 DT = 0.1
@@ -43,7 +43,7 @@ def test_slope_fit_single_component_within_its_interval(name, value):
     lo, hi = est.intervals[name]
     assert lo <= value <= hi
     assert lo <= getattr(est.params, name) <= hi
-    assert est.details["regions"][name].size >= 5  # a line over many taus, not one point
+    assert est.diagnostics.regions[name].size >= 5  # a line over many taus, not one point
 
 
 def test_slope_fit_five_well_separated_terms():
@@ -62,16 +62,16 @@ def test_slope_fit_five_well_separated_terms():
     est = slope_fit(av)
     for name in NAMES:
         value = getattr(est.params, name)
-        assert value is not None, (name, est.details["reasons"].get(name))
+        assert value is not None, (name, est.diagnostics.reasons.get(name))
         assert abs(value / getattr(truth, name) - 1) < 0.2, name
     # the regions come in the order of the terms and do not overlap
-    ends = [(est.details["regions"][n].min(), est.details["regions"][n].max()) for n in NAMES]
+    ends = [(est.diagnostics.regions[n].min(), est.diagnostics.regions[n].max()) for n in NAMES]
     assert all(a[1] < b[0] for a, b in zip(ends, ends[1:]))
     # the slope lines are there for plotting and read off at the IEEE taus
-    assert est.details["lines"]["N"]["read_tau"] == 1.0
-    assert est.details["lines"]["K"]["read_tau"] == 3.0
-    assert est.details["lines"]["Q"]["read_tau"] == pytest.approx(math.sqrt(3))
-    assert est.details["lines"]["R"]["read_tau"] == pytest.approx(math.sqrt(2))
+    assert est.diagnostics.lines["N"]["read_tau"] == 1.0
+    assert est.diagnostics.lines["K"]["read_tau"] == 3.0
+    assert est.diagnostics.lines["Q"]["read_tau"] == pytest.approx(math.sqrt(3))
+    assert est.diagnostics.lines["R"]["read_tau"] == pytest.approx(math.sqrt(2))
 
 
 def test_slope_fit_no_flat_region_means_b_not_identified():
@@ -84,7 +84,7 @@ def test_slope_fit_no_flat_region_means_b_not_identified():
     av = allan_variance(simulate(truth, 2**20, 0.01, seed=5), 0.01)
     est = slope_fit(av)
     assert est.params.B is None
-    assert "slope" in est.details["reasons"]["B"]
+    assert "slope" in est.diagnostics.reasons["B"]
     assert est.intervals["B"] is None
     for name in "NK":
         lo, hi = est.intervals[name]
@@ -153,16 +153,18 @@ def test_lsq_edf_recovers_truth(av_five):
     # taus that the linearisation ignores (design.md); N and B are the well-measured terms.
     truth, av = av_five
     est = lsq_fit(av, weights="edf")
-    cov = est.details["covariance"]
-    comps = est.details["components"]
+    cov = est.diagnostics.covariance
+    comps = est.diagnostics.components
     for name in "NB":
         k = comps.index(name)
         th2 = getattr(truth, name) ** 2
-        assert abs(est.details["theta2"][k] - th2) < 4 * 1.8 * math.sqrt(cov[k, k]), name
-    assert est.details["iterations"] < 50  # the reweighting at the model converged
+        assert abs(est.diagnostics.theta2[k] - th2) < 4 * 1.8 * math.sqrt(cov[k, k]), name
+    assert est.diagnostics.iterations < 50  # the reweighting at the model converged
     lo, hi = est.intervals["N"]
     assert lo < est.params.N < hi
-    assert est.upper_limits == dict.fromkeys(NAMES, False)
+    # a term at the NNLS bound is reported one-sided, (0, hi), and only such a term
+    assert est.upper_limits == {n: est.params.as_dict()[n] == 0.0 and n in est.diagnostics.components
+                                for n in NAMES}
 
 
 def test_lsq_bootstrap_reproducible():
@@ -171,8 +173,8 @@ def test_lsq_bootstrap_reproducible():
     a = lsq_fit(av, components="NK", bootstrap=12, seed=7)
     b = lsq_fit(av, components="NK", bootstrap=12, seed=7)
     assert a.method == "lsq_fit[edf]+bootstrap"
-    assert a.details["bootstrap"].shape == (12, 2)
-    np.testing.assert_array_equal(a.details["bootstrap"], b.details["bootstrap"])
+    assert a.diagnostics.bootstrap.shape == (12, 2)
+    np.testing.assert_array_equal(a.diagnostics.bootstrap, b.diagnostics.bootstrap)
     # percentile interval of refits simulated from the fit: brackets the fitted N
     lo, hi = a.intervals["N"]
     assert lo < a.params.N < hi

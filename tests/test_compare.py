@@ -12,9 +12,9 @@ import pytest
 
 from noisefit.avar import allan_variance
 from noisefit.classic import Estimate, lsq_fit, slope_fit
-from noisefit.compare import compare
+from noisefit.comparison import compare
 from noisefit.params import BI_FACTOR, NAMES, NoiseParams
-from noisefit.simulate import simulate
+from noisefit.simulation import simulate
 
 
 @dataclasses.dataclass(frozen=True)
@@ -31,7 +31,7 @@ class FakePosterior:
 
 def _estimate(values, intervals, method, units="deg/s"):
     return Estimate(params=NoiseParams(**values), intervals=intervals, method=method,
-                    details={}, units=units)
+                    units=units)
 
 
 TRUTH = NoiseParams(Q=0.0, N=2e-3, B=1e-3, K=1e-5, R=0.0)

@@ -20,6 +20,7 @@ from noisefit.datasheet import (
     write_results_json,
 )
 from noisefit.params import BI_FACTOR, NoiseParams
+from noisefit.results import Estimate
 
 
 # ------------------------------------------------------------------ unit conversions by hand
@@ -139,24 +140,19 @@ def test_check_datasheet_classic(sensor):
 
 
 def test_check_datasheet_not_identified():
-    class Slope:  # a duck-typed classic result with an unidentified term
-        params = NoiseParams(N=0.005, B=None)
-        intervals = {"N": (0.0049, 0.0051)}
-        method, units, upper_limits = "slope", "deg/s", {}
-
-    table = check_datasheet(Slope(), bias_instability="<= 5 deg/h", arw=">= 0.31")
+    slope = Estimate(params=NoiseParams(N=0.005, B=None), intervals={"N": (0.0049, 0.0051)},
+                     method="slope", units="deg/s")  # a classic result with an unidentified term
+    table = check_datasheet(slope, bias_instability="<= 5 deg/h", arw=">= 0.31")
     assert table.loc["bias_instability", "verdict"] == "not identified"
     assert table.loc["arw", "verdict"] == "inconsistent"  # interval [0.294, 0.306] < 0.31
 
 
 def test_check_datasheet_needs_units_and_claims():
-    class NoUnits:
-        params, intervals, method, units, upper_limits = NoiseParams(N=1.0), {}, "x", None, {}
-
+    no_units = Estimate(params=NoiseParams(N=1.0), intervals={}, method="x", units=None)
     with pytest.raises(ValueError, match="no units"):
-        check_datasheet(NoUnits(), arw="<= 1")
+        check_datasheet(no_units, arw="<= 1")
     with pytest.raises(ValueError, match="no claims"):
-        check_datasheet(NoUnits(), units="deg/s")
+        check_datasheet(no_units, units="deg/s")
 
 
 # ------------------------------------------------------------------------------- exports

@@ -4,7 +4,6 @@ Tolerances come from the Cramer-Rao bound in design.md: for white plus rate rand
 relative sd of N is about 1/sqrt(2n) and of K about 1.075 sqrt(tau_c/T), tau_c = sqrt(3) N/K.
 """
 
-import dataclasses
 import math
 import warnings
 
@@ -14,8 +13,9 @@ import pytest
 import noisefit as nf
 from noisefit import kalman
 from noisefit import statespace as ss
-from noisefit.bayes import ConvergenceWarning, LogUniformPrior
 from noisefit.params import NoiseParams
+from noisefit.priors import LogUniformPrior
+from noisefit.sampler import ConvergenceWarning
 
 DT = 0.01
 TRUTH = NoiseParams(N=3e-3, K=1e-3, R=2e-4)
@@ -29,7 +29,7 @@ def record():
 def test_maximum_likelihood_near_truth(record):
     lik = ss.build_loglik(record, DT, components="NK")
     bounds = np.log10([[1e-4, 1e-1], [1e-6, 1e-2]])
-    ml = kalman.maximum_likelihood(lik, ("N", "K"), bounds, np.log10([[1e-3, 1e-4]]))
+    ml = kalman.maximum_likelihood(lik.log10(("N", "K")), bounds, np.log10([[1e-3, 1e-4]]))
     n = len(record)
     T = n * DT
     tau_c = math.sqrt(3) * TRUTH.N / TRUTH.K
@@ -54,41 +54,40 @@ def test_kalman_posterior_short_record(record):
     assert post.chains.shape[2] == 3
     assert set(post.samples) >= set(NoiseParams.NAMES)
     assert np.all(post.samples["Q"] == 0) and np.all(post.samples["B"] == 0)
-    d = post.diagnostics
-    assert d["block"] == 1 and d["likelihood_method"] == "fast"
+    fit = post.fit
+    assert fit.block == 1 and fit.likelihood_method == "fast"
     iv = post.interval(0.99)
     # N is pinned to ~0.5% (CRLB 1/sqrt(2n)); the 99% intervals hold the truth (a 90% one
     # misses 10% of seeds by design)
     assert iv["N"][0] < TRUTH.N < iv["N"][1]
     assert iv["K"][0] < TRUTH.K < iv["K"][1]
     # R: GLS drift at the ML point, |drift + sd z|; truth within 4 sd of the estimate
-    tr = d["trend"]
-    assert abs(tr["drift"] - TRUTH.R) < 4 * tr["drift_sd"]
+    tr = fit.ml.trend
+    assert abs(tr.drift - TRUTH.R) < 4 * tr.drift_sd
     assert post.samples["R"].shape == post.samples["N"].shape
     # the chains carry R as their last column, log10 of the same draws in the same order
     np.testing.assert_allclose(post.chains[:, :, -1].ravel(), np.log10(post.samples["R"]),
                                rtol=0, atol=1e-12)
-    # each R draw is |drift(theta_j) + drift_sd(theta_j) z_j| at its own draw theta_j: the
-    # batched drift equals statespace's KalmanLikelihood.trend evaluated one draw at a time
+    # each R draw comes from the drift slope and its sd at its own draw theta_j: the batched
+    # drift of the log10 likelihood equals statespace's KalmanLikelihood.trend evaluated
+    # one draw at a time
     lik = ss.build_loglik(record, DT, components="NKR")
-    base = dataclasses.replace(post, samples={n: v for n, v in post.samples.items() if n != "R"},
-                               chains=post.chains[:, :, :2], names=("N", "K"))
-    again = kalman._add_drift(base, lik, ("N", "K"), lik.trend(d["ml"]),
-                              np.random.default_rng(5), None, 8)
-    z = np.random.default_rng(5).standard_normal(post.chains.shape[0] * post.chains.shape[1])
-    for j in (0, 7, len(z) - 1):
-        t = lik.trend(NoiseParams(N=base.samples["N"][j], K=base.samples["K"][j]))
-        assert again.samples["R"][j] == pytest.approx(abs(t.drift + t.drift_sd * z[j]), rel=1e-9)
+    xs = post.chains[:, :, :2].reshape(-1, 2)
+    drift, sd = lik.log10(("N", "K"), batch=8).drift(xs)
+    for j in (0, 7, len(xs) - 1):
+        t = lik.trend(NoiseParams(N=10 ** xs[j, 0], K=10 ** xs[j, 1]))
+        assert drift[j] == pytest.approx(t.drift, rel=1e-9)
+        assert sd[j] == pytest.approx(t.drift_sd, rel=1e-9)
 
 
 def test_block_size_rule():
     # "auto": every sample up to max_samples, then ceil(n / max_samples) samples per block
-    assert kalman._block_size("auto", 8192, 8192) == 1
-    assert kalman._block_size("auto", 360_000, 32768) == 11
-    assert kalman._block_size(5, 100, 8192) == 5
+    assert kalman.block_length("auto", 8192, 8192) == 1
+    assert kalman.block_length("auto", 360_000, 32768) == 11
+    assert kalman.block_length(5, 100, 8192) == 5
     y = np.arange(10.0)
     y[4] = np.nan
-    np.testing.assert_array_equal(kalman._block_means_gaps(y, 3), [1.0, np.nan, 7.0])
+    np.testing.assert_array_equal(ss.block_means(y, 3), [1.0, np.nan, 7.0])
 
 
 def test_prior_and_argument_checks(record):
@@ -133,11 +132,11 @@ def test_r_draws_follow_likelihood_times_prior():
                          for v in x]) / total
 
     n = 20000
-    r = kalman._draw_r(np.full(n, d), np.full(n, s), prior, np.random.default_rng(11))
+    r = kalman.draw_rate_ramp(np.full(n, d), np.full(n, s), prior, np.random.default_rng(11))
     assert np.all((r >= 1e-8) & (r <= 1e-4))
     xs = np.sort(np.log10(r))
     grid = np.linspace(xs[0], xs[-1], 200)
     ecdf = np.searchsorted(xs, grid, side="right") / n
     assert np.max(np.abs(ecdf - cdf(grid))) < 1.63 / np.sqrt(n)  # KS critical value, p = 0.01
-    flat = kalman._draw_r(np.full(n, d), np.full(n, s), None, np.random.default_rng(12))
+    flat = kalman.draw_rate_ramp(np.full(n, d), np.full(n, s), None, np.random.default_rng(12))
     assert scipy.stats.kstest(flat, scipy.stats.foldnorm(d / s, scale=s).cdf).pvalue > 0.01

@@ -2,53 +2,31 @@
 expected labels and put the data where they belong. Oracles: the AllanVariance's own values
 and intervals, and eq. (14) for the model curves."""
 
-import dataclasses
-from typing import NamedTuple
-
 import matplotlib.pyplot as plt
 import numpy as np
-import pandas as pd
 import pytest
 
 from noisefit import plot
 from noisefit.avar import allan_variance
+from noisefit.avar_posterior import avar_posterior
 from noisefit.classic import lsq_fit, slope_fit
 from noisefit.params import NoiseParams
-from noisefit.simulate import simulate
+from noisefit.simulation import simulate
 from noisefit.theory import avar as theory_avar
 
 TRUTH = NoiseParams(N=3e-3, B=1e-3, K=1e-4)
 
 
-class PredictiveAVAR(NamedTuple):
-    tau: np.ndarray
-    levels: tuple
-    model: np.ndarray
-    replicated: np.ndarray
-
-
-@dataclasses.dataclass(frozen=True, eq=False)
-class FakePosterior:
-    """A posterior as plot.adev / plot.corner see it (duck typing)."""
-
-    samples: dict
-    params: NoiseParams
-    method: str = "fake_posterior"
-    units: str = "deg/s"
-    misfit_tau: tuple = ()
-
-    @property
-    def upper_limits(self):
-        return {"Q": False, "N": False, "B": False, "K": True, "R": False}
-
-    def predictive_avar(self, tau, levels=(0.05, 0.5, 0.95)):
-        mid = np.asarray(theory_avar(self.params, np.asarray(tau)))
-        scale = np.array([0.8, 1.0, 1.25])[:, None]
-        return PredictiveAVAR(np.asarray(tau), tuple(levels), mid * scale, mid * scale**2)
-
-    def predictive_check(self):
-        tau = np.asarray(self.samples["tau"])
-        return pd.DataFrame({"tau": tau, "misfit": np.isin(tau, self.misfit_tau)})
+@pytest.fixture(scope="module")
+def filtered():
+    """A real posterior whose predictive check fails at the first taus: white noise through a
+    4-sample moving average (a sensor filter eq. (14) lacks), plus flicker; K is absent, so
+    the posterior gives it as an upper limit."""
+    y = simulate(NoiseParams(N=3e-3, B=1e-3), 2**16 + 3, 0.01, seed=8)
+    y = np.convolve(y, np.ones(4) / 4, mode="valid")
+    av = allan_variance(y, 0.01, units="deg/s")
+    post = avar_posterior(av, components="NBK", seed=0, tau_min=0.01)
+    return av, post
 
 
 @pytest.fixture(scope="module")
@@ -73,8 +51,8 @@ def test_adev_classic_results(av):
     labels = _labels(ax)
     assert "ADEV (68.3% CI)" in labels
     assert {"lsq_fit[edf] model", "lsq_fit[edf] N", "lsq_fit[edf] B", "lsq_fit[edf] K"} <= labels
-    assert "N" in slope.details["lines"]
-    for name in slope.details["lines"]:
+    assert "N" in slope.diagnostics.lines
+    for name in slope.diagnostics.lines:
         assert f"slope_fit slope {name}" in labels and f"slope_fit read {name}" in labels
     assert ax.get_xscale() == "log" and ax.get_yscale() == "log"
     assert "deg/s" in ax.get_ylabel() and "[s]" in ax.get_xlabel()
@@ -100,24 +78,27 @@ def test_adev_without_components_into_given_axes(av):
     assert "lsq_fit[edf] model" in labels and "lsq_fit[edf] N" not in labels
 
 
-def test_adev_posterior_band_and_misfit(av):
-    post = FakePosterior(samples={"tau": av.tau}, params=TRUTH, misfit_tau=(av.tau[0], av.tau[1]))
+def test_adev_posterior_band_and_misfit(filtered):
+    av, post = filtered
     ax = plot.adev(av, post)
     labels = _labels(ax)
-    assert {"fake_posterior 90% band", "fake_posterior median", "fake_posterior replicated 90%",
-            "fake_posterior misfit"} <= labels
-    miss = next(ln for ln in ax.get_lines() if ln.get_label() == "fake_posterior misfit")
-    np.testing.assert_allclose(miss.get_xdata(), av.tau[:2])
-    np.testing.assert_allclose(miss.get_ydata(), av.adev[:2], rtol=1e-12)
+    assert {"avar 90% band", "avar median", "avar replicated 90%", "avar misfit"} <= labels
+    # the crosses sit on the observed ADEV at exactly the taus the predictive check flags
+    chk = post.predictive_check()
+    flagged = chk["tau"][chk["misfit"]].to_numpy()
+    assert flagged.size and flagged[0] == av.tau[0]
+    miss = next(ln for ln in ax.get_lines() if ln.get_label() == "avar misfit")
+    np.testing.assert_allclose(miss.get_xdata(), flagged)
+    np.testing.assert_allclose(miss.get_ydata(), av.adev[np.isin(av.tau, flagged)], rtol=1e-12)
+    # the band is the posterior's own predictive band at the observed taus
+    band = post.predictive_avar(av.tau, levels=(0.05, 0.5, 0.95))
+    med = next(ln for ln in ax.get_lines() if ln.get_label() == "avar median")
+    np.testing.assert_allclose(med.get_ydata(), np.sqrt(band.model[1]), rtol=1e-12)
 
 
-def test_corner_marks_points():
-    rng = np.random.default_rng(0)
-    draws = 400
-    samples = {"Q": np.zeros(draws), "N": 10 ** rng.normal(-2.5, 0.01, draws),
-               "B": 10 ** rng.normal(-3, 0.05, draws), "K": 10 ** rng.normal(-4, 0.3, draws),
-               "R": np.zeros(draws)}
-    post = FakePosterior(samples=samples, params=TRUTH)
+def test_corner_marks_points(filtered):
+    _, post = filtered
+    assert post.upper_limits["K"]
     slope = NoiseParams(N=10**-2.5, B=None, K=1e-4)
     fig = plot.corner(post, slope, {"N": 10**-2.49, "B": 1e-3, "K": 0.0})
     assert len(fig.axes) == 9  # N, B, K: the fixed Q and R (all draws 0) are left out
@@ -136,15 +117,15 @@ def test_corner_marks_points():
         plot.corner(post, slope, labels=["a", "b"])
 
 
-def test_plot_bad_input(av):
+def test_plot_bad_input(av, filtered):
     with pytest.raises(TypeError, match="AllanVariance"):
         plot.adev(av.avar)
     y2 = simulate(TRUTH, 4096, 0.01, seed=1, channels=2)
     with pytest.raises(ValueError, match="channel"):
         plot.adev(allan_variance(y2, 0.01))
-    with pytest.raises(TypeError, match="params"):
+    with pytest.raises(TypeError, match="not a noisefit result"):
         plot.adev(av, object())
     with pytest.raises(TypeError, match="samples"):
         plot.corner(TRUTH)
     with pytest.raises(ValueError, match="not in the posterior"):
-        plot.corner(FakePosterior(samples={"N": np.ones(3)}, params=TRUTH), names=["X"])
+        plot.corner(filtered[1], names=["X"])

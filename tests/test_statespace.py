@@ -214,7 +214,7 @@ def test_gradient_matches_finite_differences():
     np.testing.assert_allclose(g, fd, rtol=1e-5, atol=1e-4)
 
 
-def test_vmap_jit_and_no_retrace():
+def test_vmap_jit_and_no_retrace(count_compiles):
     y = _series(800, seed=10)
     lik = ss.build_loglik(y, DT, components="NBK")
     xs = np.log10([[0.01, 0.003, 0.0005], [0.012, 0.002, 0.0004], [0.009, 0.004, 0.0007]])
@@ -225,12 +225,12 @@ def test_vmap_jit_and_no_retrace():
     batched = np.asarray(jax.jit(jax.vmap(f))(jnp.asarray(xs)))
     single = np.array([float(f(jnp.asarray(x))) for x in xs])
     np.testing.assert_allclose(batched, single, rtol=1e-12)
-    core = ss._compiled(lik.structure)[0]
-    before = core._cache_size()
-    for x in xs:                         # new parameter values: no new trace
-        lik(NoiseParams(N=float(10 ** x[0]), B=float(10 ** x[1]), K=float(10 ** x[2])))
-    ss.build_loglik(y + 1.0, DT, components="NBK")(P_TRUE)   # same structure, new data
-    assert core._cache_size() == before
+    lik(P_TRUE)                          # compiled once for this structure
+    with count_compiles() as compiled:
+        for x in xs:                     # new parameter values: no new compilation
+            lik(NoiseParams(N=float(10 ** x[0]), B=float(10 ** x[1]), K=float(10 ** x[2])))
+        ss.build_loglik(y + 1.0, DT, components="NBK")(P_TRUE)   # same structure, new data
+    assert [r.getMessage() for r in compiled if "loglik" in r.getMessage()] == []
 
 
 def test_minus_inf_not_nan():

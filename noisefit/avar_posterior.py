@@ -1,0 +1,189 @@
+"""The AVAR path: the posterior of the noise parameters from an Allan variance curve.
+
+The thin outer layer of style.md's three: the gamma-copula likelihood of the curve
+(:mod:`noisefit.avar_likelihood`, over log10 parameters), the data-derived prior
+(:func:`noisefit.priors.default_prior`), the emcee driver (:mod:`noisefit.sampler`), and the
+result (:class:`noisefit.posterior.Posterior`) with its predictive check and upper limits.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import NamedTuple
+
+import numpy as np
+
+from noisefit.params import parse_components
+from noisefit.posterior import Posterior, sample_posterior, upper_limits_from_avar
+from noisefit.predictive import AvarPredictive
+from noisefit.priors import LogUniformPrior, default_prior, unit_curves
+from noisefit.validation import check_one_channel, check_units
+
+__all__ = ["avar_posterior", "default_tau_range", "AvarFit"]
+
+FILTER_REF_M = 64     # the reference white line is fitted at m >= 64 (or the last 8 taus)
+FILTER_MIN_DEFICIT = 0.03  # a filtered start: AVAR this far (and 4 sigma) below at m = 1
+FILTER_RESIDUAL = 0.01     # tau_min: where the fitted deficit falls below 1%
+
+
+class AvarFit(NamedTuple):
+    """What the AVAR path did: ``tau_range`` (s) the likelihood used, ``n_tau_fit`` taus,
+    ``likelihood_build_seconds`` (the covariance tensor), ``start`` how the start point was
+    found."""
+
+    tau_range: tuple
+    n_tau_fit: int
+    likelihood_build_seconds: float
+    start: str
+
+
+def default_tau_range(av) -> tuple[float, float]:
+    """Default (tau_min, tau_max) in s for :func:`avar_posterior` on the curve `av`.
+
+    Real sensors are not eq. (14) at the shortest taus: an internal low-pass (anti-alias,
+    decimation) filter removes white noise there, so the AVAR falls below the white-noise
+    line (ADIS16405 x gyro: ADEV 0.78 of the line at m = 1, recovering by m = 64). With
+    10^5 - 10^6 samples those points have the tightest intervals and an exact likelihood
+    would let them drag N down.
+
+    Detection: B, K and R are taken from a least-squares fit (lsq_fit, edf weights, N B K R)
+    at ``m >= 64`` (or the last 8 taus if fewer) and subtracted at the shorter taus, where
+    the rest is fitted (weighted by sqrt(2/edf)) as ``a/tau + b/tau^2``: the white line
+    plus a quantization term ``b = 3 Q^2 >= 0``. A filter shows up as b < 0, a relative
+    deficit ``-b/(a tau)`` that halves every octave. If the deficit at the shortest tau
+    exceeds max(3%, 4 sigma) (sigma = sqrt(2/edf)), the start is filtered and ``tau_min`` is
+    the first tau where the fitted deficit is below 1%; otherwise the shortest tau. A mere
+    error of the extrapolated white level cannot trigger it (a is free).
+
+    ``tau_max`` is the longest tau: the likelihood models the few degrees of freedom of the
+    longest taus exactly (gamma marginals), so none is dropped. Skipped taus still appear
+    in :meth:`Posterior.predictive_check`.
+    """
+    from noisefit import theory
+
+    tau, avar = check_one_channel(av, "default_tau_range")
+    m = np.asarray(av.m)
+    n_tau = tau.size
+    if n_tau < 10:
+        return float(tau[0]), float(tau[-1])
+    ref = min(FILTER_REF_M, int(m[n_tau - 8]))
+    short = np.flatnonzero(m < ref)
+    if short.size < 3:
+        return float(tau[0]), float(tau[-1])
+    from noisefit.classic import lsq_params
+
+    est = lsq_params(av.select(tau_min=float(tau[short[-1] + 1])), "NBKR")
+    slow = est.replace(Q=0.0, N=0.0)
+    ts = tau[short]
+    rest = avar[short] - np.asarray(theory.avar(slow, ts, dt=av.dt))
+    sig = avar[short] * np.sqrt(2.0 / np.asarray(av.edf, dtype=float)[short])
+    A = np.stack([1.0 / ts, 1.0 / ts**2], axis=1) / sig[:, None]
+    (a, b), *_ = np.linalg.lstsq(A, rest / sig, rcond=None)
+    if not (a > 0 and b < 0):
+        return float(tau[0]), float(tau[-1])
+    deficit = -b / (a * tau)
+    if deficit[0] < max(FILTER_MIN_DEFICIT, 4.0 * sig[0] / avar[short[0]]):
+        return float(tau[0]), float(tau[-1])
+    ok = np.flatnonzero(deficit <= FILTER_RESIDUAL)
+    first = int(ok[0]) if ok.size else n_tau - 1
+    first = min(first, n_tau - 3)
+    return float(tau[first]), float(tau[-1])
+
+
+def _start_point(av, names, prior) -> tuple[np.ndarray, str]:
+    """log10 start: lsq_fit (edf weights) on the fitted taus; a term it puts at zero starts
+    where it would contribute 1% of the AVAR at its most constraining tau."""
+    from noisefit.classic import lsq_params
+
+    try:
+        vals = lsq_params(av, "".join(names)).as_dict()
+        how = "lsq_fit"
+    except ValueError as err:  # too few taus for lsq_fit: start from the curve's scale
+        vals, how = {n: 0.0 for n in names}, f"lsq_fit failed ({err}); 1% of the AVAR"
+    tau, avar = np.asarray(av.tau, float), np.asarray(av.avar, float)
+    units = unit_curves(tau, av.dt)
+    x0 = []
+    for n in names:
+        v = float(vals.get(n) or 0.0)
+        if not v > 0:
+            v = 0.1 * float(np.min(np.sqrt(avar / units[n])))
+        x0.append(math.log10(v))
+    return prior.clip(np.array(x0), margin=0.01), how
+
+
+def avar_posterior(av, *, components="QNBKR", prior: LogUniformPrior | None = None,
+                   walkers: int = 32, steps: int | None = None, seed=0, progress: bool = False,
+                   tau_min: float | None = None, tau_max: float | None = None,
+                   max_steps: int = 20000, level: float = 0.9,
+                   units: str | None = None) -> Posterior:
+    """Posterior of the noise parameters from an Allan variance curve.
+
+    Parameters
+    ----------
+    av : AllanVariance
+        One channel of an overlapping AVAR (``allan_variance(y, dt)``), AVAR in u^2. For
+        several channels call it per channel: ``avar_posterior(av.channel(i))``.
+    components : str
+        Terms to estimate (letters of "QNBKR"); the others are fixed at zero.
+    prior : LogUniformPrior or None
+        Bounds per component in rate units; None: :func:`default_prior` of the fitted taus.
+    walkers, steps, seed, progress, max_steps
+        emcee ensemble size; a fixed number of steps or None (run until 50 autocorrelation
+        times, at most `max_steps`); seed of the start and the moves; progress bar.
+    tau_min, tau_max : float or None, s
+        The taus used by the likelihood. None: :func:`default_tau_range` (skips a filtered
+        start of the curve, keeps the long end). The skipped taus remain in
+        ``Posterior.av`` and are judged by :meth:`Posterior.predictive_check`.
+    level : credible level of ``Posterior.intervals``.
+    units : rate units of the data; None: ``av.units``.
+
+    Returns
+    -------
+    Posterior (method "avar"). The likelihood is the gamma copula on the exact covariance of
+    the AVAR estimates at each parameter value (:mod:`noisefit.avar_likelihood`), with
+    parameters sampled as log10 values; ``fit`` is an :class:`AvarFit`.
+    """
+    from noisefit.avar_likelihood import AvarLikelihood
+
+    names = parse_components(components)
+    check_one_channel(av, "avar_posterior")
+    units = av.units if units is None else check_units(units)
+    if not getattr(av, "overlapping", True):
+        raise ValueError("avar_posterior needs the overlapping AVAR (allan_variance(..., "
+                         "overlapping=True)): the exact covariance is derived for it")
+    d_min, d_max = default_tau_range(av) if (tau_min is None or tau_max is None) else (None, None)
+    t_lo = d_min if tau_min is None else float(tau_min)
+    t_hi = d_max if tau_max is None else float(tau_max)
+    fit_av = av.select(tau_min=t_lo, tau_max=t_hi)
+    if fit_av.tau.size < len(names) + 1:
+        raise ValueError(f"tau_min/tau_max = {t_lo}, {t_hi} s leave {fit_av.tau.size} taus for "
+                         f"{len(names)} components; widen the range (the curve spans "
+                         f"{av.tau[0]:g} .. {av.tau[-1]:g} s)")
+    if prior is None:
+        prior = default_prior(fit_av, names)
+    elif not isinstance(prior, LogUniformPrior):
+        raise TypeError(f"prior must be a LogUniformPrior, not {type(prior).__name__}")
+    else:
+        prior = prior.subset(names)
+    t0 = time.perf_counter()
+    lik = AvarLikelihood.from_av(fit_av, names=names)
+    t_build = time.perf_counter() - t0
+    x0, how = _start_point(fit_av, names, prior)
+    post = sample_posterior(lik.batch, names, prior, x0, walkers=walkers, steps=steps,
+                            max_steps=max_steps, seed=seed, progress=progress, method="avar",
+                            units=units, level=level)
+    tau_range = (float(fit_av.tau[0]), float(fit_av.tau[-1]))
+    fit = AvarFit(tau_range=tau_range, n_tau_fit=int(fit_av.tau.size),
+                  likelihood_build_seconds=t_build, start=how)
+    lik_all = lik if fit_av.tau.size == av.tau.size else None
+    return _finish(post, av, fit, tau_range, lik_all)
+
+
+def _finish(post: Posterior, av, fit, tau_range, likelihood=None) -> Posterior:
+    """The path's additions to a sampled posterior: fit info, upper limits, predictive."""
+    import dataclasses
+
+    upper = upper_limits_from_avar(post.samples, post.names, av, tau_range)
+    pred = AvarPredictive.from_samples(av, post.samples, tau_range, likelihood)
+    return dataclasses.replace(post, fit=fit, upper_limits=upper, predictive=pred, av=av)

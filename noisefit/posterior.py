@@ -1,0 +1,278 @@
+"""The Posterior result: draws of the noise parameters, their summaries, and the AVAR rule for
+upper limits that both Bayesian paths apply.
+
+:func:`sample_posterior` runs the driver (:func:`noisefit.sampler.sample`) and wraps its
+draws; the path wrappers (:mod:`noisefit.avar_posterior`, :mod:`noisefit.kalman`) add what
+they know: the fit's own diagnostics, the predictive check, the upper limits.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+
+from noisefit.params import NAMES, NoiseParams
+from noisefit.priors import LogUniformPrior, unit_curves
+from noisefit.results import MISFIT_P, PredictiveAVAR, format_value, result_frame
+from noisefit.sampler import SamplerInfo, sample
+from noisefit.validation import check_level
+
+__all__ = ["Posterior", "sample_posterior", "upper_limits_from_avar", "UPPER_LIMIT_SHARE",
+           "UPPER_LIMIT_QUANTILE"]
+
+# A term is an upper limit when at least UPPER_LIMIT_QUANTILE of its posterior draws give it
+# less than UPPER_LIMIT_SHARE of the AVAR at every tau (upper_limits_from_avar).
+UPPER_LIMIT_SHARE = 0.05
+UPPER_LIMIT_QUANTILE = 0.05
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Posterior:
+    """Posterior draws of the noise parameters (rate units ``u`` and seconds); a Result.
+
+    Fields
+    ------
+    samples : dict name -> (n_draws,) array, all five of NAMES (a component that was not
+        sampled is fixed at zero and its draws are zeros), plus any extra sampled names.
+    chains : (walkers, draws, d) array of log10 parameters after burn-in and thinning.
+    names : the d sampled names, in the order of ``chains``' last axis.
+    method : "avar", "kalman", ...
+    diagnostics : :class:`~noisefit.sampler.SamplerInfo` (acceptance, autocorrelation
+        times, ess, converged, the start and any fallback).
+    fit : the path's own NamedTuple (``AvarFit``: tau range; ``KalmanFit``: block, maximum
+        likelihood, trend), or None.
+    upper_limits : dict name -> bool; True where the data do not support the term (the lower
+        end of its interval is the prior's): its interval is reported as (0, q_level).
+    units : rate units of the data (e.g. "deg/s") or None.
+    lp : (walkers, draws) log posterior of the kept draws.
+    prior : the LogUniformPrior used.
+    predictive : an :class:`~noisefit.predictive.AvarPredictive` or None.
+    level : credible level of :attr:`intervals` (default 0.9).
+    av : the AllanVariance the posterior explains (observed data in :meth:`to_arviz`).
+    """
+
+    samples: dict
+    chains: np.ndarray
+    names: tuple
+    method: str
+    diagnostics: SamplerInfo | None = None
+    fit: Any = None
+    upper_limits: dict = dataclasses.field(default_factory=dict)
+    units: str | None = None
+    lp: np.ndarray | None = None
+    prior: LogUniformPrior | None = None
+    predictive: Any = None
+    level: float = 0.9
+    av: Any = None
+
+    # ---- point summaries -------------------------------------------------------------------
+    def median(self) -> NoiseParams:
+        """Posterior median of each parameter (zero for fixed components), as NoiseParams."""
+        return NoiseParams(**{n: float(np.median(self.samples[n])) for n in NAMES})
+
+    @property
+    def params(self) -> NoiseParams:
+        """Same as :meth:`median` (the Result protocol)."""
+        return self.median()
+
+    def interval(self, level: float | None = None) -> dict[str, tuple[float, float] | None]:
+        """Equal-tailed credible intervals ``{name: (lo, hi)}`` in rate units at `level`
+        (default :attr:`level`). For an upper-limit term the interval is ``(0, q_level)``, the
+        one-sided bound. Components that were not sampled give None."""
+        level = self.level if level is None else check_level(level)
+        out: dict[str, tuple[float, float] | None] = {}
+        for n in (*NAMES, *[m for m in self.names if m not in NAMES]):
+            if n not in self.names:
+                out[n] = None
+                continue
+            s = self.samples[n]
+            if self.upper_limits.get(n, False):
+                out[n] = (0.0, float(np.quantile(s, level)))
+            else:
+                lo, hi = np.quantile(s, [(1 - level) / 2, (1 + level) / 2])
+                out[n] = (float(lo), float(hi))
+        return out
+
+    @property
+    def intervals(self) -> dict[str, tuple[float, float] | None]:
+        """``interval(self.level)`` (the Result protocol)."""
+        return self.interval(self.level)
+
+    @property
+    def n_draws(self) -> int:
+        return int(self.chains.shape[0] * self.chains.shape[1])
+
+    @property
+    def converged(self) -> bool:
+        return bool(self.diagnostics is None or self.diagnostics.converged)
+
+    def to_frame(self, datasheet: bool = False):
+        """One row per parameter: median, interval at :attr:`level`, upper_limit, unit
+        (:func:`noisefit.results.result_frame`)."""
+        return result_frame(self, datasheet)
+
+    # ---- arviz -----------------------------------------------------------------------------
+    def to_arviz(self):
+        """arviz.InferenceData: ``posterior`` (chain = walker, draw) with each sampled
+        parameter in rate units (``N``) and as log10 (``log10_N``); ``sample_stats`` with
+        ``lp``; ``observed_data`` with ``avar`` (u^2) on the coordinate ``tau`` (s)."""
+        import arviz as az
+
+        post = {}
+        for k, n in enumerate(self.names):
+            post[n] = 10.0 ** self.chains[:, :, k]
+            post[f"log10_{n}"] = self.chains[:, :, k]
+        kw: dict[str, Any] = {"posterior": post}
+        if self.lp is not None:
+            kw["sample_stats"] = {"lp": np.asarray(self.lp)}
+        if self.av is not None and np.ndim(self.av.avar) == 1:
+            kw["observed_data"] = {"avar": np.asarray(self.av.avar, dtype=float)}
+            kw["coords"] = {"tau": np.asarray(self.av.tau, dtype=float)}
+            kw["dims"] = {"avar": ["tau"]}
+        idata = az.from_dict(**kw)
+        idata.posterior.attrs.update({"method": self.method, "units": str(self.units)})
+        return idata
+
+    def summary(self, level: float | None = None):
+        """Table per sampled parameter (pandas DataFrame).
+
+        Columns: unit, median, lo, hi (the `level` interval, default :attr:`level`),
+        upper_limit, datasheet quantity / ds_median / ds_lo / ds_hi / ds_unit (bias
+        instability as the ADEV floor 0.664 B), the effective sample size and the
+        autocorrelation time from the sampler (an ensemble's walkers are not independent
+        chains, so arviz's r_hat does not apply), and a ``note``. With a predictive check,
+        a last row ``predictive_check`` names the taus the model does not explain.
+        """
+        import pandas as pd
+
+        from noisefit import units as _units
+        from noisefit.quantities import datasheet_values
+
+        level = self.level if level is None else check_level(level)
+        iv = self.interval(level)
+        rows = []
+        info = self.diagnostics
+        for n in self.names:
+            med = float(np.median(self.samples[n]))
+            row = {"parameter": n,
+                   "unit": _units.param_unit(n, self.units or "u") if n in NAMES else "",
+                   "median": med, "lo": iv[n][0], "hi": iv[n][1],
+                   "upper_limit": bool(self.upper_limits.get(n, False))}
+            if self.units is not None and n in NAMES:
+                q, v, lo, hi, unit = datasheet_values(n, med, iv[n][0], iv[n][1], self.units)
+                row.update({"datasheet": q, "ds_median": v, "ds_lo": lo, "ds_hi": hi,
+                            "ds_unit": unit})
+            if info is not None:
+                row.update({"ess": info.ess.get(n, np.nan),
+                            "autocorr_time": info.autocorr_time.get(n, np.nan)})
+            row["note"] = f"upper limit ({level:g} one-sided)" if row["upper_limit"] else ""
+            rows.append(row)
+        chk = None
+        if self.predictive is not None:
+            chk = self.predictive.check()
+            bad = chk[chk["misfit"]]
+            note = (f"model explains every tau (p >= {MISFIT_P:g})" if bad.empty else
+                    "MISFIT at tau = " + ", ".join(f"{t:.4g}" for t in bad["tau"]) + " s "
+                    f"(p < {MISFIT_P:g}: see predictive_check())")
+            rows.append({"parameter": "predictive_check", "note": note})
+        df = pd.DataFrame(rows).set_index("parameter")
+        if chk is not None:
+            df.attrs["predictive_check"] = chk
+        if not self.converged:
+            df.attrs["warning"] = self.diagnostics.message
+        return df
+
+    # ---- predictive ------------------------------------------------------------------------
+    def _need_predictive(self, what: str):
+        if self.predictive is None:
+            raise ValueError(f"{what} needs the posterior's predictive model (made by "
+                             "avar_posterior and kalman_posterior); this posterior has none")
+        return self.predictive
+
+    def predictive_avar(self, tau=None, levels=(0.05, 0.5, 0.95), *, draws: int = 400,
+                        seed=0) -> PredictiveAVAR:
+        """Posterior predictive bands at `tau` (s; default: the observed taus):
+        :meth:`noisefit.predictive.AvarPredictive.band`."""
+        return self._need_predictive("predictive_avar").band(tau, levels, draws=draws, seed=seed)
+
+    def predictive_check(self, *, draws: int = 1000, seed=0):
+        """Posterior predictive check per observed tau:
+        :meth:`noisefit.predictive.AvarPredictive.check`."""
+        return self._need_predictive("predictive_check").check(draws=draws, seed=seed)
+
+    def __str__(self) -> str:
+        df = self.summary()
+        head = (f"Posterior ({self.method}, {self.n_draws} draws, "
+                f"{'converged' if self.converged else 'NOT converged'}, "
+                f"{100 * self.level:g}% intervals)")
+        lines = [head]
+        for n in self.names:
+            r = df.loc[n]
+            text = f"  {n}  " + format_value(r["median"], r["lo"], r["hi"], r["unit"],
+                                               bool(r["upper_limit"]))
+            if "ds_unit" in df.columns and isinstance(r.get("ds_unit"), str):
+                text += (f"   | {r['datasheet']} " + format_value(
+                    r["ds_median"], r["ds_lo"], r["ds_hi"], r["ds_unit"], bool(r["upper_limit"])))
+            lines.append(text)
+        if "predictive_check" in df.index:
+            lines.append("  predictive check: " + df.loc["predictive_check", "note"])
+        return "\n".join(lines)
+
+
+def sample_posterior(log_likelihood: Callable[[np.ndarray], np.ndarray], names: Sequence[str],
+                     prior: LogUniformPrior, x0, *, walkers: int = 32, steps: int | None = None,
+                     max_steps: int = 20000, seed=0, progress: bool = False,
+                     method: str = "custom", units: str | None = None, level: float = 0.9,
+                     init: str = "laplace", ball: float = 1e-3) -> Posterior:
+    """Sample ``prior + log_likelihood`` over log10 parameters (:func:`noisefit.sampler.sample`)
+    and return a :class:`Posterior` (no upper limits, no predictive: the path wrappers add
+    them). `names` must be the prior's names (a prior with more is cut to them)."""
+    names = tuple(names)
+    if not isinstance(prior, LogUniformPrior):
+        raise TypeError(f"prior must be a LogUniformPrior, not {type(prior).__name__}")
+    if tuple(prior.names) != names:
+        differ = set(names) - set(prior.names)
+        if differ:
+            raise ValueError(f"prior has bounds for {prior.names} but names are {names}; "
+                             f"no bounds for {sorted(differ)}")
+        prior = prior.subset(names)
+    level = check_level(level)
+    draws = sample(log_likelihood, prior, x0, walkers=walkers, steps=steps, max_steps=max_steps,
+                   seed=seed, progress=progress, desc=f"{method} posterior", init=init, ball=ball)
+    flat = draws.chains.reshape(-1, len(names))
+    samples = {n: np.zeros(flat.shape[0]) for n in NAMES}
+    for k, n in enumerate(names):
+        samples[n] = 10.0 ** flat[:, k]
+    return Posterior(samples=samples, chains=draws.chains, names=names, method=method,
+                     diagnostics=draws.info, upper_limits={n: False for n in names},
+                     units=units, lp=draws.lp, prior=prior, level=level)
+
+
+def upper_limits_from_avar(samples: dict, names: Sequence[str], av, tau_range=None,
+                           draws: int = 1000) -> dict[str, bool]:
+    """Which sampled terms the AVAR curve `av` does not support.
+
+    A term is an upper limit when the lower end of its 90% interval is compatible with the
+    term being negligible: at least UPPER_LIMIT_QUANTILE = 5% of the posterior draws give it
+    a share of the model AVAR, component_avar_c / avar, below UPPER_LIMIT_SHARE = 5% at every
+    observed tau (in the fitted `tau_range`). The lower quantile is then set by the prior,
+    not the data, so the interval is reported as (0, q).
+    """
+    names = [n for n in names if n in NAMES]
+    tau = np.asarray(av.tau, dtype=float)
+    if tau_range is not None:
+        keep = (tau >= tau_range[0] * (1 - 1e-9)) & (tau <= tau_range[1] * (1 + 1e-9))
+        tau = tau[keep] if keep.any() else tau
+    units = unit_curves(tau, av.dt)
+    total = samples[NAMES[0]].shape[0]
+    idx = np.linspace(0, total - 1, min(draws, total)).astype(int)
+    comp = {n: samples[n][idx, None] ** 2 * units[n][None, :] for n in NAMES}
+    tot = sum(comp.values())
+    out = {}
+    for n in names:
+        share = np.max(comp[n] / tot, axis=1)
+        out[n] = bool(np.quantile(share, UPPER_LIMIT_QUANTILE) < UPPER_LIMIT_SHARE)
+    return out

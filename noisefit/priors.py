@@ -1,0 +1,212 @@
+"""Priors of the noise parameters, and the log10 transform the samplers work in.
+
+Parameters are sampled as log10 values (rate units ``u`` and seconds, see
+:mod:`noisefit.params`): :func:`to_params` and :func:`to_log10` are the transform, written
+once. :class:`LogUniformPrior` is the prior family of both Bayesian paths, and
+:func:`default_prior` its data-derived default for an AVAR curve.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+
+from noisefit.params import NAMES, NoiseParams, parse_components
+from noisefit.validation import as_generator, check_one_channel
+
+__all__ = ["LogUniformPrior", "default_prior", "to_params", "to_log10", "unit_curves",
+           "PRIOR_LO", "PRIOR_HI", "KNEE"]
+
+
+def to_params(x, names: Sequence[str]) -> NoiseParams:
+    """NoiseParams from log10 values `x` (order `names`; a JAX or NumPy vector); the other
+    components are zero. The inverse of :func:`to_log10`."""
+    idx = {n: k for k, n in enumerate(names)}
+    return NoiseParams(**{n: (10.0 ** x[idx[n]] if n in idx else 0.0) for n in NAMES})
+
+
+def to_log10(params: NoiseParams, names: Sequence[str]) -> np.ndarray:
+    """log10 of the `names` fields of `params` (each must be > 0)."""
+    vals = np.array([getattr(params.filled(), n) for n in names], dtype=float)
+    if np.any(~(vals > 0)):
+        bad = [n for n, v in zip(names, vals) if not v > 0]
+        raise ValueError(f"parameters {bad} must be > 0 to take their log10 (the samplers work "
+                         "in log10 space); drop them from components to fix them at zero")
+    return np.log10(vals)
+
+
+def unit_curves(tau, dt) -> dict[str, np.ndarray]:
+    """Exact discrete AVAR of each component for theta_c = 1 (u^2 per unit^2), name -> (n_tau,)."""
+    from noisefit.avar_likelihood import unit_curves as curves
+
+    U = curves(np.asarray(tau, dtype=float), dt)
+    return {n: U[:, k] for k, n in enumerate(NAMES)}
+
+
+@dataclasses.dataclass(frozen=True)
+class LogUniformPrior:
+    """Independent scale-invariant priors on each parameter, optionally with a knee.
+
+    ``bounds``: ``{name: (lo, hi)}`` in the parameters' rate units (Q u*s, N u*sqrt(s), B u,
+    K u/sqrt(s), R u/s), ``0 < lo < hi``. Without a knee the density is uniform in log10 of
+    each parameter (Jeffreys' prior of a scale). ``knee``: ``{name: theta_0}`` (same units,
+    > 0; names left out have none) makes the density of log10(theta) proportional to
+
+        theta^2 / (theta^2 + theta_0^2)
+
+    log-uniform above theta_0 and uniform in theta^2 (the term's share of the variance)
+    below it: Jeffreys' prior of a variance component that is small against the rest of the
+    variance, whose information no longer grows as 1 / theta^2 (e.g. Berger & Bernardo
+    1992, variance components). Normalised on the box: the integral of the shape over
+    log10(theta) is ``ln(theta^2 + theta_0^2) / (2 ln 10)`` between the bounds. Only the
+    named parameters are sampled; any other is fixed at zero.
+    """
+
+    bounds: Mapping[str, tuple[float, float]]
+    knee: Mapping[str, float] | None = None
+
+    def __post_init__(self):
+        if not isinstance(self.bounds, Mapping) or not self.bounds:
+            raise TypeError("LogUniformPrior(bounds=...) needs a dict name -> (lo, hi), "
+                            "e.g. {'N': (1e-5, 1e-1)}")
+        clean = {}
+        for name, b in self.bounds.items():
+            try:
+                lo, hi = (float(v) for v in b)
+            except (TypeError, ValueError):
+                raise TypeError(f"bounds[{name!r}] = {b!r}: give a pair (lo, hi) of numbers") from None
+            if not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo < hi):
+                raise ValueError(f"bounds[{name!r}] = ({lo}, {hi}): need 0 < lo < hi, finite "
+                                 "(log-uniform priors live on positive values)")
+            clean[name] = (lo, hi)
+        order = [n for n in NAMES if n in clean] + [n for n in clean if n not in NAMES]
+        object.__setattr__(self, "bounds", {n: clean[n] for n in order})
+        knee = {} if self.knee is None else self.knee
+        if not isinstance(knee, Mapping):
+            raise TypeError(f"knee must be a dict name -> theta_0, not {type(knee).__name__}")
+        extra = sorted(set(knee) - set(clean))
+        if extra:
+            raise ValueError(f"knee names {extra} have no bounds; bounds are for {list(clean)}")
+        for name, k in knee.items():
+            if not (isinstance(k, (int, float, np.floating)) and math.isfinite(k) and k > 0):
+                raise ValueError(f"knee[{name!r}] = {k!r}: give a finite theta_0 > 0 in the "
+                                 "parameter's rate units")
+        object.__setattr__(self, "knee", {n: float(knee[n]) for n in order if n in knee})
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """Parameter names in sampling order (NAMES order, then any others)."""
+        return tuple(self.bounds)
+
+    @property
+    def log10_bounds(self) -> np.ndarray:
+        """(d, 2) array of log10(lo), log10(hi)."""
+        return np.log10(np.array([self.bounds[n] for n in self.names], dtype=float))
+
+    def subset(self, names: Sequence[str]) -> LogUniformPrior:
+        """The prior of `names` only (each must have bounds), in NAMES order."""
+        missing = [n for n in names if n not in self.bounds]
+        if missing:
+            raise ValueError(f"prior has no bounds for {missing}; give bounds for every "
+                             f"component in components={''.join(names)!r}")
+        return LogUniformPrior({n: self.bounds[n] for n in names},
+                               {n: self.knee[n] for n in names if n in self.knee})
+
+    @functools.cached_property
+    def _terms(self):
+        """Computed once per prior (logpdf runs at every sampler step): log10 bounds (d, 2),
+        knee^2 (d,) (0 without one), lo^2 (d,), the log CDF span ln((hi^2 + k^2) / (lo^2 +
+        k^2)) (d,) and the log normaliser of each density (d,)."""
+        lb = self.log10_bounds
+        k2 = np.array([self.knee.get(n, 0.0) ** 2 for n in self.names])
+        lo2, hi2 = 10.0 ** (2 * lb[:, 0]), 10.0 ** (2 * lb[:, 1])
+        span = np.log1p((hi2 - lo2) / (lo2 + k2))
+        norm = np.where(k2 > 0, np.log(span / (2 * np.log(10))), np.log(lb[:, 1] - lb[:, 0]))
+        return lb, k2, lo2, span, norm
+
+    def logpdf(self, x: np.ndarray) -> np.ndarray:
+        """Log density of log10 parameters `x` (shape (..., d), order :attr:`names`)."""
+        x = np.asarray(x, dtype=float)
+        lb, k2, _, _, norm = self._terms
+        if x.shape[-1] != len(lb):
+            raise ValueError(f"x has {x.shape[-1]} columns; the prior has {len(lb)} ({self.names})")
+        inside = np.all((x >= lb[:, 0]) & (x <= lb[:, 1]), axis=-1)
+        xc = np.clip(x, lb[:, 0], lb[:, 1])
+        # log(theta^2 / (theta^2 + k^2)) = -log1p(k^2 / theta^2)
+        shape = -np.log1p(k2 * 10.0 ** (-2 * xc))
+        return np.where(inside, np.sum(shape - norm, axis=-1), -np.inf)
+
+    def sample(self, n: int, seed=None) -> np.ndarray:
+        """`n` draws of the log10 parameters, shape (n, d) (inverse CDF, exact)."""
+        rng = as_generator(seed)
+        lb, k2, lo2, span, _ = self._terms
+        u = rng.uniform(size=(int(n), len(lb)))
+        # CDF of the knee shape is proportional to ln(theta^2 + k^2): invert it
+        t2 = (lo2 + k2) * np.exp(u * span) - k2
+        knee_draw = 0.5 * np.log10(np.maximum(t2, lo2))
+        flat_draw = lb[:, 0] + u * (lb[:, 1] - lb[:, 0])
+        return np.where(k2 > 0, knee_draw, flat_draw)
+
+    def clip(self, x: np.ndarray, margin: float = 1e-6) -> np.ndarray:
+        """`x` (log10) moved inside the box by at least `margin` decades."""
+        lb = self.log10_bounds
+        return np.clip(x, lb[:, 0] + margin, lb[:, 1] - margin)
+
+
+# Default prior: the term alone reaches the observed AVAR at its most constraining tau when
+# theta = base_c = min_tau sqrt(avar(tau) / unit_c(tau)). The box is
+# [base_c * PRIOR_LO, base_c * PRIOR_HI]: at the top the term would exceed the observed AVAR
+# 100x at that tau (impossible for in-range data), at the bottom it is 1e-4 of it there.
+PRIOR_LO = 1e-2
+PRIOR_HI = 10.0
+# The knee (LogUniformPrior.knee) sits KNEE times below det_c, the value at which the term
+# adds one standard error of the AVAR estimate at its most sensitive tau.
+KNEE = 0.1
+
+
+def default_prior(av, components="QNBKR") -> LogUniformPrior:
+    """Data-derived prior for the AVAR curve `av` (an AllanVariance, one channel).
+
+    For each component ``c`` the unit curve ``unit_c(tau)`` is its exact discrete-time AVAR
+    for theta_c = 1 (:func:`noisefit.theory.component_avar` with ``dt``), and
+
+        base_c = min over tau of sqrt(avar_hat(tau) / unit_c(tau))
+        det_c  = min over tau of sqrt(avar_hat(tau) sqrt(2 / edf(tau)) / unit_c(tau))
+
+    base_c is the value at which that term alone would explain the whole AVAR at its most
+    constraining tau; det_c the value at which it adds one standard error of the AVAR
+    estimate (relative sd sqrt(2 / edf), Greenhall's edf) at its most sensitive tau, i.e.
+    the smallest value the curve could detect. The bounds are ``(PRIOR_LO base_c, PRIOR_HI
+    base_c) = (1e-2 base_c, 10 base_c)``, and the density is log-uniform above the knee
+    ``KNEE det_c = 0.1 det_c`` and uniform in theta_c^2 below it
+    (:class:`LogUniformPrior`). So every value the data could tell apart gets the same prior
+    weight per decade, with a decade of margin, and no posterior of in-range data piles up
+    at either bound.
+
+    Why the knee: with a log-uniform density down to an arbitrary floor, a term that the
+    data only bound from above gets as much prior mass per decade below its detection level
+    as above it; its posterior then spreads over those decades, and its upper quantile
+    depends on how many there are. Over 200 simulated one-hour sensors
+    (benchmarks/calibration_avar.py) a plain log-uniform box of the same bounds covered the
+    truth of K and R in 79% and 77% of the 90% intervals; with the knee the floor no longer
+    matters. A term that the data do not support is reported as an upper limit
+    (:attr:`Posterior.upper_limits`). This is not a population prior: pass a ``prior`` that
+    says what is known about the sensor when coverage over a population matters.
+    """
+    names = parse_components(components)
+    tau, avar = check_one_channel(av, "default_prior")
+    units = unit_curves(tau, av.dt)
+    edf = np.asarray(av.edf, dtype=float)
+    # a tau without a usable edf counts as a chi-square with 1 degree of freedom
+    rel_sd = np.sqrt(2.0 / np.where(np.isfinite(edf) & (edf > 0), np.maximum(edf, 1.0), 1.0))
+    bounds, knee = {}, {}
+    for n in names:
+        base = float(np.min(np.sqrt(avar / units[n])))
+        det = float(np.min(np.sqrt(avar * rel_sd / units[n])))
+        bounds[n] = (base * PRIOR_LO, base * PRIOR_HI)
+        knee[n] = KNEE * det
+    return LogUniformPrior(bounds, knee)
