@@ -339,12 +339,16 @@ def allan_variance(y, dt: float, *, taus="octave", overlapping: bool = True, alp
     ident = np.zeros((m.size, c), dtype=np.int64)
     x = np.empty(n + 1)
     cnt = None
+    buf = np.empty((n, 1)) if c > 1 else None  # one column, contiguous: the kernels stream it
     for j in range(c):
-        css, sx = _centered_cumsum(s.y2, j, s.mean[j], s.scale[j], x)
+        if buf is not None:
+            buf[:, 0] = s.y2[:, j]
+        col, jc = (s.y2, j) if buf is None else (buf, 0)
+        _, sx = _centered_cumsum(col, jc, s.mean[j], s.scale[j], x)
         if j in gaps:
             if cnt is None:
                 cnt = np.empty(n + 1, dtype=np.int32 if n < 2**31 - 1 else np.int64)
-            _valid_counts(s.y2, j, cnt)
+            _valid_counts(col, jc, cnt)
             sums, terms[:, j] = _gapped_sums(x, cnt, m, overlapping)
             if alphas is None:
                 ident[:, j] = _gapped_identify(x, cnt, m)
@@ -484,7 +488,9 @@ def _prepare(y) -> _Series:
                          "axis 0 (use y.reshape(n, -1) or one channel at a time)")
     if arr.shape[0] == 0 or (arr.ndim == 2 and arr.shape[1] == 0):
         raise ValueError(f"y is empty (shape {arr.shape}); pass at least 3 rate samples")
-    if arr.ndim == 2 and arr.shape[1] > arr.shape[0]:
+    # a few rows of many columns is a transposed record (a Monte Carlo ensemble of many short
+    # channels, e.g. (1024, 2000), is not)
+    if arr.ndim == 2 and arr.shape[1] > arr.shape[0] and arr.shape[0] <= 64:
         raise ValueError(f"y has shape {arr.shape}: {arr.shape[0]} samples of {arr.shape[1]} "
                          f"channels? Time runs along axis 0; for {arr.shape[1]} samples of "
                          f"{arr.shape[0]} channels pass y.T")
@@ -721,22 +727,23 @@ _TABLE3 = np.array([[6.0, 4.0], [15.23, 12.0], [47.8, 40.0]])
 def _sw(t, alpha):  # pragma: no cover - compiled
     """Eq. (7): the generalized autocovariance of the power-law phase process."""
     a = abs(t)
+    a2 = a * a
     if alpha == 2:
         return -a
     if alpha == 0:
-        return a * a * a
+        return a2 * a
     if alpha == -2:
-        return a ** 5
+        return a2 * a2 * a
     if alpha == -4:
-        return a ** 7
+        return a2 * a2 * a2 * a
     if a == 0.0:
         return 0.0
     lg = math.log(a)
     if alpha == 1:
-        return a * a * lg
+        return a2 * lg
     if alpha == -1:
-        return a ** 4 * lg
-    return a ** 6 * lg  # alpha = -3
+        return a2 * a2 * lg
+    return a2 * a2 * a2 * lg  # alpha = -3
 
 
 @njit(cache=True)
@@ -1369,7 +1376,15 @@ def _balance(work: np.ndarray, nbins: int) -> np.ndarray:
 
 def _bins(work: np.ndarray) -> tuple[np.ndarray, int]:
     nb = numba.get_num_threads()
-    return _balance(np.asarray(work, dtype=np.float64), nb), nb
+    work = np.asarray(work, dtype=np.float64)
+    if work.size <= 256:
+        return _balance(work, nb), nb
+    # many jobs (taus="all"): longest first, dealt out in a snake 0 1 .. nb-1 nb-1 .. 0 0 1 ..
+    order = np.argsort(-work, kind="stable")
+    lap = np.arange(work.size) % (2 * nb)
+    bins = np.empty(work.size, dtype=np.int64)
+    bins[order] = np.where(lap < nb, lap, 2 * nb - 1 - lap)
+    return bins, nb
 
 
 def _id_factors(n: int, m: np.ndarray) -> np.ndarray:
@@ -1390,19 +1405,17 @@ def _trend(n: int, m: np.ndarray, sx: float, xn: float) -> tuple[np.ndarray, np.
 
 def _alpha_from_deltas(deltas: np.ndarray, known: np.ndarray) -> np.ndarray:
     out = np.zeros(deltas.shape[0], dtype=np.int64)
-    for i in np.flatnonzero(known):
-        row = deltas[i]
-        d = 0
-        while row[d] >= 0.25 and d < 2:
-            d += 1
-        out[i] = min(2, max(-2, int(-np.round(2 * row[d]) - 2 * d)))
-    if not known.all():
-        idx = np.flatnonzero(known)
-        for i in np.flatnonzero(~known):
-            # nearest identified tau (the longest one below, else the shortest above); 0 if none
-            if idx.size:
-                below = idx[idx < i]
-                out[i] = out[below[-1]] if below.size else out[idx[0]]
+    # d = the first difference order with delta < 0.25 (at most 2)
+    d = np.where(deltas[:, 0] < 0.25, 0, np.where(deltas[:, 1] < 0.25, 1, 2))
+    row = deltas[np.arange(deltas.shape[0]), d]
+    ident = np.clip(-np.round(2 * row) - 2 * d, -2, 2).astype(np.int64)
+    idx = np.flatnonzero(known)
+    out[idx] = ident[idx]
+    if idx.size and not known.all():
+        # nearest identified tau: the longest one below, else the shortest above (0 if none)
+        miss = np.flatnonzero(~known)
+        below = np.searchsorted(idx, miss) - 1
+        out[miss] = out[idx[np.maximum(below, 0)]]
     return out
 
 
