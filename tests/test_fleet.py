@@ -149,3 +149,29 @@ def test_killed_worker_loses_only_its_task(client, tmp_path):
     assert os.path.exists(flag), "the worker was killed once"
     assert (res.table["status"] == "ok").all(), res.table[["key", "status", "error"]].to_dict("records")
     assert res.timing["tasks_run"] == 3
+
+
+# --- CLI --------------------------------------------------------------------------------------
+
+def test_cli_fleet_user_errors(tmp_path, capsys):
+    from noisefit.cli import main
+
+    assert main(["fleet", "--out", str(tmp_path / "o")]) == 2
+    assert "give files" in capsys.readouterr().err
+    assert main(["fleet", str(tmp_path / "none*.csv"), "--out", str(tmp_path / "o")]) == 2
+    assert main(["fleet", "--demo", "--claims", "arw<=0.3", "--out", str(tmp_path / "o")]) == 2
+
+
+@pytest.mark.slow
+def test_cli_fleet_demo(tmp_path):
+    from noisefit.cli import main
+
+    out = tmp_path / "demo"
+    assert main(["fleet", "--demo", "--serial", "--quiet", "--out", str(out)]) == 0
+    for name in ("units.csv", "population.csv", "claims.csv", "fleet.html"):
+        assert (out / name).exists(), name
+    import pandas as pd
+    claims = pd.read_csv(out / "claims.csv")
+    assert set(claims["verdict"]) <= {"consistent", "inconsistent", "undecided"}
+    # the rerun reads every task from the store
+    assert main(["fleet", "--demo", "--serial", "--quiet", "--out", str(out)]) == 0
