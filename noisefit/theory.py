@@ -35,6 +35,23 @@ estimator for the samples that :func:`noisefit.simulate` produces, ``y[k]`` = me
 The first-order Gauss-Markov AVAR (:func:`gauss_markov_avar`) is also here; the Kalman
 path approximates flicker by sums of such terms (design.md, "Numerical notes").
 
+Terms beyond eq. (14) (design.md, "Real sensors are not eq. (14)"), each a frozen dataclass
+and a JAX pytree, passed as ``extra=(...)`` to :func:`avar`, :func:`component_avar` and
+:func:`noisefit.simulate`, named in results by :func:`extra_names` and serialised by
+``term.as_dict()`` / :func:`term_from_dict`:
+
+* :class:`GaussMarkov` ``(sigma [u], Tc [s])``, IEEE 952 C.1.7 exponentially correlated noise;
+* :class:`Sinusoid` ``(A [u], f0 [Hz])``, IEEE 952 C.1.6 sinusoidal noise, random phase;
+* :class:`MovingAverage` ``(L)`` and :class:`LowPass` ``(a)``, the sensor's filter on the
+  white (N) part: they replace the ``"N"`` curve rather than add one.
+
+Under the data convention the samples of GaussMarkov and Sinusoid are exact interval means
+of the continuous processes, so their continuous IEEE 952 curves are also their exact
+discrete AVAR at every ``tau = m dt`` (unlike :func:`gauss_markov_avar` with ``dt``, the
+point-sampled AR(1)). The filters act on samples; their exact AVAR comes from the structure
+function (:func:`extra_avar`), and :func:`extra_autocovariance` gives every term's sample
+autocovariance (what a covariance of the AVAR estimates needs).
+
 Validation happens in Python before any tracing: negative or non-finite concrete parameters,
 non-positive ``tau`` and ``tau`` that are not positive multiples of ``dt`` raise ValueError.
 """
