@@ -504,7 +504,12 @@ def extra_autocovariance(term, lags, *, dt: float) -> jax.Array:
     * LowPass(a), per unit N^2: ``(1/dt) (1 - a)/(1 + a) a^|h|``.
 
     The AVAR follows by the structure function (design.md): ``D(m) = sum_{|h|<m} (m-|h|) r_h``,
-    ``AVAR(m) = (4 D(m) - D(2m)) / (2 m^2)``; that equals :func:`extra_avar` with `dt`.
+    ``AVAR(m) = (4 D(m) - D(2m)) / (2 m^2)``; that equals :func:`extra_avar` with `dt`. For
+    the Gaussian terms (GaussMarkov, the filtered white noise) the Toeplitz matrix S of these
+    values gives the covariance of AVAR estimates, ``Cov(avar_i, avar_j) = 2 tr(A_i S A_j S)``
+    (tested by Monte Carlo). A random-phase Sinusoid is not Gaussian: S is its covariance, but
+    the formula overstates the scatter of its AVAR estimates (they converge to the curve with
+    the record length, the phase being the only randomness).
 
     Returns
     -------

@@ -455,3 +455,33 @@ def test_bad_input():
         simulate(p, 100, DT, lsb=0.0)
     with pytest.raises(TypeError, match="scalar"):
         simulate(p, 100, DT, extra=(GM(np.array([1.0, 2.0]), 1.0),))
+
+
+@pytest.mark.parametrize("p,term", [(NoiseParams(), GM(0.8, 0.5)), (NoiseParams(N=0.3), MA(4)),
+                                    (NoiseParams(N=0.3), LP(0.7))], ids=["GM", "MA", "LP"])
+def test_autocovariance_gives_the_avar_covariance(p, term):
+    # what the AVAR likelihood needs: for Gaussian samples with covariance S (Toeplitz from
+    # extra_autocovariance, x N^2 for a filter), the overlapping AVAR at m is y^T A_m y and
+    # Cov(avar_i, avar_j) = 2 tr(A_i S A_j S) (design.md). Checked against the Monte Carlo
+    # covariance over 20000 records of 48 samples (relative se of a variance sqrt(2/20000)
+    # times a kurtosis factor, ~1.5%: tolerance 6% plus 2% of the largest variance for the
+    # small off-diagonal terms). Not for the Sinusoid: a random-phase sinusoid
+    # is not Gaussian, and this formula overstates its AVAR scatter.
+    n, reps, ms = 48, 20000, (1, 2, 4, 8)
+    r = np.asarray(theory.extra_autocovariance(term, np.arange(n), dt=DT)) * (p.N**2 if term.IS_FILTER else 1.0)
+    S = r[np.abs(np.subtract.outer(np.arange(n), np.arange(n)))]
+    A = []
+    for m in ms:
+        w = np.zeros((n - 2 * m + 1, n))
+        for k in range(n - 2 * m + 1):
+            w[k, k:k + m] = -1.0 / m
+            w[k, k + m:k + 2 * m] = 1.0 / m
+        A.append(w.T @ w / (2 * w.shape[0]))
+    cov = np.array([[2 * np.trace(Ai @ S @ Aj @ S) for Aj in A] for Ai in A])
+    y = simulate(p, n, DT, seed=55, channels=reps, extra=(term,))
+    est = np.stack([np.einsum("kc,kl,lc->c", y, Ai, y) for Ai in A])
+    mean = np.array([float(theory.extra_avar(term, [m * DT], dt=DT)[0]) for m in ms]) * (
+        p.N**2 if term.IS_FILTER else 1.0)
+    np.testing.assert_allclose(est.mean(axis=1), mean, rtol=0.03)
+    err = np.abs(np.cov(est) - cov)
+    assert np.all(err <= 0.06 * np.abs(cov) + 0.02 * np.diag(cov).max()), np.round(np.cov(est) / cov, 3)
