@@ -323,7 +323,7 @@ def allan_variance(y, dt: float, *, taus="octave", overlapping: bool = True, alp
     s = _prepare(y)
     n, c = s.y2.shape
     m = averaging_factors(taus, n, dt, overlapping=overlapping)
-    gaps = {j: _Gaps.of(s.y2, j) for j in range(c) if s.missing[j]}
+    gaps = {j: _Gaps.of(s.cols[j], 0) for j in range(c) if s.missing[j]}
     if gaps:
         m = _gapped_grid(m, gaps, n, dt, overlapping, explicit=not isinstance(taus, str),
                          one_d=s.one_d)
@@ -339,11 +339,8 @@ def allan_variance(y, dt: float, *, taus="octave", overlapping: bool = True, alp
     ident = np.zeros((m.size, c), dtype=np.int64)
     x = np.empty(n + 1)
     cnt = None
-    buf = np.empty((n, 1)) if c > 1 else None  # one column, contiguous: the kernels stream it
     for j in range(c):
-        if buf is not None:
-            buf[:, 0] = s.y2[:, j]
-        col, jc = (s.y2, j) if buf is None else (buf, 0)
+        col, jc = s.cols[j], 0
         _, sx = _centered_cumsum(col, jc, s.mean[j], s.scale[j], x)
         if j in gaps:
             if cnt is None:
@@ -425,10 +422,10 @@ def noise_alpha(y, m) -> np.ndarray:
         raise ValueError("noise_alpha: y must be 1-D (one channel); loop over channels")
     n = s.y2.shape[0]
     x = np.empty(n + 1)
-    _, sx = _centered_cumsum(s.y2, 0, s.mean[0], s.scale[0], x)
+    _, sx = _centered_cumsum(s.cols[0], 0, s.mean[0], s.scale[0], x)
     if s.missing[0]:
         cnt = np.empty(n + 1, dtype=np.int64)
-        _valid_counts(s.y2, 0, cnt)
+        _valid_counts(s.cols[0], 0, cnt)
         return _gapped_identify(x, cnt, m)
     return _identify(x, m, _id_factors(n, m), sx)
 
@@ -462,6 +459,7 @@ def greenhall_edf(alpha: int, m: int, n_samples: int, *, overlapping: bool = Tru
 @dataclass(frozen=True)
 class _Series:
     y2: np.ndarray  # (n, c) float64, C-contiguous (a view of float64 input)
+    cols: tuple  # channel j as a contiguous (n, 1) array (a view of y2 for one channel)
     one_d: bool
     scale: np.ndarray  # (c,) power of two p: the channel is computed as y * p (exact)
     mean: np.ndarray  # (c,) mean of the present samples of y * p
@@ -500,7 +498,16 @@ def _prepare(y) -> _Series:
     y2 = np.ascontiguousarray(arr.reshape(arr.shape[0], -1), dtype=np.float64)
     n, c = y2.shape
     one_d = arr.ndim == 1
-    total, sq = _column_sums(y2)
+    if c > 1:  # channel-major copy (one pass): every kernel then streams contiguous memory
+        yt = np.ascontiguousarray(y2.T)
+        cols = tuple(yt[j].reshape(n, 1) for j in range(c))
+    else:
+        cols = (y2,)
+    total = np.empty(c)
+    sq = np.empty(c)
+    for j in range(c):
+        t, q = _column_sums(cols[j])
+        total[j], sq[j] = t[0], q[0]
     scale = np.ones(c)
     mean = np.zeros(c)
     missing = np.zeros(c, dtype=np.int64)
@@ -511,7 +518,7 @@ def _prepare(y) -> _Series:
             scale[j] = p
             mean[j] = total[j] * p / n
             continue
-        nnan, ninf, first_inf, amax = _robust_stats(y2, j)
+        nnan, ninf, first_inf, amax = _robust_stats(cols[j], 0)
         if ninf:
             where = f"index {first_inf}" if one_d else f"row {first_inf}, channel {j}"
             raise ValueError(f"y has {ninf} infinite sample(s), the first at {where}; remove them "
@@ -519,21 +526,22 @@ def _prepare(y) -> _Series:
         missing[j] = nnan
         if amax > 0:
             scale[j] = 2.0 ** -math.frexp(amax)[1]
-        s, _ = _scaled_sums(y2, j, scale[j])
+        s, _ = _scaled_sums(cols[j], 0, scale[j])
         mean[j] = s / (n - nnan) if nnan < n else 0.0
-    _check_channels(y2, missing, one_d)
-    return _Series(y2=y2, one_d=one_d, scale=scale, mean=mean, missing=missing)
+    _check_channels(cols, missing, one_d)
+    return _Series(y2=y2, cols=cols, one_d=one_d, scale=scale, mean=mean, missing=missing)
 
 
-def _check_channels(y2, missing, one_d):
-    n, c = y2.shape
+def _check_channels(cols, missing, one_d):
+    c = len(cols)
+    n = cols[0].shape[0]
     empty = [j for j in range(c) if missing[j] == n]
     if empty:
         who = "y is" if one_d else f"channel(s) {empty} are"
         raise ValueError(f"{who} all NaN: no sample is present")
-    const = [j for j in range(c) if _is_constant(y2, j)]
+    const = [j for j in range(c) if _is_constant(cols[j], 0)]
     if const:
-        values = ", ".join(f"{_first_present(y2, j)!r}" for j in const[:3])
+        values = ", ".join(f"{_first_present(cols[j], 0)!r}" for j in const[:3])
         if one_d:
             msg = (f"y is constant (every present sample equals {values}): a stuck sensor or a "
                    "fill value? Its Allan variance is zero at every tau")
