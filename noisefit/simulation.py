@@ -68,7 +68,6 @@ import numpy as np
 import scipy.fft
 import scipy.signal
 
-from noisefit import theory
 from noisefit._rng import as_generator
 from noisefit.params import NAMES, NoiseParams
 from noisefit.validation import check_int
@@ -116,7 +115,7 @@ def simulate(params: NoiseParams, n: int, dt: float, *, seed=None, channels: int
     dt = _check_dt(dt)
     c = 1 if channels is None else _check_int(channels, "channels", minimum=1,
                                                fix="pass channels=None for a 1-D series")
-    terms = _check_extra(extra)
+    terms = _check_extra(extra)            # imports noisefit.theory (JAX) only when needed
     lsb = None if lsb is None else _check_positive(lsb, "lsb", "the output step in u, e.g. 0.05")
     spikes = _check_outliers(outliers, n)
     more = bool(terms) or spikes is not None
@@ -140,11 +139,13 @@ def simulate(params: NoiseParams, n: int, dt: float, *, seed=None, channels: int
     if R > 0:
         y += (R * dt) * (np.arange(n, dtype=np.float64) + 0.5)
     for i, t in enumerate(terms):
-        if isinstance(t, theory.GaussMarkov) and t.sigma > 0:
-            y += _gauss_markov_means(n, c, t.sigma, t.Tc, dt, children[5 + i])
-        elif isinstance(t, theory.Sinusoid) and t.A > 0:
-            y += _sinusoid_means(n, c, t.A, t.f0, dt, children[5 + i])
+        if t.KIND == "GaussMarkov" and t.sigma > 0:
+            y += _gauss_markov_means(n, c, float(t.sigma), float(t.Tc), dt, children[5 + i])
+        elif t.KIND == "Sinusoid" and t.A > 0:
+            y += _sinusoid_means(n, c, float(t.A), float(t.f0), dt, children[5 + i])
     if spikes is not None and spikes[0] > 0:
+        from noisefit import theory
+
         count, lo, hi = spikes
         sigma1 = float(np.sqrt(theory.avar(params.filled(), np.array([dt]), dt=dt, extra=terms)[0]))
         if not sigma1 > 0:
@@ -165,7 +166,7 @@ def _apply_filter(term, white: np.ndarray, sd: float, rng: np.random.Generator) 
     """The white rate (c, n) of sample sd `sd` through a MovingAverage or LowPass term, started
     stationary (earlier inputs / the initial state drawn from `rng`)."""
     c, n = white.shape
-    if isinstance(term, theory.MovingAverage):
+    if term.KIND == "MovingAverage":
         L = term.L
         if L == 1:
             return white
@@ -187,7 +188,7 @@ def _gauss_markov_means(n: int, c: int, sigma: float, Tc: float, dt: float,
     a = dt / Tc
     phi = math.exp(-a)
     cm = -math.expm1(-a) / a                               # E[y | x] = cm x
-    var_y = 2.0 * float(theory._am1_over_a2(a))            # Var y / sigma^2
+    var_y = 2.0 * _am1_over_a2(a)                           # Var y / sigma^2
     v1 = -math.expm1(-2.0 * a)                             # Var e1 / sigma^2
     v2 = max(var_y - cm * cm, 0.0)
     c12 = cm * -math.expm1(-a)
@@ -202,6 +203,20 @@ def _gauss_markov_means(n: int, c: int, sigma: float, Tc: float, dt: float,
     drive = np.concatenate([x0, e1[:, :-1]], axis=1)
     x = scipy.signal.lfilter([1.0], [1.0, -phi], drive, axis=1)
     return sigma * (cm * x + e2)
+
+
+# (a - 1 + e^-a)/a^2 = sum_{k>=2} (-1)^k a^(k-2) / k!, for a < 1 (as in theory.py)
+_AM1_SERIES = tuple((-1) ** k / math.factorial(k) for k in range(2, 22))
+
+
+def _am1_over_a2(a: float) -> float:
+    """(a - 1 + e^-a) / a^2 for a > 0 without cancellation."""
+    if a >= 1.0:
+        return (a + math.expm1(-a)) / (a * a)
+    acc = 0.0
+    for coef in reversed(_AM1_SERIES):
+        acc = acc * a + coef
+    return acc
 
 
 def _sinusoid_means(n: int, c: int, A: float, f0: float, dt: float,
@@ -293,6 +308,10 @@ def _check_params(params) -> dict[str, float]:
 
 
 def _check_extra(extra) -> tuple:
+    if extra is None or (isinstance(extra, (tuple, list)) and len(extra) == 0):
+        return ()
+    from noisefit import theory
+
     terms = theory.check_extra(extra)
     for t in terms:
         for f in dataclasses.fields(t):
