@@ -67,7 +67,9 @@ class SlopeDiagnostics(NamedTuple):
     """The slope reading's own numbers: ``components`` looked for; per identified term
     ``regions`` (taus the line was fitted on), ``windows`` (the region's full tau span) and
     ``lines`` (slope, log10_intercept, tau, read_tau, read_adev: for plotting); ``reasons``
-    why a term has no region; ``tau_range`` (s) of the curve read."""
+    why a term has no region; ``tau_range`` (s) of the curve read; ``bounds``: per term
+    without a region its tangent upper bound (slope, log10_intercept, touch_tau, read_tau,
+    bound, level; for B also ``min_adev_reading``, the ADEV minimum / 0.664)."""
 
     components: tuple
     regions: dict
@@ -75,6 +77,7 @@ class SlopeDiagnostics(NamedTuple):
     lines: dict
     reasons: dict
     tau_range: tuple
+    bounds: dict = {}
 
 
 class LsqDiagnostics(NamedTuple):
@@ -155,8 +158,19 @@ def slope_fit(av, *, components="QNBKR", level: float = 0.9, refine: bool = True
        if the AVAR errors over the region were fully correlated (neighbouring taus nearly
        are). It does not include the bias of a line that its neighbours still raise.
 
-    A requested term without a region is ``None`` with the reason in
-    ``diagnostics.reasons``, never 0. ``diagnostics.regions[name]`` holds the taus used and
+    5. A requested term without a region is ``None`` (not identified as a number, never 0),
+       with the reason in ``diagnostics.reasons``, but it gets the *tangent bound* the curve
+       implies: the term's AVAR is part of the total at every tau, so its line of slope
+       ``p`` lies below the ADEV everywhere; the highest such line that stays below the
+       upper `level` confidence limits of the ADEV (``av.ci(level)``, each a one-sided
+       ``(1 + level)/2`` bound) at every tau is read at the standard tau. The interval is
+       ``(0, bound)`` and ``upper_limits[name]`` is True. For B (slope 0) this is the upper
+       confidence limit of the ADEV minimum / 0.664: where the floor is not flat, B is read
+       at the minimum as an upper bound (the plain ``min ADEV / 0.664`` is in
+       ``diagnostics.bounds["B"]["min_adev_reading"]``). ``diagnostics.bounds`` has the
+       line and the tau it touches.
+
+    ``diagnostics.regions[name]`` holds the taus used and
     ``diagnostics.lines[name]`` the slope, log10 intercept, taus, read-off tau and read-off
     ADEV, for plotting (:class:`SlopeDiagnostics`).
 
@@ -183,7 +197,8 @@ def slope_fit(av, *, components="QNBKR", level: float = 0.9, refine: bool = True
     intercepts, cores = _read_lines(x, y, w, chosen, refine)
     values: dict[str, Any] = {n: 0.0 for n in NAMES}
     intervals: dict[str, Any] = {n: None for n in NAMES}
-    regions, windows, lines, reasons = {}, {}, {}, {}
+    regions, windows, lines, reasons, bounds = {}, {}, {}, {}, {}
+    upper = {n: False for n in NAMES}
     for name in comps:
         p = SLOPES[name]
         if name not in chosen:
@@ -195,6 +210,12 @@ def slope_fit(av, *, components="QNBKR", level: float = 0.9, refine: bool = True
             if candidates[name]:
                 reasons[name] = (f"the taus where a slope {p:+g} line fits are better explained "
                                  "by the neighbouring terms' regions")
+            bounds[name] = _tangent_bound(name, x, y, yhi, level)
+            intervals[name] = (0.0, bounds[name]["bound"])
+            upper[name] = True
+            reasons[name] += (f"; upper bound {bounds[name]['bound']:.4g}: the highest slope "
+                              f"{p:+g} line below the {level:g} upper confidence limits of the "
+                              f"ADEV, touching at tau = {bounds[name]['touch_tau']:.4g} s")
             continue
         i, j = chosen[name]
         sl = cores[name]
@@ -213,10 +234,26 @@ def slope_fit(av, *, components="QNBKR", level: float = 0.9, refine: bool = True
                        "read_tau": tau0,
                        "read_adev": 10 ** c if tau0 is None else 10 ** (c + p * math.log10(tau0))}
     diag = SlopeDiagnostics(components=comps, regions=regions, windows=windows, lines=lines,
-                            reasons=reasons, tau_range=(float(av.tau[0]), float(av.tau[-1])))
+                            reasons=reasons, tau_range=(float(av.tau[0]), float(av.tau[-1])),
+                            bounds=bounds)
     method = "slope_fit" if refine else "slope_fit[plain]"
     return Estimate(params=NoiseParams(**values), intervals=intervals, method=method,
-                    diagnostics=diag, units=units, level=level)
+                    diagnostics=diag, units=units, level=level, upper_limits=upper)
+
+
+def _tangent_bound(name, x, y, yhi, level) -> dict:
+    """The highest line of term `name`'s ADEV slope below the upper confidence limits ``yhi``
+    (log10) at every tau, read at the standard tau (IEEE 952 C.1; B: the floor / 0.664)."""
+    p = SLOPES[name]
+    gap = yhi - p * x
+    k = int(np.argmin(gap))
+    c = float(gap[k])
+    tau0 = READ_TAU[name]
+    out = {"slope": p, "log10_intercept": c, "touch_tau": float(10.0 ** x[k]),
+           "read_tau": tau0, "bound": _read_line(name, c), "level": level}
+    if name == "B":
+        out["min_adev_reading"] = float(10.0 ** np.min(y)) / BI_FACTOR
+    return out
 
 
 def _read_lines(x, y, w, chosen, refine) -> tuple[dict, dict]:

@@ -15,18 +15,21 @@ from typing import Any
 import numpy as np
 
 from noisefit.params import NAMES, NoiseParams
-from noisefit.priors import LogUniformPrior, unit_curves
+from noisefit.priors import KNEE, LogUniformPrior, unit_curves
 from noisefit.results import MISFIT_P, PredictiveAVAR, format_value, result_frame
 from noisefit.sampler import SamplerInfo, sample
 from noisefit.validation import check_level
 
 __all__ = ["Posterior", "sample_posterior", "upper_limits_from_avar", "UPPER_LIMIT_SHARE",
-           "UPPER_LIMIT_QUANTILE"]
+           "UPPER_LIMIT_QUANTILE", "UPPER_LIMIT_RULES"]
 
-# A term is an upper limit when at least UPPER_LIMIT_QUANTILE of its posterior draws give it
-# less than UPPER_LIMIT_SHARE of the AVAR at every tau (upper_limits_from_avar).
-UPPER_LIMIT_SHARE = 0.05
+# A term is an upper limit when the UPPER_LIMIT_QUANTILE quantile of its draws adds less than
+# one standard error sqrt(2/edf) of the AVAR at every tau (upper_limits_from_avar,
+# rule="precision"; "knee": that quantile reaches the prior's knee).
+# UPPER_LIMIT_SHARE is the former fixed rule's share (rule="share", for comparisons).
 UPPER_LIMIT_QUANTILE = 0.05
+UPPER_LIMIT_SHARE = 0.05
+UPPER_LIMIT_RULES = ("knee", "precision", "share")
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -252,27 +255,68 @@ def sample_posterior(log_likelihood: Callable[[np.ndarray], np.ndarray], names: 
 
 
 def upper_limits_from_avar(samples: dict, names: Sequence[str], av, tau_range=None,
-                           draws: int = 1000) -> dict[str, bool]:
-    """Which sampled terms the AVAR curve `av` does not support.
+                           draws: int = 1000, *, prior: LogUniformPrior | None = None,
+                           rule: str = "precision") -> dict[str, bool]:
+    """Which sampled terms the AVAR curve `av` does not support (reported as ``(0, q)``).
 
-    A term is an upper limit when the lower end of its 90% interval is compatible with the
-    term being negligible: at least UPPER_LIMIT_QUANTILE = 5% of the posterior draws give it
-    a share of the model AVAR, component_avar_c / avar, below UPPER_LIMIT_SHARE = 5% at every
-    observed tau (in the fitted `tau_range`). The lower quantile is then set by the prior,
-    not the data, so the interval is reported as (0, q).
+    The rule is tied to the data's precision, not to a fixed share of the AVAR. With
+    ``rel_sd(tau) = sqrt(2 / edf(tau))`` the relative standard error of the AVAR estimate
+    (Greenhall's edf) and ``unit_c`` the exact unit curve of term c, the term's *detection
+    level* is ``det_c = min_tau sqrt(avar_hat rel_sd / unit_c)``: the value at which it adds
+    one standard error of the AVAR at its most sensitive tau (the taus of `tau_range`).
+
+    ``rule="precision"`` (default): term c is an upper limit when the UPPER_LIMIT_QUANTILE
+    = 5% quantile over the draws of its largest share-to-precision ratio
+    ``z_c = max_tau (comp_c / model) / rel_sd`` is below 1: the lower end of its interval does
+    not add one standard error of the AVAR estimate at any tau. With 360,000 samples a Q at 3%
+    of AVAR(1) is some ten standard errors (rel_sd 0.3% at m = 1), a detection.
+
+    ``rule="knee"``: an upper limit when the 5% quantile of the draws is at or below the
+    prior's knee, ``prior.knee[c]`` when `prior` gives one, else the default prior's
+    ``KNEE det_c = det_c / 10`` (:func:`noisefit.priors.default_prior` on the same taus).
+    Weaker: an absent term whose curve happens to sit one or two standard errors high (with N
+    free, the Q-N trade-off at m = 1-2) keeps its lower tail above the knee, and its
+    interval then excludes 0 (benchmarks/calibration_shares.py measures both rules).
+
+    ``rule="share"``: the former fixed rule (at least 5% of the draws give the term less
+    than UPPER_LIMIT_SHARE = 5% of the model AVAR at every tau), kept for comparisons.
+
+    `samples`: name -> draws (rate units), all of NAMES; `names`: the sampled terms; `av`:
+    the AllanVariance (one channel); `tau_range`: (tau_min, tau_max) s the fit used;
+    `draws`: at most this many draws for the share computations.
     """
+    if rule not in UPPER_LIMIT_RULES:
+        raise ValueError(f"rule={rule!r}: use one of {UPPER_LIMIT_RULES}")
     names = [n for n in names if n in NAMES]
     tau = np.asarray(av.tau, dtype=float)
+    avar = np.asarray(av.avar, dtype=float)
+    edf = np.asarray(av.edf, dtype=float)
     if tau_range is not None:
         keep = (tau >= tau_range[0] * (1 - 1e-9)) & (tau <= tau_range[1] * (1 + 1e-9))
-        tau = tau[keep] if keep.any() else tau
+        if keep.any():
+            tau, avar, edf = tau[keep], avar[keep], edf[keep]
+    rel_sd = np.sqrt(2.0 / np.where(np.isfinite(edf) & (edf > 0), np.maximum(edf, 1.0), 1.0))
     units = unit_curves(tau, av.dt)
+    out = {}
+    if rule == "knee":  # the default prior's knee unless `prior` has one
+        knees = dict(getattr(prior, "knee", None) or {})
+        for n in names:
+            knee = knees.get(n)
+            if knee is None:
+                knee = KNEE * float(np.min(np.sqrt(avar * rel_sd / units[n])))
+            q = float(np.quantile(np.asarray(samples[n], dtype=float), UPPER_LIMIT_QUANTILE))
+            out[n] = bool(q <= knee)
+        return out
     total = samples[NAMES[0]].shape[0]
     idx = np.linspace(0, total - 1, min(draws, total)).astype(int)
-    comp = {n: samples[n][idx, None] ** 2 * units[n][None, :] for n in NAMES}
+    comp = {n: np.asarray(samples[n], dtype=float)[idx, None] ** 2 * units[n][None, :]
+            for n in NAMES}
     tot = sum(comp.values())
-    out = {}
     for n in names:
-        share = np.max(comp[n] / tot, axis=1)
-        out[n] = bool(np.quantile(share, UPPER_LIMIT_QUANTILE) < UPPER_LIMIT_SHARE)
+        share = comp[n] / tot
+        if rule == "precision":
+            stat, limit = np.max(share / rel_sd, axis=1), 1.0
+        else:
+            stat, limit = np.max(share, axis=1), UPPER_LIMIT_SHARE
+        out[n] = bool(np.quantile(stat, UPPER_LIMIT_QUANTILE) < limit)
     return out

@@ -235,22 +235,101 @@ def test_knee_prior_density_and_draws_against_closed_form():
         nfpriors.LogUniformPrior({"N": (1e-4, 1.0)}, knee={"N": -1.0})
 
 
-def test_upper_limit_rule_on_constructed_draws():
-    # White noise plus a K whose draws are given: K is an upper limit exactly when at least
-    # 5% of the draws give it under 5% of the AVAR at every tau. Oracle: the share computed
-    # by hand from the closed-form AVARs N^2/tau and K^2 tau/3 (asymptotic forms; the exact
-    # discrete ones differ by < 1e-3 at these taus).
+def _white_curve():
     tau = 0.01 * 2.0 ** np.arange(4, 14)
-    av = nf.AllanVariance.from_curve(tau, 1e-4 / tau, 2**15, 0.01)
-    n_draws = 1000
+    return nf.AllanVariance.from_curve(tau, 1e-4 / tau, 2**15, 0.01)
+
+
+def _k_draws(n_draws, frac_low, k_low, k_high):
+    samples = {n: np.zeros(n_draws) for n in NAMES}
+    samples["N"] = np.full(n_draws, 1e-2)
+    samples["K"] = np.where(np.arange(n_draws) < frac_low * n_draws, k_low, k_high)
+    return samples
+
+
+def test_upper_limit_share_rule_on_constructed_draws():
+    # The former fixed rule (rule="share"): K is an upper limit exactly when at least 5% of
+    # the draws give it under 5% of the AVAR at every tau. Oracle: the share computed by hand
+    # from the closed-form AVARs N^2/tau and K^2 tau/3 (asymptotic forms; the exact discrete
+    # ones differ by < 1e-3 at these taus).
+    av = _white_curve()
+    tau = av.tau
     k_share5 = np.sqrt(0.05 / 0.95 * 1e-4 / tau[-1] ** 2 * 3)  # K with 5% share at the top tau
     for frac_low, expect in ((0.10, True), (0.02, False)):
-        k = np.where(np.arange(n_draws) < frac_low * n_draws, 0.3 * k_share5, 3 * k_share5)
-        samples = {n: np.zeros(n_draws) for n in NAMES}
-        samples["N"] = np.full(n_draws, 1e-2)
-        samples["K"] = k
-        assert nfpost.upper_limits_from_avar(samples, ["N", "K"], av)["K"] is expect
-        assert nfpost.upper_limits_from_avar(samples, ["N", "K"], av)["N"] is False
+        samples = _k_draws(1000, frac_low, 0.3 * k_share5, 3 * k_share5)
+        ul = nfpost.upper_limits_from_avar(samples, ["N", "K"], av, rule="share")
+        assert ul["K"] is expect and ul["N"] is False
+
+
+def test_upper_limit_precision_rule_on_constructed_draws():
+    # Default rule: K is an upper limit when the 5% quantile of z = max_tau share / sqrt(2/edf)
+    # is below 1. Oracle: z by hand from the closed forms and the curve's edf; draws at a K
+    # with z < 0.7 (10% or 2% of them) and the rest at z > 1.5.
+    av = _white_curve()
+    tau, rel = av.tau, np.sqrt(2.0 / av.edf)
+
+    def z(k):
+        share = (k**2 * tau / 3) / (1e-4 / tau + k**2 * tau / 3)
+        return np.max(share / rel)
+
+    import scipy.optimize
+
+    k1 = scipy.optimize.brentq(lambda k: z(k) - 1.0, 1e-8, 1.0)  # z(k1) = 1
+    assert z(0.6 * k1) < 0.7 and z(3 * k1) > 1.5
+    for frac_low, expect in ((0.10, True), (0.02, False)):
+        samples = _k_draws(1000, frac_low, 0.6 * k1, 3 * k1)
+        ul = nfpost.upper_limits_from_avar(samples, ["N", "K"], av)
+        assert ul["K"] is expect and ul["N"] is False
+    # the case: one hour at 100 Hz, Q at 3% of AVAR(1). The fixed rule calls it an
+    # upper limit (share < 5% everywhere); at m = 1 the AVAR is known to sqrt(2/edf) ~ 0.3%,
+    # so Q adds ~10 standard errors: a detection
+    tau2 = 0.01 * 2.0 ** np.arange(14)
+    av2 = nf.AllanVariance.from_curve(tau2, 1e-4 / tau2, 360_000, 0.01)
+    q3 = np.sqrt(0.03 / 0.97 * 1e-4 / 0.01 * 0.01**2 / 3)  # 3 Q^2/tau^2 = 3% of AVAR(0.01)
+    share_q = (3 * q3**2 / tau2**2) / (1e-4 / tau2 + 3 * q3**2 / tau2**2)
+    assert share_q[0] == pytest.approx(0.03, rel=1e-9) and share_q.max() < 0.05
+    assert np.max(share_q * np.sqrt(av2.edf / 2.0)) > 5
+    samples = {n: np.zeros(1000) for n in NAMES}
+    samples["N"], samples["Q"] = np.full(1000, 1e-2), np.full(1000, q3)
+    assert not nfpost.upper_limits_from_avar(samples, ["Q", "N"], av2)["Q"]
+    assert nfpost.upper_limits_from_avar(samples, ["Q", "N"], av2, rule="share")["Q"]
+    with pytest.raises(ValueError, match="rule"):
+        nfpost.upper_limits_from_avar(samples, ["K"], av, rule="fixed")
+
+
+def test_upper_limit_knee_rule_on_constructed_draws():
+    # rule="knee": an upper limit when the 5% quantile of the draws is at or below the knee,
+    # the prior's when given, else the default prior's (KNEE x the detection level
+    # min_tau sqrt(avar sqrt(2/edf) / unit), by hand from the closed form K^2 tau/3: < 1e-3).
+    av = _white_curve()
+    tau, rel = av.tau, np.sqrt(2.0 / av.edf)
+    knee = nfpriors.KNEE * np.min(np.sqrt(1e-4 / tau * rel / (tau / 3)))
+    assert nfpriors.default_prior(av, "NK").knee["K"] == pytest.approx(knee, rel=1e-3)
+    for frac_low, expect in ((0.10, True), (0.02, False)):
+        samples = _k_draws(1000, frac_low, 0.5 * knee, 5 * knee)
+        assert nfpost.upper_limits_from_avar(samples, ["N", "K"], av, rule="knee")["K"] is expect
+    # the prior's own knee takes over
+    samples = _k_draws(1000, 0.10, 0.5 * knee, 5 * knee)
+    prior = nfpriors.LogUniformPrior({"N": (1e-4, 1.0), "K": (1e-9, 1.0)}, knee={"K": 0.1 * knee})
+    assert not nfpost.upper_limits_from_avar(samples, ["N", "K"], av, rule="knee", prior=prior)["K"]
+
+
+def test_small_q_share_is_a_detection():
+    # One hour at 100 Hz, white noise with Q at 4% of AVAR(1): the AVAR at m = 1 is known to
+    # ~0.3%, so Q is some 13 standard errors, a detection with a two-sided interval (the
+    # fixed 5%-share rule called it an upper limit). Oracle: the truth, inside the interval.
+    N = 5e-3
+    Q = N * np.sqrt(0.04 / 0.96 * DT / 3)
+    truth = nf.NoiseParams(Q=Q, N=N, B=2e-4, K=2e-6)
+    av = nf.allan_variance(nf.simulate(truth, 360_000, DT, seed=3), DT)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        post = nf.avar_posterior(av, components="QNBK", seed=2, max_steps=4000)
+    assert not post.upper_limits["Q"]
+    lo, hi = post.intervals["Q"]
+    assert 0 < lo <= Q <= hi
+    assert nfpost.upper_limits_from_avar(post.samples, post.names, av, post.fit.tau_range,
+                                         rule="share")["Q"]
 
 
 def test_default_prior_brackets_the_lsq_fit():

@@ -85,11 +85,70 @@ def test_slope_fit_no_flat_region_means_b_not_identified():
     est = slope_fit(av)
     assert est.params.B is None
     assert "slope" in est.diagnostics.reasons["B"]
-    assert est.intervals["B"] is None
+    # no number, but the bound the curve implies: the upper 90% limit at the minimum / 0.664
+    lo, hi = est.intervals["B"]
+    assert lo == 0.0 and est.upper_limits["B"]
+    assert hi == pytest.approx(np.min(av.ci(0.9)[1]) / BI_FACTOR, rel=1e-12)
+    assert est.diagnostics.bounds["B"]["min_adev_reading"] == pytest.approx(
+        np.min(av.adev) / BI_FACTOR, rel=1e-12)
     for name in "NK":
         lo, hi = est.intervals[name]
         assert lo <= getattr(truth, name) <= hi, name
     assert "not identified" in str(est)
+
+
+def test_slope_fit_tangent_bound_by_hand():
+    # Pure white noise on a noiseless curve: N has a region, every other term gets the highest
+    # line of its slope under the 90% upper limits, read at the IEEE tau. Oracle by hand:
+    # ADEV_K = K sqrt(tau/3) <= hi(tau) for all tau -> K = min hi sqrt(3/tau); Q: ADEV_Q =
+    # sqrt(3) Q / tau -> Q = min hi tau / sqrt 3; R: ADEV_R = R tau / sqrt 2 -> R = min hi
+    # sqrt 2 / tau; B = min hi / 0.664.
+    tau = 0.01 * 2.0 ** np.arange(18)
+    av = AllanVariance.from_curve(tau, 1e-4 / tau, 2**20, 0.01)
+    est = slope_fit(av)
+    hi = av.ci(0.9)[1]
+    expect = {"Q": np.min(hi * tau / math.sqrt(3)), "B": np.min(hi) / BI_FACTOR,
+              "K": np.min(hi * np.sqrt(3 / tau)), "R": np.min(hi * math.sqrt(2) / tau)}
+    assert est.params.N == pytest.approx(1e-2, rel=1e-6) and not est.upper_limits["N"]
+    for name, b in expect.items():
+        assert getattr(est.params, name) is None, name
+        assert est.upper_limits[name], name
+        assert est.intervals[name] == (0.0, pytest.approx(b, rel=1e-9)), name
+        assert est.diagnostics.bounds[name]["bound"] == pytest.approx(b, rel=1e-9)
+        assert "upper bound" in est.diagnostics.reasons[name]
+    # the level is the estimate's: a 0.5 level gives tighter bounds
+    assert slope_fit(av, level=0.5).intervals["K"][1] < est.intervals["K"][1]
+
+
+def test_slope_fit_bounds_cover_simulated_truths():
+    # N + B + K sensors where K (and often B) has no region over the last octaves, and Q, R
+    # absent: every bound must be at or above the truth (the term's ADEV lies below the total
+    # everywhere; each limit is a one-sided 95% bound). 8 seeds, short records.
+    n_bounds = 0
+    for seed in range(8):
+        truth = NoiseParams(N=3e-3, B=4e-4, K=3e-5 * (1 + seed))
+        av = allan_variance(simulate(truth, 2**17, 0.01, seed=seed), 0.01)
+        est = slope_fit(av)
+        for name in NAMES:
+            if est.upper_limits[name]:
+                assert getattr(est.params, name) is None
+                assert getattr(truth, name) <= est.intervals[name][1], (seed, name)
+                n_bounds += 1
+    assert n_bounds >= 16
+
+
+def test_slope_fit_bound_in_compare():
+    # compare() reads a bound like the posterior's upper limits: no value, lo = 0, covered
+    # when truth <= hi
+    from noisefit.comparison import compare
+
+    truth = NoiseParams(N=1e-2, K=1e-4)
+    av = allan_variance(simulate(truth, 2**16, 0.01, seed=1), 0.01)
+    est = slope_fit(av)
+    df = compare(est, truth=truth)
+    r = df.loc[("R", "slope_fit")]
+    assert r["upper_limit"] and not r["identified"] and r["lo"] == 0.0 and r["covered"]
+    assert r["hi"] == est.intervals["R"][1]
 
 
 def test_slope_fit_plain_reading_is_raised_by_neighbours():

@@ -1,0 +1,201 @@
+"""Calibration of the default AVAR posterior stratified by each term's share (issue 16.3).
+
+Datasets as in calibration_avar.py (its generator: `_grades.draw_sensor`, one hour at 100 Hz,
+deg/s; dataset i of seed s uses ``default_rng([s, i])``), each analysed with
+``avar_posterior(av)``: components QNBKR and the default prior, what users get.
+
+Per dataset and parameter a row: the truth; its *share* of the exact AVAR at its most
+sensitive tau (the fitted tau where ``share / sqrt(2/edf)``, the term's contribution in
+standard errors of the AVAR estimate, is largest) and that significance ``z``; the draws'
+quantiles; and the upper-limit flag under each rule of
+:func:`noisefit.posterior.upper_limits_from_avar` (``knee``, the default; ``precision``;
+``share``, the former fixed 5% share). The reported 90% interval is (q05, q95), or (0, q90)
+for an upper limit, so the coverage of every rule is read from the same draws.
+
+Bins of the share: absent (truth 0), < 1%, 1-5%, 5-25%, > 25%. Target: coverage 0.86-0.94
+in every bin with at least 30 datasets.
+
+    python benchmarks/calibration_shares.py --n 400 --seed 16        # run (resumable)
+    python benchmarks/calibration_shares.py --report                 # tables
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+sys.path.insert(0, str(HERE.parent))
+
+import _grades  # noqa: E402
+from _resumable import run_datasets  # noqa: E402
+
+import noisefit as nf  # noqa: E402
+from noisefit import bayes  # noqa: E402
+from noisefit.avar_posterior import avar_posterior  # noqa: E402
+from noisefit.classic import lsq_params  # noqa: E402
+from noisefit.params import NAMES  # noqa: E402
+from noisefit.posterior import UPPER_LIMIT_RULES, upper_limits_from_avar  # noqa: E402
+from noisefit.priors import unit_curves  # noqa: E402
+
+DEFAULT_OUT = HERE / "results" / "calibration_shares.csv"
+QUANTS = (0.05, 0.10, 0.5, 0.90, 0.95)
+FIELDS = (["dataset", "seed", "param", "truth", "present", "share", "z", "share_max",
+           "tau_sens", "knee", "z05", "lsq", "corr_QN"] + [f"q{round(100 * q):02d}" for q in QUANTS]
+          + [f"ul_{r}" for r in UPPER_LIMIT_RULES]
+          + ["converged", "n_steps", "seconds", "tau_min"])
+BINS = ((0.0, 0.01, "< 1%"), (0.01, 0.05, "1-5%"), (0.05, 0.25, "5-25%"), (0.25, 1.01, "> 25%"))
+
+
+def true_shares(truth, av, tau_range):
+    """name -> (share at the most sensitive fitted tau, z there, max share, that tau)."""
+    keep = (av.tau >= tau_range[0] * (1 - 1e-9)) & (av.tau <= tau_range[1] * (1 + 1e-9))
+    tau, edf = av.tau[keep], np.asarray(av.edf, float)[keep]
+    rel = np.sqrt(2.0 / np.maximum(edf, 1.0))
+    units = unit_curves(tau, av.dt)
+    comp = {n: getattr(truth, n) ** 2 * units[n] for n in NAMES}
+    tot = sum(comp.values())
+    out = {}
+    for n in NAMES:
+        share = comp[n] / tot
+        k = int(np.argmax(share / rel))
+        out[n] = (float(share[k]), float(share[k] / rel[k]), float(share.max()), float(tau[k]))
+    return out
+
+
+def precision_quantile(samples, av, tau_range, q=0.05, draws=1000):
+    """name -> the q quantile over draws of max_tau share / sqrt(2/edf) (the statistic of the
+    "precision" upper-limit rule, so other thresholds can be read from the CSV)."""
+    keep = (av.tau >= tau_range[0] * (1 - 1e-9)) & (av.tau <= tau_range[1] * (1 + 1e-9))
+    tau, edf = av.tau[keep], np.asarray(av.edf, float)[keep]
+    rel = np.sqrt(2.0 / np.maximum(edf, 1.0))
+    units = unit_curves(tau, av.dt)
+    total = samples["N"].shape[0]
+    idx = np.linspace(0, total - 1, min(draws, total)).astype(int)
+    comp = {n: samples[n][idx, None] ** 2 * units[n][None, :] for n in NAMES}
+    tot = sum(comp.values())
+    return {n: float(np.quantile(np.max(comp[n] / tot / rel, axis=1), q)) for n in NAMES}
+
+
+def analyse(dataset: int, seed: int) -> list[dict]:
+    rng = np.random.default_rng([seed, dataset])
+    truth = _grades.draw_sensor(rng)
+    y = nf.simulate(truth, _grades.N_SAMPLES, _grades.DT, seed=rng)
+    av = nf.allan_variance(y, _grades.DT, units=_grades.UNITS)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", bayes.ConvergenceWarning)
+        t0 = time.perf_counter()
+        post = avar_posterior(av, seed=int(rng.integers(2**31)))
+        sec = time.perf_counter() - t0
+    tr = post.fit.tau_range
+    shares = true_shares(truth, av, tr)
+    fit_av = av.select(tau_min=tr[0], tau_max=tr[1])
+    lsq = lsq_params(fit_av).as_dict()
+    flags = {r: upper_limits_from_avar(post.samples, post.names, av, tr, prior=post.prior, rule=r)
+             for r in UPPER_LIMIT_RULES}
+    z05 = precision_quantile(post.samples, av, tr)
+    lq, ln = np.log10(post.samples["Q"]), np.log10(post.samples["N"])
+    corr = float(np.corrcoef(lq, ln)[0, 1])
+    rows = []
+    for n in post.names:
+        s = post.samples[n]
+        q = np.quantile(s, QUANTS)
+        share, z, smax, ts = shares[n]
+        row = {"dataset": dataset, "seed": seed, "param": n, "truth": getattr(truth, n),
+               "present": getattr(truth, n) > 0, "share": share, "z": z, "share_max": smax,
+               "tau_sens": ts, "knee": post.prior.knee.get(n, math.nan), "z05": z05[n], "lsq": lsq[n],
+               "corr_QN": corr, "converged": post.diagnostics.converged,
+               "n_steps": post.diagnostics.n_steps, "seconds": sec, "tau_min": tr[0]}
+        row.update({f"q{round(100 * qq):02d}": v for qq, v in zip(QUANTS, q)})
+        row.update({f"ul_{r}": flags[r][n] for r in UPPER_LIMIT_RULES})
+        rows.append(row)
+    return rows
+
+
+def covered(df, rule: str) -> np.ndarray:
+    """The reported 90% interval covers the truth: (q05, q95), or (0, q90) for an upper limit."""
+    ul = df[f"ul_{rule}"].astype(str) == "True"
+    t = df["truth"].to_numpy(float)
+    two = (df["q05"].to_numpy(float) <= t) & (t <= df["q95"].to_numpy(float))
+    one = t <= df["q90"].to_numpy(float)
+    return np.where(ul, one, two)
+
+
+def report(outs: list[Path]) -> None:
+    import pandas as pd
+
+    df = pd.concat([pd.read_csv(o) for o in outs], ignore_index=True)
+    df = df.drop_duplicates(["dataset", "seed", "param"])
+    df["present"] = df["present"].astype(str) == "True"
+    n_sets = len(df[["seed", "dataset"]].drop_duplicates())
+    per = df.groupby(["seed", "dataset"]).first()
+    print(f"{n_sets} datasets (one hour at 100 Hz, _grades.draw_sensor), default prior; "
+          f"median {np.median(per['seconds']):.1f} s per posterior, converged "
+          f"{np.mean(per['converged'].astype(str) == 'True'):.3f}\n")
+    print("Coverage of the reported 90% interval by the term's share of the AVAR at its most "
+          "sensitive tau\n(n datasets; ul = fraction reported as upper limits); rules: "
+          + ", ".join(UPPER_LIMIT_RULES))
+    head = f"{'param':5s} {'bin':7s} {'n':>4s} " + " ".join(
+        f"{'cov_' + r:>14s} {'ul':>5s}" for r in UPPER_LIMIT_RULES)
+    print(head)
+    for n in NAMES:
+        s = df[df["param"] == n]
+        groups = [("absent", s[~s["present"]])]
+        for lo, hi, lab in BINS:
+            g = s[s["present"] & (s["share"] >= lo) & (s["share"] < hi)]
+            groups.append((lab, g))
+        groups.append(("present", s[s["present"]]))
+        for lab, g in groups:
+            if g.empty:
+                continue
+            cells = []
+            for r in UPPER_LIMIT_RULES:
+                c = covered(g, r)
+                se = math.sqrt(max(c.mean() * (1 - c.mean()), 1e-12) / len(c))
+                ul = np.mean(g[f"ul_{r}"].astype(str) == "True")
+                cells.append(f"{c.mean():6.3f} +-{se:5.3f} {ul:5.2f}")
+            print(f"{n:5s} {lab:7s} {len(g):4d} " + " ".join(cells))
+    print("\nMedian log10(posterior median / truth) and log10(lsq / truth) by bin (present terms; "
+          "bias), and the share of truths below q05 / above q95")
+    for n in NAMES:
+        s = df[(df["param"] == n) & df["present"]]
+        for lo, hi, lab in BINS:
+            g = s[(s["share"] >= lo) & (s["share"] < hi)]
+            if len(g) < 5:
+                continue
+            t = g["truth"].to_numpy(float)
+            b = np.median(np.log10(g["q50"].to_numpy(float) / t))
+            lq = g["lsq"].to_numpy(float)
+            bl = np.median(np.log10(np.where(lq > 0, lq, np.nan) / t)[lq > 0]) if (lq > 0).any() else math.nan
+            below = np.mean(t < g["q05"].to_numpy(float))
+            above = np.mean(t > g["q95"].to_numpy(float))
+            print(f"{n:5s} {lab:7s} {len(g):4d}  post {b:+.4f}  lsq {bl:+.4f}  "
+                  f"truth<q05 {below:.3f}  truth>q95 {above:.3f}")
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--n", type=int, default=400)
+    ap.add_argument("--seed", type=int, default=16)
+    ap.add_argument("--out", type=Path, action="append", default=None)
+    ap.add_argument("--shard", default="0/1")
+    ap.add_argument("--report", action="store_true")
+    a = ap.parse_args(argv)
+    outs = a.out or [DEFAULT_OUT]
+    if a.report:
+        report(outs)
+        return
+    k, K = (int(v) for v in a.shard.split("/"))
+    run_datasets(analyse, FIELDS, a.n, a.seed, outs[0], (k, K))
+    report(outs)
+
+
+if __name__ == "__main__":
+    main()
