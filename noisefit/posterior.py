@@ -144,11 +144,12 @@ class Posterior:
 
         Columns: unit, median, lo, hi (the `level` interval, default :attr:`level`),
         upper_limit, datasheet quantity / ds_median / ds_lo / ds_hi / ds_unit (bias
-        instability as the ADEV floor 0.664 B), the effective sample size and the
-        autocorrelation time from the sampler (an ensemble's walkers are not independent
-        chains, so arviz's r_hat does not apply), and a ``note``. With a predictive check,
+        instability as the ADEV floor 0.664 B), arviz's ess_bulk, ess_tail and r_hat (walkers
+        treated as chains: an ensemble's walkers are not independent, so r_hat is indicative
+        only), the sampler's own ess and autocorrelation time, and a ``note``. With a predictive check,
         a last row ``predictive_check`` names the taus the model does not explain.
         """
+        import arviz as az
         import pandas as pd
 
         from noisefit import units as _units
@@ -156,6 +157,8 @@ class Posterior:
 
         level = self.level if level is None else check_level(level)
         iv = self.interval(level)
+        stats = az.summary(self.to_arviz(), var_names=[f"log10_{n}" for n in self.names],
+                           kind="diagnostics")
         rows = []
         info = self.diagnostics
         for n in self.names:
@@ -168,6 +171,9 @@ class Posterior:
                 q, v, lo, hi, unit = datasheet_values(n, med, iv[n][0], iv[n][1], self.units)
                 row.update({"datasheet": q, "ds_median": v, "ds_lo": lo, "ds_hi": hi,
                             "ds_unit": unit})
+            st = stats.loc[f"log10_{n}"]
+            row.update({"ess_bulk": float(st["ess_bulk"]), "ess_tail": float(st["ess_tail"]),
+                        "r_hat": float(st["r_hat"])})
             if info is not None:
                 row.update({"ess": info.ess.get(n, np.nan),
                             "autocorr_time": info.autocorr_time.get(n, np.nan)})
