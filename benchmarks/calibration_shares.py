@@ -16,7 +16,9 @@ Bins of the share: absent (truth 0), < 1%, 1-5%, 5-25%, > 25%. Target: coverage 
 in every bin with at least 30 datasets.
 
     python benchmarks/calibration_shares.py --n 400 --seed 16        # run (resumable)
-    python benchmarks/calibration_shares.py --report                 # tables
+    python benchmarks/calibration_shares.py --focus Q --seed 17 \
+        --out benchmarks/results/calibration_shares_focusQ.csv      # Q at 0.5-30% of AVAR(dt)
+    python benchmarks/calibration_shares.py --report --out A.csv --out B.csv   # pooled tables
 """
 
 from __future__ import annotations
@@ -84,9 +86,27 @@ def precision_quantile(samples, av, tau_range, q=0.05, draws=1000):
     return {n: float(np.quantile(np.max(comp[n] / tot / rel, axis=1), q)) for n in NAMES}
 
 
+FOCUS_SHARE = (0.005, 0.30)  # --focus Q: Q's share of AVAR(dt), log-uniform in this range
+FOCUS = {"": None}
+
+
+def focus_q(truth, rng):
+    """The sensor with Q replaced so that 3 Q^2/dt^2 is a share log-uniform in FOCUS_SHARE of
+    the eq. (14) AVAR at tau = dt (the small-share bins the population rarely fills)."""
+    from noisefit import theory
+
+    rest = float(np.asarray(theory.avar(truth.replace(Q=0.0), np.array([_grades.DT]),
+                                        dt=_grades.DT))[0])
+    share = 10 ** rng.uniform(*np.log10(FOCUS_SHARE))
+    q = math.sqrt(share / (1 - share) * rest * _grades.DT**2 / 3)
+    return truth.replace(Q=q)
+
+
 def analyse(dataset: int, seed: int) -> list[dict]:
     rng = np.random.default_rng([seed, dataset])
     truth = _grades.draw_sensor(rng)
+    if FOCUS[""] == "Q":
+        truth = focus_q(truth, rng)
     y = nf.simulate(truth, _grades.N_SAMPLES, _grades.DT, seed=rng)
     av = nf.allan_variance(y, _grades.DT, units=_grades.UNITS)
     with warnings.catch_warnings():
@@ -187,7 +207,10 @@ def main(argv=None) -> None:
     ap.add_argument("--out", type=Path, action="append", default=None)
     ap.add_argument("--shard", default="0/1")
     ap.add_argument("--report", action="store_true")
+    ap.add_argument("--focus", default="", choices=["", "Q"],
+                    help="Q: replace Q by a share of AVAR(dt) log-uniform in 0.5-30%%")
     a = ap.parse_args(argv)
+    FOCUS[""] = a.focus or None
     outs = a.out or [DEFAULT_OUT]
     if a.report:
         report(outs)

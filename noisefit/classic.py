@@ -164,9 +164,9 @@ def slope_fit(av, *, components="QNBKR", level: float = 0.9, refine: bool = True
        ``p`` lies below the ADEV everywhere; the highest such line that stays below the
        upper `level` confidence limits of the ADEV (``av.ci(level)``, each a one-sided
        ``(1 + level)/2`` bound) at every tau is read at the standard tau. The interval is
-       ``(0, bound)`` and ``upper_limits[name]`` is True. For B (slope 0) this is the upper
-       confidence limit of the ADEV minimum / 0.664: where the floor is not flat, B is read
-       at the minimum as an upper bound (the plain ``min ADEV / 0.664`` is in
+       ``(0, bound)`` and ``upper_limits[name]`` is True. For B (slope 0) this is the lowest upper
+       confidence limit of the ADEV (at or near its minimum) / 0.664: where the floor is not
+       flat, B is read at the minimum as an upper bound (the plain ``min ADEV / 0.664`` is in
        ``diagnostics.bounds["B"]["min_adev_reading"]``). ``diagnostics.bounds`` has the
        line and the tau it touches.
 
