@@ -63,6 +63,7 @@ from noisefit.validation import check_bool, check_dt, check_level, check_units
 __all__ = [
     "AllanVariance",
     "ConstantChannelError",
+    "PhaseDataWarning",
     "allan_variance",
     "averaging_factors",
     "greenhall_edf",
@@ -282,7 +283,8 @@ class AllanVariance:
 
 
 def allan_variance(y, dt: float, *, taus="octave", overlapping: bool = True, alpha=None,
-                   units: str | None = None) -> AllanVariance:
+                   units: str | None = None, data_type: str = "rate",
+                   nominal_hz: float | None = None) -> AllanVariance:
     """Empirical Allan variance of rate samples.
 
     Parameters
@@ -310,7 +312,21 @@ def allan_variance(y, dt: float, *, taus="octave", overlapping: bool = True, alp
         Power-law noise type per tau for the edf (see module docstring). None identifies it
         from the data by the lag-1 autocorrelation (`noise_alpha`).
     units : str or None
-        Rate units of ``y``, carried along for reports.
+        Rate units of ``y``, carried along for reports. With ``data_type="phase"`` the phase
+        unit (s (default), ms, us, ns, ps, fs); with ``"freq"`` the frequency unit ("1"
+        (default), ppm, ppb, ppt, or "Hz" with ``nominal_hz``).
+    data_type : "rate" | "phase" | "freq"
+        "rate" (default): ``y`` is the rate as above. "phase": ``y`` is a clock's time error
+        x (n + 1 points at spacing ``dt`` = tau0), converted once to fractional frequency
+        ``(x[i+1] - x[i]) / tau0`` (:func:`noisefit.deviations.to_freq`), so the overlapping
+        ADEV equals Stable32's and allantools' ``oadev`` on the phase; a NaN phase point
+        makes the two frequencies beside it missing. "freq": fractional frequency, treated
+        as rate data. Both give ``units="1"`` (fractional frequency). Phase data passed as
+        rate are not converted: a time unit in ``units`` then raises, and a curve that rises
+        from the first tau (ADEV slope above +0.25 over m = 1..4, the signature of an
+        integrated signal such as phase or angle) gives a :class:`PhaseDataWarning`.
+    nominal_hz : float or None
+        The nominal frequency f0 in Hz for ``data_type="freq"`` with ``units="Hz"``.
 
     Returns
     -------
@@ -320,6 +336,7 @@ def allan_variance(y, dt: float, *, taus="octave", overlapping: bool = True, alp
     dt = check_dt(dt)
     overlapping = check_bool(overlapping, "overlapping")
     units = check_units(units)
+    y, units, as_rate = _clock_input(y, dt, data_type, units, nominal_hz)
     s = _prepare(y)
     n, c = s.y2.shape
     m = averaging_factors(taus, n, dt, overlapping=overlapping)
@@ -371,9 +388,58 @@ def allan_variance(y, dt: float, *, taus="octave", overlapping: bool = True, alp
         edf[:, j] = seen[key]
     if s.one_d:
         avar, edf, terms = avar[:, 0], edf[:, 0], terms[:, 0]
+    if as_rate:
+        _warn_if_phase_like(m, avar)
     return AllanVariance(tau=m * dt, m=m, avar=avar, n_samples=n, dt=dt, edf=edf, alpha=alpha_arr,
                          overlapping=overlapping, units=units, n_terms=terms,
                          missing=int(s.missing[0]) if s.one_d else s.missing)
+
+
+class PhaseDataWarning(UserWarning):
+    """The rate data look like an integrated signal (phase, angle): pass data_type="phase"."""
+
+
+_TIME_UNITS = ("s", "ms", "us", "ns", "ps", "fs")
+
+
+def _clock_input(y, dt, data_type, units, nominal_hz):
+    """(rate samples, units, is rate data) for `allan_variance`'s data_type."""
+    if data_type == "rate":
+        if nominal_hz is not None:
+            raise ValueError("nominal_hz is for data_type='freq' with units='Hz'")
+        if units in _TIME_UNITS:
+            raise ValueError(f"units={units!r} is a time unit, not a rate unit: for a clock's "
+                             "time error (phase) pass data_type='phase' (and units= its unit)")
+        return y, units, True
+    if data_type not in ("phase", "freq"):
+        raise ValueError(f"data_type = {data_type!r}; use 'rate' (default), 'phase' (time error "
+                         "in s) or 'freq' (fractional frequency)")
+    from noisefit.deviations import to_freq
+
+    return to_freq(y, dt, data_type=data_type, units=units, nominal_hz=nominal_hz), "1", False
+
+
+_PHASE_SLOPE = 0.25
+
+
+def _warn_if_phase_like(m, avar) -> None:
+    """PhaseDataWarning when the ADEV rises from m = 1 to m = 4 with slope > +0.25 in every
+    channel: rate data of a sensor are white noise or quantization there (slope -1/2 or -1);
+    phase or angle passed as rate is a random walk or smoother (+1/2 or more)."""
+    import warnings
+
+    idx = np.flatnonzero(np.isin(m, (1, 4)))
+    if idx.size != 2:
+        return
+    a = np.atleast_2d(np.asarray(avar).T).T[idx]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        slope = 0.5 * np.log(a[1] / a[0]) / math.log(4.0)
+    if np.all(np.isfinite(slope)) and np.all(slope > _PHASE_SLOPE):
+        warnings.warn(f"the Allan deviation rises from the first tau (slope {float(np.min(slope)):+.2f} "
+                      "over m = 1..4): rate data of a sensor fall there. If these are a clock's "
+                      "time error (phase) or an integrated angle, pass data_type='phase'; if the "
+                      "rate really is a random walk, ignore this warning", PhaseDataWarning,
+                      stacklevel=3)
 
 
 def averaging_factors(taus, n_samples: int, dt: float, *, overlapping: bool = True) -> np.ndarray:

@@ -3,6 +3,8 @@
     noisefit demo [--kalman] [--out DIR] [--seed S] [--quick] [--quiet]
     noisefit analyze FILE [--column C ...] [--rate HZ | --dt S | --time-column T] [--units U]
                      [--time-units s|ms|us|ns] [--gaps error|nan]
+                     [--data-type rate|phase|freq] [--tau0 S] [--nominal-hz F]
+                     [--deviations adev,mdev,tdev,hdev,totdev]
                      [--method slope,lsq,avar,kalman] [--claim CLAIM ...] [--out DIR] [--seed S]
     noisefit simulate [--params P] --rate HZ --duration S --out FILE [--units U] [--seed S]
 
@@ -25,6 +27,13 @@ values without a comparison operator (every claim has one) is taken as FILE. Eac
 claims on one quantity in different units (``bias_instability<=25 deg/h`` for the gyros,
 ``bias_instability<=0.2 mg`` for the accelerometers) are all kept, each applied to the
 channels whose units it fits.
+
+Clock data: ``--data-type phase`` (a time error in s, or ``--units ns``/``ps``) or ``freq``
+(fractional frequency, or ``--units ppm``/``ppb``, or ``--units Hz --nominal-hz 10e6``), with
+``--tau0`` (the same as ``--dt``). The Allan variance is then that of the fractional frequency
+(it equals Stable32's overlapping ADEV on the phase) and the fits are in fractional frequency
+("1"); ``--deviations`` adds the Stable32 tables (tau, N, alpha, sigma, min, max at 68.3%) of
+the named deviations (default adev for clock data) to the report and results.json.
 
 Output files are written atomically (:mod:`noisefit._files`); earlier results in ``--out``
 and a symbolic link in the way (replaced by a plain file, its target untouched) are stated
@@ -197,14 +206,31 @@ class _Log:
 
 
 def _fit_channel(name, y, dt, units, methods, *, components, seed, quick, progress, log, claims,
-                 truth=None):
+                 truth=None, data_type="rate", deviations=()):
     """AVAR and every requested method for one channel -> ChannelReport. `claims`: the list of
     :func:`_parse_claims`; those that do not fit the channel's units are noted, not checked."""
+    import numpy as np
+
     import noisefit as nf
     from noisefit.report import ChannelReport
 
     log(f"{name}: Allan variance of {y.shape[0]} samples")
-    av = nf.allan_variance(y, dt, units=units)
+    if data_type == "rate":
+        av = nf.allan_variance(y, dt, units=units)
+    else:  # load gave s or fractional frequency
+        av = nf.allan_variance(y, dt, data_type=data_type)
+        units = av.units
+    tables, notes = [], []
+    if deviations:
+        from noisefit.deviations import deviation
+
+        if not np.all(np.isfinite(y)):
+            notes.append(f"deviations {', '.join(deviations)} not computed: the record has gaps")
+        else:
+            log(f"{name}: deviations {', '.join(deviations)}")
+            kind_of = "freq" if data_type == "rate" else data_type
+            for k in deviations:
+                tables.append(deviation(y, dt, kind=k, data_type=kind_of, taus="octave"))
     results = []
     post_kw = dict(seed=seed, progress=progress, components=components)
     if quick:
@@ -224,7 +250,7 @@ def _fit_channel(name, y, dt, units, methods, *, components, seed, quick, progre
             log(f"{name}: Kalman posterior: optimisation and JIT compilation first (tens of seconds "
                 "on first use), then sampling")
             results.append(nf.kalman_posterior(y, dt, units=units, **post_kw))
-    checks, notes = [], []
+    checks = []
     if claims:
         if units is None:
             raise UsageError("--claims needs the data's units: pass --units (e.g. --units deg/s)")
@@ -243,7 +269,7 @@ def _fit_channel(name, y, dt, units, methods, *, components, seed, quick, progre
             for r in results:  # one claim a call: claims on one quantity must not collide
                 checks.append(pd.concat([check_datasheet(r, **{key: claim}) for key, claim in applicable]))
     return ChannelReport(name=name, av=av, results=tuple(results), truth=truth, checks=tuple(checks),
-                         notes=tuple(notes))
+                         notes=tuple(notes), deviations=tuple(tables))
 
 
 def _unusable(y) -> str | None:
@@ -262,9 +288,9 @@ def _unusable(y) -> str | None:
 def _print_channel(ch, truth=None) -> None:
     import pandas as pd
 
-    from noisefit.report import datasheet_table, rate_table
+    from noisefit.report import datasheet_table, has_datasheet_units, rate_table
 
-    table = (datasheet_table(ch.results, truth=truth, units=ch.units) if ch.units is not None
+    table = (datasheet_table(ch.results, truth=truth, units=ch.units) if has_datasheet_units(ch.units)
              else rate_table(ch.results, truth=truth))
     with pd.option_context("display.width", 200, "display.max_columns", 20, "display.max_colwidth", 40):
         print(f"\n== {ch.name} ({ch.units or 'units not given'}) ==")
@@ -273,6 +299,9 @@ def _print_channel(ch, truth=None) -> None:
             print("\ndatasheet claims (posteriors: p = P(claim holds | data), consistent if p >= 0.95, "
                   "inconsistent if p <= 0.05; classic fits: from their intervals)")
             print(claims_table(ch.checks).to_string())
+        for d in ch.deviations:
+            print(f"\n{d.kind} (Stable32 table, {d.units}, min/max at 68.3%)")
+            print(d.to_frame().to_string(index=False, float_format=lambda v: f"{v:.4e}"))
         for note in ch.notes:
             print(f"note: {note}")
 
@@ -374,10 +403,13 @@ def _cmd_analyze(args) -> int:
         columns = [c for item in args.column for c in item.split(",") if c.strip()]
         columns = [int(c) if c.strip().lstrip("-").isdigit() else c.strip() for c in columns]
     log(f"reading {args.file}")
+    clock = args.data_type != "rate"
+    if clock and isinstance(units, list):
+        raise UsageError("--units for --data-type phase/freq is one unit for every column")
     try:
         rec = nf.load(args.file, column=columns, rate=args.rate, dt=args.dt, time_column=args.time_column,
                       units=units, topic=args.topic, nonuniform=args.nonuniform, time_units=args.time_units,
-                      gaps=args.gaps)
+                      gaps=args.gaps, data_type=args.data_type, nominal_hz=args.nominal_hz)
     except TypeError as err:  # load's documented TypeError: a column of complex or object data
         raise UsageError(str(err)) from None
     y = rec.y[:, None] if rec.y.ndim == 1 else rec.y
@@ -404,7 +436,8 @@ def _cmd_analyze(args) -> int:
             try:
                 channels.append(_fit_channel(name, y[:, i], rec.dt, rec.column_units[i], methods,
                                              components=args.components, seed=args.seed, quick=args.quick,
-                                             progress=args.progress, log=log, claims=claims))
+                                             progress=args.progress, log=log, claims=claims,
+                                             data_type=rec.data_type, deviations=args.deviation_kinds))
                 continue
             except ValueError as err:  # the documented error of a series that cannot be fitted
                 if type(err).__name__ == "LinAlgError" and err.__class__.__module__.startswith("numpy"):
@@ -583,12 +616,22 @@ def _build_parser() -> argparse.ArgumentParser:
                    help="column name or index (repeat, or comma-separate, for several)")
     g = a.add_mutually_exclusive_group()
     g.add_argument("--rate", type=float, help="sampling rate in Hz")
-    g.add_argument("--dt", type=float, help="sampling interval in s")
+    g.add_argument("--dt", "--tau0", dest="dt", type=float,
+                   help="sampling interval in s (--tau0 for clock data)")
     g.add_argument("--time-column", dest="time_column", metavar="T", help="column of time stamps")
     a.add_argument("--time-units", dest="time_units", choices=("s", "ms", "us", "ns"),
                    help="unit of the time stamps (default: from the column name, else s)")
     a.add_argument("--units", help="rate units of the data, e.g. deg/s, rad/s, deg/h, m/s^2, g, mg "
                    "(comma-separated: one per column)")
+    a.add_argument("--data-type", dest="data_type", choices=("rate", "phase", "freq"), default="rate",
+                   help="rate (sensor rate data, default), phase (a clock's time error; --units s, "
+                   "ns, ps) or freq (fractional frequency; --units 1, ppm, ppb, or Hz with "
+                   "--nominal-hz)")
+    a.add_argument("--nominal-hz", dest="nominal_hz", type=float, metavar="F",
+                   help="nominal frequency in Hz of --data-type freq --units Hz data")
+    a.add_argument("--deviations", metavar="LIST", default=None,
+                   help="Stable32 tables to add: comma-separated subset of adev,mdev,tdev,hdev,totdev "
+                   "(default adev for clock data, none for rate data)")
     a.add_argument("--gaps", choices=("error", "nan"), default="error",
                    help="missing or non-numeric samples and dropped time stamps: stop (default) or "
                    "read them as NaN gaps")
@@ -642,7 +685,29 @@ def _finish_analyze_args(args) -> None:
     if args.file is None:
         raise UsageError("the following arguments are required: FILE (see 'noisefit analyze --help')")
     units = None
-    if args.units is not None:
+    if args.nominal_hz is not None and not (args.data_type == "freq" and args.units == "Hz"):
+        raise UsageError("--nominal-hz is for --data-type freq --units Hz")
+    kinds = ("adev", "mdev", "tdev", "hdev", "totdev")
+    if args.deviations is None:
+        args.deviation_kinds = ("adev",) if args.data_type != "rate" else ()
+    else:
+        args.deviation_kinds = tuple(k.strip().lower() for k in args.deviations.split(",") if k.strip())
+        bad = [k for k in args.deviation_kinds if k not in kinds]
+        if bad:
+            raise UsageError(f"--deviations {bad[0]!r}: use a comma-separated subset of {','.join(kinds)}")
+    if args.data_type != "rate":
+        from noisefit.deviations import FREQ_UNITS, PHASE_UNITS
+
+        table = PHASE_UNITS if args.data_type == "phase" else FREQ_UNITS
+        if args.units is not None and args.units not in table:
+            raise UsageError(f"--units {args.units!r} is not a {args.data_type} unit; use one of "
+                             f"{', '.join(table)}")
+        if args.units == "Hz" and args.nominal_hz is None:
+            raise UsageError("--units Hz needs --nominal-hz F (the nominal frequency, e.g. 10e6)")
+        if claims or args.claim:
+            raise UsageError("--claim checks datasheet quantities of gyros and accelerometers; it does "
+                             "not apply to --data-type phase/freq")
+    elif args.units is not None:
         units = [u.strip() for u in args.units.split(",") if u.strip()]
         from noisefit import units as _units
 

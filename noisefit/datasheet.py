@@ -365,7 +365,11 @@ def results_dict(result, *, bias_convention: str = "adev_floor", interval: float
     }
     if is_posterior(result):
         out["interval_level"] = interval
-    if u is not None:
+    if u == "1":  # clock data: fractional frequency, the power-law coefficients beside
+        from noisefit.clock import h_frame
+
+        out["h_coefficients"] = _jsonable(h_frame(result).reset_index().to_dict(orient="records"))
+    elif u is not None and _has_rate_kind(u):
         sheet = {}
         posterior = is_posterior(result)
         for quantity in params.to_datasheet(u, bias_convention=bias_convention):
@@ -389,14 +393,33 @@ def results_dict(result, *, bias_convention: str = "adev_floor", interval: float
     return out
 
 
+def _has_rate_kind(u) -> bool:
+    try:
+        _units.rate_kind(u)
+    except ValueError:
+        return False
+    return True
+
+
+def _stability_dict(d, level: float = 0.683) -> dict:
+    frame = d.to_frame(level)
+    cols = {c: [v.item() if hasattr(v, "item") else v for v in frame[c].to_numpy()]
+            for c in frame.columns}
+    return {"kind": d.kind, "units": d.units, "level": level, "tau0": d.tau0,
+            "n_phase": int(d.n_phase), "columns": cols}
+
+
 def write_results_json(path, channels, *, truth=None, meta: Mapping | None = None,
-                       bias_convention: str = "adev_floor") -> Path:
+                       bias_convention: str = "adev_floor", stability=None) -> Path:
     """Write every result to a JSON file.
 
     Args:
         channels: ``{channel name: [results]}`` or a list of results (one unnamed channel).
         truth: NoiseParams used to simulate the data (or ``{channel: NoiseParams}``), written beside.
         meta: extra top-level information (command line, data file, seed, ...).
+        stability: ``{channel name: [Deviation, ...]}``: Stable32 tables written under the
+            channel's ``"stability"`` as ``{kind, units, level, columns: {AF, tau, N, alpha,
+            min_sigma, sigma, max_sigma, edf}}``.
     """
     from noisefit import __version__
 
@@ -409,10 +432,11 @@ def write_results_json(path, channels, *, truth=None, meta: Mapping | None = Non
            "meta": _jsonable(dict(meta or {})), "channels": []}
     for name, results in channels.items():
         t = truth.get(name) if isinstance(truth, Mapping) else truth
-        doc["channels"].append({"name": str(name),
-                                "truth": None if t is None else _jsonable(t),
-                                "results": [results_dict(r, bias_convention=bias_convention)
-                                            for r in results]})
+        entry = {"name": str(name), "truth": None if t is None else _jsonable(t),
+                 "results": [results_dict(r, bias_convention=bias_convention) for r in results]}
+        if stability and stability.get(name):
+            entry["stability"] = [_stability_dict(d) for d in stability[name]]
+        doc["channels"].append(entry)
     path = Path(path)
     atomic_write_text(path, json.dumps(doc, indent=2, allow_nan=False))
     return path

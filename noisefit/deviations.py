@@ -62,6 +62,7 @@ __all__ = [
     "phase_to_freq",
     "freq_to_phase",
     "to_phase",
+    "to_freq",
     "greenhall_edf",
     "totdev_edf",
     "noise_id",
@@ -140,6 +141,16 @@ class Deviation:
         """Units of `dev`: "s" for tdev, "1" (fractional frequency) otherwise."""
         return "s" if self.kind == "tdev" else "1"
 
+    def to_frame(self, level: float = 0.683):
+        """The Stable32 table as a pandas DataFrame: ``AF`` (m), ``tau`` (s), ``N`` (terms),
+        ``alpha``, ``min_sigma``, ``sigma``, ``max_sigma`` (`ci` at ``level``), ``edf``; the
+        deviation in `units`."""
+        import pandas as pd
+
+        lo, hi = self.ci(level)
+        return pd.DataFrame({"AF": self.m, "tau": self.tau, "N": self.n, "alpha": self.alpha,
+                             "min_sigma": lo, "sigma": self.dev, "max_sigma": hi, "edf": self.edf})
+
     def ci(self, level: float = 0.683) -> tuple[np.ndarray, np.ndarray]:
         """Chi-square interval (lo, hi) of the deviation at confidence ``level``.
 
@@ -197,6 +208,38 @@ def to_phase(data, tau0: float, *, data_type: str = "phase", units: str | None =
     else:
         y = arr * scale
     return freq_to_phase(y - y.mean(), tau0)
+
+
+def to_freq(data, tau0: float, *, data_type: str = "phase", units: str | None = None,
+            nominal_hz: float | None = None) -> np.ndarray:
+    """Fractional frequency (dimensionless) from phase or frequency data, for
+    :func:`noisefit.allan_variance`'s ``data_type``.
+
+    ``data`` (n,) or (n, c), time along axis 0. Phase (time error, ``units`` s (default), ms,
+    us, ns, ps, fs): ``y[i] = (x[i+1] - x[i]) / tau0`` (`phase_to_freq`), n - 1 values; a NaN
+    phase point (a gap) makes both frequencies beside it NaN. Frequency (``units`` "1"
+    (default), ppm, ppb, ppt, or "Hz" with ``nominal_hz`` f0: ``y = (f - f0) / f0``): scaled,
+    NaN kept. tau0 in s.
+    """
+    tau0 = check_dt(tau0, "tau0")
+    data_type, scale, offset = _check_input_kind(data_type, units, nominal_hz)
+    arr = np.asarray(data)
+    if arr.dtype.kind not in "iuf":
+        raise TypeError(f"data must hold real numbers (float or int), not dtype {arr.dtype}")
+    if arr.ndim not in (1, 2):
+        raise ValueError(f"data has shape {arr.shape}; pass (n,) or (n, channels)")
+    arr = arr.astype(np.float64, copy=False)
+    if np.isinf(arr).any():
+        raise ValueError("data has infinite values; remove them (NaN marks a missing point)")
+    if data_type == "phase":
+        if arr.shape[0] < 4:
+            raise ValueError(f"data has {arr.shape[0]} phase points; pass at least 4")
+        if arr.ndim == 1 and np.isfinite(arr).all():
+            return phase_to_freq(arr * scale if scale != 1.0 else arr, tau0)
+        return np.diff(arr * scale, axis=0) / tau0
+    if offset is not None:
+        return (arr - offset) / offset
+    return arr * scale if scale != 1.0 else arr
 
 
 def _series(values, name: str) -> np.ndarray:

@@ -37,7 +37,8 @@ import numpy as np
 from noisefit import units as _units
 from noisefit.validation import check_dt, check_units
 
-__all__ = ["Recording", "load", "NonUniformSamplingWarning", "TimeUnitWarning"]
+__all__ = ["Recording", "load", "NonUniformSamplingWarning", "TimeUnitWarning", "read_curve",
+           "read_stable32", "StabilityTable", "STABLE32_SIGMA_TYPES"]
 
 
 class NonUniformSamplingWarning(UserWarning):
@@ -61,6 +62,9 @@ class Recording:
         column_units: rate unit of each column (None where unknown).
         source: the path that was read.
         t0: first time stamp in seconds (None when dt came from `rate`/`dt`).
+        data_type: ``"rate"`` (sensor rate data), ``"phase"`` (a clock's time error, ``y`` in
+            s) or ``"freq"`` (fractional frequency, ``y`` dimensionless): pass it on to
+            ``allan_variance(y, dt, data_type=rec.data_type)``.
 
     Properties ``missing`` (row mask), ``n_missing`` and ``gaps`` (``(start, length)`` runs)
     describe the NaN samples that ``load(..., gaps="nan")`` keeps.
@@ -73,6 +77,7 @@ class Recording:
     column_units: tuple[str | None, ...]
     source: str = ""
     t0: float | None = None
+    data_type: str = "rate"
 
     def __iter__(self):
         yield self.y
@@ -120,7 +125,8 @@ class Recording:
                 raise ValueError(f"channel {key} out of range: this recording has {len(self.columns)}")
         y = self.y if self.y.ndim == 1 else self.y[:, i]
         u = self.column_units[i]
-        return Recording(y, self.dt, u, (self.columns[i],), (u,), self.source, self.t0)
+        return Recording(y, self.dt, u, (self.columns[i],), (u,), self.source, self.t0,
+                         self.data_type)
 
     def __repr__(self) -> str:
         gaps = f", missing={self.n_missing} in {len(self.gaps)} gaps" if self.n_missing else ""
@@ -651,7 +657,8 @@ def _as_list(value) -> list:
 
 def load(path, *, column=None, rate: float | None = None, dt: float | None = None,
          time_column=None, units=None, topic: str | None = None, tolerance: float = 0.25,
-         nonuniform: str = "raise", time_units: str | None = None, gaps: str = "error") -> Recording:
+         nonuniform: str = "raise", time_units: str | None = None, gaps: str = "error",
+         data_type: str = "rate", nominal_hz: float | None = None) -> Recording:
     """Read a static recording and return a :class:`Recording` (it unpacks as ``y, dt``).
 
     Args:
@@ -692,6 +699,14 @@ def load(path, *, column=None, rate: float | None = None, dt: float | None = Non
             Recording's ``gaps`` lists the runs of missing samples as (start index, length) and
             ``n_missing`` counts them. Duplicated or backward stamps are errors either way, and
             so is a record that would be more than half NaN after filling.
+        data_type: ``"rate"`` (default: rate units as above), ``"phase"`` (a clock's time
+            error; `units` s (default), ms, us, ns, ps, fs; returned in s) or ``"freq"``
+            (frequency; `units` "1" fractional (default), ppm, ppb, ppt, or "Hz" with
+            `nominal_hz`; returned as fractional frequency ``(f - f0) / f0``). The Recording's
+            ``units`` are then "s" or "1" and its ``data_type`` says which. Stable32's data
+            files (one column, ``#`` comments, e.g. ``5071A_phase.txt.gz``, ``PHASE.DAT``) read
+            this way with ``dt=`` their tau0.
+        nominal_hz: the nominal frequency f0 in Hz, for ``data_type="freq", units="Hz"``.
 
     Raises:
         FileNotFoundError: `path` does not exist.
@@ -784,6 +799,11 @@ def load(path, *, column=None, rate: float | None = None, dt: float | None = Non
                          f"{_names(table.columns)})")
 
     # units
+    if data_type != "rate":
+        return _clock_recording(table, names, path, gaps, index, step, t0, single, data_type,
+                                units, nominal_hz)
+    if nominal_hz is not None:
+        raise ValueError("nominal_hz is for data_type='freq' with units='Hz'")
     if units is None:
         col_units = [table.units.get(c) for c in names]
     elif isinstance(units, str):
@@ -813,6 +833,36 @@ def load(path, *, column=None, rate: float | None = None, dt: float | None = Non
         y = y[:, 0]
     common = col_units[0] if len(set(col_units)) == 1 else None
     return Recording(y, step, common, tuple(names), tuple(col_units), str(path), t0)
+
+
+def _clock_recording(table, names, path, gaps, index, step, t0, single, data_type, units,
+                     nominal_hz) -> Recording:
+    """load() for phase (-> s) and frequency (-> fractional) data."""
+    from noisefit.deviations import FREQ_UNITS, PHASE_UNITS, _check_input_kind
+
+    if data_type not in ("phase", "freq"):
+        raise ValueError(f"data_type={data_type!r}: use 'rate' (default), 'phase' (time error) or "
+                         "'freq' (frequency)")
+    if units is not None and not isinstance(units, str):
+        raise TypeError(f"units for {data_type} data must be one string such as "
+                        f"{list(PHASE_UNITS if data_type == 'phase' else FREQ_UNITS)}, not "
+                        f"{type(units).__name__}")
+    try:
+        _, scale, offset = _check_input_kind(data_type, units, nominal_hz)
+    except ValueError as err:
+        raise ValueError(f"{path}: {err}") from None
+    y = _samples(table, names, path, gaps)
+    if index is not None:
+        full = np.full((int(index[-1]) + 1, y.shape[1]), np.nan)
+        full[index] = y
+        y = full
+    y = (y - offset) / offset if offset is not None else y * scale
+    if y.shape[0] < 4:
+        raise ValueError(f"{path}: only {y.shape[0]} points; a stability analysis needs many more")
+    if single:
+        y = y[:, 0]
+    unit = "s" if data_type == "phase" else "1"
+    return Recording(y, step, unit, tuple(names), (unit,) * len(names), str(path), t0, data_type)
 
 
 def _positive(v) -> bool:
@@ -850,3 +900,213 @@ def _samples(table: _Table, names: list[str], path: Path, gaps: str) -> np.ndarr
         if empty:
             raise ValueError(f"{path}: column {empty[0]!r} holds no numbers")
     return y
+
+
+# ----------------------------------------------------------------------------------------------
+# Curves computed elsewhere: Stable32 tables and allan_variance_ros's allan_variance.csv
+
+#: Stable32's "Sigma Type" -> noisefit's name (deviations.KINDS where it has one).
+STABLE32_SIGMA_TYPES = {"allan": "adev_nonoverlapping", "overlapping allan": "adev",
+                        "modified allan": "mdev", "time": "tdev", "hadamard": "hdev_nonoverlapping",
+                        "overlapping hadamard": "hdev", "total": "totdev",
+                        "modified total": "mtotdev", "time total": "ttotdev",
+                        "hadamard total": "htotdev", "tie rms": "tierms", "theo1": "theo1"}
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class StabilityTable:
+    """A Stable32 "STATISTICS FOR FILE" table, read by :func:`read_stable32`.
+
+    Attributes:
+        kind: noisefit's name of the sigma type (`STABLE32_SIGMA_TYPES`: "adev" for
+            Overlapping Allan, "adev_nonoverlapping" for Allan, "mdev", "tdev", "hdev",
+            "totdev", ...); sigma_type: Stable32's own words.
+        data_type: "phase" or "freq" (Stable32's "Phase/Frequency Data Points").
+        n_points: number of data points analysed.
+        af, tau, n, alpha: averaging factor, tau (s), number of terms ("#"), noise type (a
+            float array, NaN where the table has none, e.g. TIE rms).
+        min_sigma, sigma, max_sigma: the deviation and its interval (NaN where Stable32
+            printed 0, i.e. did not compute one); fractional frequency, s for the time
+            deviations.
+        confidence: Stable32's confidence factor (0.683 by default).
+        source: the file read.
+    """
+
+    kind: str
+    sigma_type: str
+    data_type: str
+    n_points: int
+    af: np.ndarray
+    tau: np.ndarray
+    n: np.ndarray
+    alpha: np.ndarray
+    min_sigma: np.ndarray
+    sigma: np.ndarray
+    max_sigma: np.ndarray
+    confidence: float
+    source: str
+
+    def to_frame(self):
+        """The table as a pandas DataFrame (columns AF, tau, N, alpha, min_sigma, sigma,
+        max_sigma), like :meth:`noisefit.deviations.Deviation.to_frame`."""
+        import pandas as pd
+
+        return pd.DataFrame({"AF": self.af, "tau": self.tau, "N": self.n, "alpha": self.alpha,
+                             "min_sigma": self.min_sigma, "sigma": self.sigma,
+                             "max_sigma": self.max_sigma})
+
+_S32_POINTS = re.compile(r"#\s*(Phase|Frequency)\s+Data\s+Points\s+(\d+)\s+thru\s+(\d+)", re.I)
+_S32_TYPE = re.compile(r"#\s*Sigma\s+Type:\s*(.+?)\s*$", re.I)
+_S32_CONF = re.compile(r"#\s*Confidence\s+Factor\s*=\s*([0-9.eE+-]+)", re.I)
+
+
+def read_stable32(path) -> StabilityTable:
+    """Read a Stable32 statistics table (the text Stable32 writes for a sigma-tau run: ``#``
+    header with "Phase/Frequency Data Points i thru j", "Sigma Type: ...", "Confidence
+    Factor = ..."; rows ``AF Tau # Alpha MinSigma Sigma MaxSigma``)."""
+    path = Path(path).expanduser()
+    if not path.exists():
+        raise FileNotFoundError(f"no such file: {path}")
+    raw = path.read_bytes()
+    text = raw.decode("utf-8", errors="replace") if not raw[:2] == _GZIP_MAGIC else \
+        gzip.decompress(raw).decode("utf-8", errors="replace")
+    data_type = sigma_type = None
+    n_points = None
+    conf = 0.683
+    rows = []
+    for line in text.splitlines():
+        s = line.strip()
+        if not s:
+            continue
+        if s.startswith("#"):
+            if (mt := _S32_POINTS.match(s)) is not None:
+                data_type = "phase" if mt.group(1).lower() == "phase" else "freq"
+                n_points = int(mt.group(3)) - int(mt.group(2)) + 1
+            elif (mt := _S32_TYPE.match(s)) is not None:
+                sigma_type = mt.group(1)
+            elif (mt := _S32_CONF.match(s)) is not None:
+                conf = float(mt.group(1))
+            continue
+        parts = s.split()
+        if len(parts) == 4:  # TIE rms: AF Tau # Sigma
+            parts = [*parts[:3], "nan", "0", parts[3], "0"]
+        if len(parts) != 7:
+            raise ValueError(f"{path}: a Stable32 table row has 7 columns (AF Tau # Alpha Min Sigma "
+                             f"Max) or 4 (TIE rms); found {len(parts)} in {s!r}")
+        rows.append([float(p) for p in parts])
+    if sigma_type is None or data_type is None or not rows:
+        raise ValueError(f"{path}: not a Stable32 statistics table (needs the '# Sigma Type:' and "
+                         "'# Phase/Frequency Data Points' header lines and table rows)")
+    key = re.sub(r"[^a-z0-9 ]", "", sigma_type.lower().replace("ê", "e")).strip()
+    key = "theo1" if key.startswith("th") and key.endswith("o1") else key
+    if key not in STABLE32_SIGMA_TYPES:
+        raise ValueError(f"{path}: unknown Stable32 sigma type {sigma_type!r}")
+    a = np.array(rows)
+    lo, hi = a[:, 4].copy(), a[:, 6].copy()
+    lo[lo == 0] = np.nan
+    hi[hi == 0] = np.nan
+    return StabilityTable(kind=STABLE32_SIGMA_TYPES[key], sigma_type=sigma_type, data_type=data_type,
+                          n_points=int(n_points), af=a[:, 0].astype(np.int64), tau=a[:, 1],
+                          n=a[:, 2].astype(np.int64), alpha=a[:, 3], min_sigma=lo,
+                          sigma=a[:, 5], max_sigma=hi, confidence=conf, source=str(path))
+
+
+_ROS_COLUMNS = ("accel_x", "accel_y", "accel_z", "gyro_x", "gyro_y", "gyro_z")
+
+
+def read_curve(path, format: str, *, rate: float | None = None, dt: float | None = None,
+               n_samples: int | None = None, column=None, taus=None):
+    """An Allan variance curve written by another tool, as a :class:`~noisefit.avar.AllanVariance`.
+
+    Args:
+        path: the file.
+        format: ``"stable32"``: a Stable32 table of sigma type "Overlapping Allan" or "Allan"
+            (:func:`read_stable32`); tau0 is tau / AF, the number of frequency samples is the
+            phase points - 1 (or the frequency points), alpha (and the edf from it,
+            Greenhall & Riley) is Stable32's; units "1". ``"ros"``: ``allan_variance.csv`` of
+            allan_variance_ros (ori-drs; space separated, no header: the period tau = k 0.1 s,
+            k = 1..9999, then the non-overlapping ADEV of accel x y z (m/s^2) and gyro x y z
+            (deg/s, converted there from the bag's rad/s)). It needs the record: ``rate`` (the
+            tool's ``measure_rate`` in Hz) or ``dt``, and ``n_samples`` (the number of samples
+            it averaged); the averaging factor is the tool's own ``m = int(k 0.1 rate)``, so
+            tau = m dt may differ from the printed period in the last digits, and rows with
+            fewer than two averages (NaN) are dropped.
+        column: ros only: one of ``accel_x .. gyro_z`` or a 0-based index, or a list (the
+            channels must share units: accelerometer or gyro); default: the three gyro axes.
+        taus: ros only: None (every row) or a grid name "octave" / "decade" / "dense" of
+            :func:`noisefit.allan_variance` (the rows whose m is nearest each grid value,
+            distinct), to keep the posterior's covariance small.
+
+    Returns:
+        AllanVariance (1-D for one column, (n_tau, c) for several). ``overlapping`` says
+        which estimator; :func:`noisefit.avar_posterior` works on both.
+    """
+    from noisefit.avar import AllanVariance
+
+    if format == "stable32":
+        if any(v is not None for v in (rate, dt, n_samples, column, taus)):
+            raise ValueError("read_curve(format='stable32') takes everything from the table; drop "
+                             "rate/dt/n_samples/column/taus")
+        t = read_stable32(path)
+        if t.kind not in ("adev", "adev_nonoverlapping"):
+            raise ValueError(f"{path}: sigma type {t.sigma_type!r} is not an Allan variance; "
+                             "read_stable32(path) reads every Stable32 table")
+        step = float(t.tau[0] / t.af[0])
+        n = t.n_points - 1 if t.data_type == "phase" else t.n_points
+        return AllanVariance.from_curve(t.af * step, t.sigma**2, n, step, alpha=t.alpha.astype(np.int64),
+                                        overlapping=t.kind == "adev", units="1")
+    if format != "ros":
+        raise ValueError(f"format={format!r}: use 'stable32' or 'ros'")
+    if (rate is None) == (dt is None):
+        raise ValueError("read_curve(format='ros') needs the sampling: rate=HZ (the tool's "
+                         "measure_rate) or dt=SECONDS, one of them")
+    if rate is not None and not _positive(rate):
+        raise ValueError(f"rate={rate!r} must be a positive number (Hz)")
+    step = 1.0 / float(rate) if rate is not None else check_dt(dt, "dt")
+    if not isinstance(n_samples, (int, np.integer)) or isinstance(n_samples, bool) or n_samples < 3:
+        raise ValueError("read_curve(format='ros') needs n_samples, the number of IMU samples the tool "
+                         "averaged (rate x sequence_time), an int >= 3: the file does not say")
+    path = Path(path).expanduser()
+    if not path.exists():
+        raise FileNotFoundError(f"no such file: {path}")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        a = np.genfromtxt(path, dtype=float)
+    a = np.atleast_2d(a)
+    if a.shape[1] < 7:
+        raise ValueError(f"{path}: allan_variance.csv has 7 columns (period, accel x y z, gyro x y "
+                         f"z); found {a.shape[1]}")
+    a = a[:, :7]
+    cols = list(_as_list(column)) or ["gyro_x", "gyro_y", "gyro_z"]
+    idx = []
+    for c in cols:
+        if isinstance(c, (int, np.integer)) and not isinstance(c, bool) and 0 <= c < 6:
+            idx.append(int(c))
+        elif c in _ROS_COLUMNS:
+            idx.append(_ROS_COLUMNS.index(c))
+        else:
+            raise ValueError(f"column={c!r}: use one of {', '.join(_ROS_COLUMNS)} or 0..5")
+    kinds = {i >= 3 for i in idx}
+    if len(kinds) > 1:
+        raise ValueError("read_curve(format='ros'): accelerometer and gyro columns have different "
+                         "units; read them separately")
+    units = "deg/s" if idx[0] >= 3 else "m/s^2"
+    k = np.rint(a[:, 0] / 0.1).astype(np.int64)
+    rate_i = int(round(1.0 / step))  # measure_rate is an int in the tool
+    m = np.maximum(np.array([int(kk * 0.1 * rate_i) for kk in k], dtype=np.int64), 1)
+    adev = a[:, 1:][:, idx]
+    ok = np.all(np.isfinite(adev) & (adev > 0), axis=1) & (n_samples // m >= 3)
+    m, adev = m[ok], adev[ok]
+    m, first = np.unique(m, return_index=True)
+    adev = adev[first]
+    if m.size == 0:
+        raise ValueError(f"{path}: no row with at least two averages for n_samples={n_samples}")
+    if taus is not None:
+        from noisefit.avar import averaging_factors
+
+        grid = averaging_factors(taus, int(m[-1]) * 3, step, overlapping=False)
+        pick = np.unique([int(np.argmin(np.abs(np.log(m / g)))) for g in grid])
+        m, adev = m[pick], adev[pick]
+    avar = adev**2
+    return AllanVariance.from_curve(m * step, avar[:, 0] if len(idx) == 1 else avar, int(n_samples),
+                                    step, overlapping=False, units=units)

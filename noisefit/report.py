@@ -30,7 +30,19 @@ from noisefit.params import LONG_NAMES, NAMES
 from noisefit.quantities import BI_FACTOR, datasheet_factor, default_unit, quantities_for
 from noisefit.results import is_posterior, misfit_taus
 
-__all__ = ["ChannelReport", "datasheet_table", "rate_table", "write_report"]
+__all__ = ["ChannelReport", "datasheet_table", "has_datasheet_units", "rate_table", "write_report"]
+
+
+def has_datasheet_units(units) -> bool:
+    """True for gyro or accelerometer rate units (those with datasheet quantities); False for
+    None and for clock data (fractional frequency "1")."""
+    if units is None:
+        return False
+    try:
+        _units.rate_kind(units)
+    except ValueError:
+        return False
+    return True
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -44,6 +56,8 @@ class ChannelReport:
         truth: NoiseParams used to simulate the data, if known.
         checks: :func:`noisefit.check_datasheet` tables of this channel (one per result).
         notes: free text lines shown under the section title.
+        deviations: :class:`noisefit.deviations.Deviation` curves shown as Stable32 tables
+            (tau, N, alpha, sigma, min, max at 68.3%) and written into results.json.
     """
 
     name: str
@@ -52,6 +66,7 @@ class ChannelReport:
     truth: object = None
     checks: tuple = ()
     notes: tuple = ()
+    deviations: tuple = ()
 
     @property
     def units(self) -> str | None:
@@ -301,6 +316,21 @@ def _results_for_export(results):
     return max(ok, key=rank)[1]
 
 
+_DEV_TITLES = {"adev": "overlapping Allan deviation (NIST SP 1065 eq. (11))",
+               "mdev": "modified Allan deviation (eq. (14))", "tdev": "time deviation (eq. (15))",
+               "hdev": "overlapping Hadamard deviation (eq. (18))",
+               "totdev": "total deviation (eq. (25))"}
+
+
+def stability_frame(d):
+    """The Stable32 table of a Deviation with the index ``AF`` (for the HTML table)."""
+    frame = d.to_frame()
+    frame["AF"] = frame["AF"].astype(str)
+    frame["N"] = frame["N"].astype(str)
+    frame["alpha"] = frame["alpha"].astype(str)
+    return frame.set_index("AF")
+
+
 def write_report(out_dir, channels: Sequence[ChannelReport], *, title: str = "noisefit report",
                  meta: Mapping | None = None, quantile: float = 0.5, intro: str = "") -> Path:
     """Write ``report.html``, the PNG figures, ``results.json`` and (where it applies) ``imu.yaml``
@@ -341,8 +371,16 @@ def write_report(out_dir, channels: Sequence[ChannelReport], *, title: str = "no
                                title=f"{ch.name}: the terms of eq. (14), {main.method}")
             name = f"adev_{slug}_components.png"
             body.append(_img(_save(fig, out / name), name, "Allan deviation by component"))
+        for d in ch.deviations:
+            body.append(f"<h3>{html.escape(d.kind.upper())}: Stable32 table</h3>")
+            body.append(f'<p class="note">{html.escape(_DEV_TITLES.get(d.kind, d.kind))}, '
+                        f"{d.n_phase} phase points, tau0 = {d.tau0:g} s; sigma in "
+                        f"{'s' if d.units == 's' else 'fractional frequency'}; alpha the power-law "
+                        "noise type (lag-1 ACF / B1); min and max the 68.3% chi-square interval "
+                        "(Greenhall edf).</p>")
+            body.append(_html_table(stability_frame(d)))
         if ch.results:
-            if ch.units is not None:
+            if has_datasheet_units(ch.units):
                 body.append("<h3>Comparison in datasheet units</h3>")
                 body.append(_html_table(datasheet_table(ch.results, truth=ch.truth, units=ch.units)))
             body.append("<h3>Comparison in rate units</h3>")
@@ -361,7 +399,7 @@ def write_report(out_dir, channels: Sequence[ChannelReport], *, title: str = "no
             _close(fig)
             body.append("<h4>Sampler diagnostics</h4>")
             body.append(_diagnostics_html(r))
-        if ch.units is not None and ch.results:
+        if has_datasheet_units(ch.units) and ch.results:
             best = _results_for_export(ch.results)
             if best is not None:
                 (gyro if _units.rate_kind(ch.units) == "angular" else accel).append(best)
@@ -371,8 +409,10 @@ def write_report(out_dir, channels: Sequence[ChannelReport], *, title: str = "no
         atomic_write_text(out / "imu.yaml", text)
         body.append("<h2>imu.yaml (Kalibr)</h2>")
         body.append(f"<pre>{html.escape(text)}</pre>")
+    stability = {ch.name: list(ch.deviations) for ch in channels if ch.deviations}
     write_results_json(out / "results.json", {ch.name: list(ch.results) for ch in channels},
-                       truth={ch.name: ch.truth for ch in channels}, meta=meta)
+                       truth={ch.name: ch.truth for ch in channels}, meta=meta,
+                       stability=stability or None)
     body.append('<p class="note">Files: results.json (every result), the PNG figures beside this page'
                 + (", imu.yaml" if gyro or accel else "") + ".</p>")
     page = (f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>{html.escape(title)}</title>"

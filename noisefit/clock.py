@@ -1,0 +1,225 @@
+"""Clocks and oscillators: the power-law h-coefficients, their map to Q, N, B, K, R, and the
+modified Allan variance of the model.
+
+The power-law model of fractional frequency (NIST SP 1065, W. J. Riley, "Handbook of
+Frequency Stability Analysis", 2008, sec. 5.2 and Table 5 (the "AVAR / MVAR" coefficients);
+IEEE Std 1139): the one-sided PSD of the fractional frequency y is
+
+    S_y(f) = h2 f^2 + h1 f + h0 + h_1 / f + h_2 / f^2,    0 < f <= f_h,
+
+(``h_1`` = h-1, ``h_2`` = h-2) plus a linear frequency drift ``y = D t``. The overlapping AVAR
+of each term (SP 1065 Table 5, ``2 pi f_h tau >> 1`` for the PM terms):
+
+===========  =====  =================================================  =======  ===============
+noise        alpha  AVAR(tau)                                          IMU term  exact relation
+===========  =====  =================================================  =======  ===============
+white PM       2    ``3 f_h h2 / (4 pi^2 tau^2)``                        Q       ``Q^2 = f_h h2 / (4 pi^2)``
+flicker PM     1    ``(1.038 + 3 ln(2 pi f_h tau)) h1 / (4 pi^2 tau^2)``  (none)  --
+white FM       0    ``h0 / (2 tau)``                                     N       ``N^2 = h0 / 2``
+flicker FM    -1    ``2 ln2 h_1``                                        B       ``B^2 = pi h_1``
+RW FM         -2    ``(2 pi^2 / 3) h_2 tau``                             K       ``K^2 = 2 pi^2 h_2``
+drift          -    ``D^2 tau^2 / 2``                                    R       ``R = D``
+===========  =====  =================================================  =======  ===============
+
+so that each AVAR term equals the corresponding term of eq. (14),
+``3 Q^2/tau^2 + N^2/tau + (2 ln2/pi) B^2 + K^2 tau/3 + R^2 tau^2/2``, for data in fractional
+frequency (units "1": Q in s, N in s^1/2, B dimensionless, K in s^-1/2, R = D in s^-1;
+h2 in s^3, h0 in s, h_1 dimensionless, h_2 in s^-1). The factors of 2 are the one-sided
+S_y of SP 1065 against the two-sided rate PSD of IEEE Std 952 (white rate noise ``S = N^2``).
+White PM is exactly Q for the sampled model: a white phase (time error) noise of standard
+deviation ``sigma_x`` (s) at spacing tau0 has the one-sided ``S_x = 2 sigma_x^2 tau0`` up to
+``f_h = 1/(2 tau0)``, so ``h2 = 4 pi^2 sigma_x^2 / f_h`` and ``Q = sigma_x``; the default
+``f_h`` is that Nyquist frequency. Flicker PM has no term in eq. (14) (and the IMU model has
+none): it is reported as not in the model.
+
+MVAR (modified Allan variance, SP 1065 eq. (14)): `mvar` and `component_mvar` give the exact
+expected MVAR of the sampled model (the same interval-mean rate samples as
+:func:`noisefit.simulate` and :func:`noisefit.theory.avar` with ``dt``), by the structure
+function: the inner sum of MVAR is ``S = sum_p w_p x_p`` with weights
+``w = ones(m) * (1, -2, 1 at stride m)`` (length 3m + 1) on the phase, so
+``E S^2 = sum_h G(h) r_w(h)`` with ``r_w`` the autocorrelation of w and G the generalised
+covariance of the phase of each term (:mod:`noisefit.avar_likelihood`), and
+``MVAR = E S^2 / (2 m^4)`` in rate-sum units (ramp: ``R^2 tau^2 / 2``, as AVAR). The
+asymptotic SP 1065 values are ``MVAR / AVAR = 1/m`` (white PM, exactly), 0.5 (white FM),
+0.674 (flicker FM), 0.825 (RW FM), 1 (drift).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from noisefit.params import NAMES, NoiseParams
+
+__all__ = ["H_NAMES", "H_UNITS", "H_TABLE", "h_to_params", "params_to_h", "h_frame", "mvar",
+           "component_mvar", "mdev", "nyquist_fh"]
+
+#: The power-law coefficients, SP 1065 order (white PM .. RW FM), and the drift.
+H_NAMES = ("h2", "h1", "h0", "h-1", "h-2", "D")
+#: Units of each for fractional-frequency data (S_y in 1/Hz = s).
+H_UNITS = {"h2": "s^3", "h1": "s^2", "h0": "s", "h-1": "1", "h-2": "s^-1", "D": "s^-1"}
+#: h name -> (IMU parameter or None, factor c with ``param^2 = c h``; for h2 c = f_h/(4 pi^2)
+#: is given by `h_to_params`, for D the relation is ``R = D``).
+H_TABLE = {
+    "h2": ("Q", None),
+    "h1": (None, None),
+    "h0": ("N", 0.5),
+    "h-1": ("B", math.pi),
+    "h-2": ("K", 2.0 * math.pi**2),
+    "D": ("R", None),
+}
+
+
+def nyquist_fh(tau0: float) -> float:
+    """The measurement bandwidth ``f_h = 1 / (2 tau0)`` (Hz) of phase sampled at tau0 (s)."""
+    tau0 = float(tau0)
+    if not (math.isfinite(tau0) and tau0 > 0):
+        raise ValueError(f"tau0 = {tau0!r} must be a positive number of seconds")
+    return 0.5 / tau0
+
+
+def _check_fh(f_h) -> float:
+    f_h = float(f_h)
+    if not (math.isfinite(f_h) and f_h > 0):
+        raise ValueError(f"f_h = {f_h!r} must be a positive bandwidth in Hz (1/(2 tau0) for "
+                         "sampled phase)")
+    return f_h
+
+
+def h_to_params(h, *, f_h: float) -> NoiseParams:
+    """NoiseParams (fractional-frequency units) of power-law coefficients ``h`` (a mapping of
+    `H_NAMES` to values; missing names count as 0) with measurement bandwidth ``f_h`` (Hz).
+    Raises ValueError for a nonzero h1 (flicker PM has no term in eq. (14)).
+
+    ``Q = sqrt(f_h h2) / (2 pi)``, ``N = sqrt(h0 / 2)``, ``B = sqrt(pi h-1)``,
+    ``K = pi sqrt(2 h-2)``, ``R = D`` (module docstring).
+    """
+    f_h = _check_fh(f_h)
+    bad = [k for k in h if k not in H_NAMES]
+    if bad:
+        raise ValueError(f"unknown coefficient(s) {bad}; use {H_NAMES}")
+    v = {k: float(h.get(k, 0.0) or 0.0) for k in H_NAMES}
+    for k, x in v.items():
+        if not math.isfinite(x) or (x < 0 and k != "D"):
+            raise ValueError(f"{k} = {x!r} must be finite and >= 0")
+    if v["h1"] != 0.0:
+        raise ValueError("h1 (flicker PM) has no term in eq. (14); it cannot be mapped to Q N B K R")
+    return NoiseParams(Q=math.sqrt(f_h * v["h2"]) / (2 * math.pi), N=math.sqrt(0.5 * v["h0"]),
+                       B=math.sqrt(math.pi * v["h-1"]), K=math.sqrt(2 * math.pi**2 * v["h-2"]),
+                       R=abs(v["D"]))
+
+
+def params_to_h(params, *, f_h: float) -> dict:
+    """The h-coefficients (dict over `H_NAMES`; ``h1`` is 0, not in the model) of NoiseParams
+    in fractional-frequency units, bandwidth ``f_h`` (Hz). Arrays (posterior draws) map
+    elementwise. The inverse of `h_to_params` (``D = R >= 0``: the sign of a drift is not in
+    the AVAR)."""
+    f_h = _check_fh(f_h)
+    p = params.filled() if hasattr(params, "filled") else params
+    get = (lambda n: np.asarray(getattr(p, n), dtype=float)) if hasattr(p, "Q") else \
+        (lambda n: np.asarray(p.get(n, 0.0), dtype=float))
+    Q, N, B, K, R = (get(n) for n in NAMES)
+    out = {"h2": 4 * math.pi**2 * Q**2 / f_h, "h1": np.zeros_like(Q), "h0": 2 * N**2,
+           "h-1": B**2 / math.pi, "h-2": K**2 / (2 * math.pi**2), "D": np.abs(R)}
+    return {k: (float(v) if np.ndim(v) == 0 else v) for k, v in out.items()}
+
+
+def h_frame(result, *, f_h: float | None = None, level: float | None = None):
+    """A result's parameters as power-law coefficients: a DataFrame indexed by `H_NAMES` with
+    value, lo, hi (the result's own interval: posterior quantiles mapped draw by draw, which
+    are the mapped quantiles since each map is monotone), upper_limit, unit, imu_parameter.
+
+    ``f_h`` (Hz) defaults to ``1 / (2 dt)`` of the result's curve (``result.av.dt``), else
+    1/(2 s). h1 is reported as not in the model (NaN).
+    """
+    import pandas as pd
+
+    if f_h is None:
+        av = getattr(result, "av", None)
+        dt = getattr(av, "dt", None)
+        f_h = nyquist_fh(dt) if dt else 0.5
+    f_h = _check_fh(f_h)
+    params = result.params
+    intervals = dict(result.intervals or {})
+    upper = dict(result.upper_limits or {})
+    rows = []
+    for h in H_NAMES:
+        name = H_TABLE[h][0]
+        if name is None:
+            rows.append({"coefficient": h, "value": math.nan, "lo": math.nan, "hi": math.nan,
+                         "upper_limit": False, "unit": H_UNITS[h], "imu_parameter": "not in model"})
+            continue
+
+        def conv(x, name=name, h=h):
+            if x is None:
+                return math.nan
+            return float(params_to_h({name: float(x)}, f_h=f_h)[h])
+
+        iv = intervals.get(name)
+        lo, hi = (math.nan, math.nan) if iv is None else (conv(iv[0]), conv(iv[1]))
+        rows.append({"coefficient": h, "value": conv(getattr(params, name)), "lo": lo, "hi": hi,
+                     "upper_limit": bool(upper.get(name, False)), "unit": H_UNITS[h],
+                     "imu_parameter": name})
+    return pd.DataFrame(rows).set_index("coefficient")
+
+
+# ------------------------------------------------------------------------------------------
+# MVAR of the model, exact for the sampled processes
+# ------------------------------------------------------------------------------------------
+
+def _weights_autocorr(m: int) -> np.ndarray:
+    """Autocorrelation r(h), h = 0..3m-1, of the MVAR weights (integers, exact): w is
+    ones(m) convolved with (1 at 0, -2 at m, 1 at 2m), 3m weights on x[k .. k + 3m - 1]."""
+    second = np.zeros(2 * m + 1)
+    second[[0, m, 2 * m]] = (1.0, -2.0, 1.0)
+    w = np.convolve(np.ones(m), second)
+    L = 1 << int(math.ceil(math.log2(2 * w.size)))
+    f = np.fft.rfft(w, L)
+    r = np.fft.irfft(f * np.conj(f), L)[: w.size]
+    return np.rint(r)
+
+
+def _unit_mvar(m: int, dt: float) -> np.ndarray:
+    """MVAR per unit squared parameter (NAMES order) at tau = m dt, u^2."""
+    from noisefit.avar_likelihood import _gcov
+
+    r = _weights_autocorr(m)
+    h = np.arange(r.size, dtype=float)
+    mult = np.where(h == 0, 1.0, 2.0) * r          # sum over +-h
+    norm = 2.0 * float(m) ** 4
+    out = np.zeros(5)
+    out[NAMES.index("Q")] = r[0] / dt**2 / norm
+    for c in ("N", "K"):
+        g = _gcov(c, h.astype(np.longdouble), dt)
+        out[NAMES.index(c)] = float(np.sum(mult.astype(np.longdouble) * g)) / norm
+    out[NAMES.index("B")] = float(np.sum(mult * _gcov("B", h, dt))) / norm
+    out[NAMES.index("R")] = (m * dt) ** 2 / 2.0
+    return out
+
+
+def component_mvar(params, tau, *, dt: float) -> dict:
+    """Each term of `mvar`: dict NAMES -> (n_tau,) array, u^2 (fractional frequency squared
+    for clock data)."""
+    tau = np.atleast_1d(np.asarray(tau, dtype=float))
+    dt = float(dt)
+    if not (math.isfinite(dt) and dt > 0):
+        raise ValueError(f"dt = {dt!r} must be a positive number of seconds")
+    m = np.rint(tau / dt).astype(np.int64)
+    if np.any(m < 1) or np.any(np.abs(m * dt - tau) > 1e-9 * tau):
+        raise ValueError("tau must be positive integer multiples of dt")
+    p = params.filled() if hasattr(params, "filled") else NoiseParams(**params).filled()
+    U = np.stack([_unit_mvar(int(mi), dt) for mi in m])   # (n_tau, 5)
+    return {n: float(getattr(p, n)) ** 2 * U[:, i] for i, n in enumerate(NAMES)}
+
+
+def mvar(params, tau, *, dt: float) -> np.ndarray:
+    """Exact expected modified Allan variance (SP 1065 eq. (14)) of the five-term model
+    sampled at ``dt`` (s), at ``tau`` = m dt (s), u^2. NumPy (not traced). For clock data in
+    fractional frequency, params from `h_to_params`."""
+    return sum(component_mvar(params, tau, dt=dt).values())
+
+
+def mdev(params, tau, *, dt: float) -> np.ndarray:
+    """``sqrt(mvar)``, u."""
+    return np.sqrt(mvar(params, tau, dt=dt))
