@@ -68,9 +68,8 @@ import numpy as np
 import scipy.fft
 import scipy.signal
 
-from noisefit._rng import as_generator
 from noisefit.params import NAMES, NoiseParams
-from noisefit.validation import check_int
+from noisefit.validation import as_generator, check_dt, check_int
 
 __all__ = ["simulate"]
 
@@ -90,7 +89,7 @@ def simulate(params: NoiseParams, n: int, dt: float, *, seed=None, channels: int
     dt : float
         Sampling interval in seconds, > 0.
     seed : int, numpy.random.Generator or None
-        Randomness (see ``noisefit._rng.as_generator``).
+        Randomness (see ``noisefit.validation.as_generator``).
     channels : int, optional
         Number of independent channels; the output then has shape ``(n, channels)``.
     extra : tuple of noisefit.theory terms, optional
@@ -111,9 +110,9 @@ def simulate(params: NoiseParams, n: int, dt: float, *, seed=None, channels: int
     ``outliers``).
     """
     values = _check_params(params)
-    n = _check_int(n, "n", minimum=2, fix="simulate needs at least 2 samples")
-    dt = _check_dt(dt)
-    c = 1 if channels is None else _check_int(channels, "channels", minimum=1,
+    n = check_int(n, "n", minimum=2, fix="simulate needs at least 2 samples")
+    dt = check_dt(dt)
+    c = 1 if channels is None else check_int(channels, "channels", minimum=1,
                                                fix="pass channels=None for a 1-D series")
     terms = _check_extra(extra)            # imports noisefit.theory (JAX) only when needed
     lsb = None if lsb is None else _check_positive(lsb, "lsb", "the output step in u, e.g. 0.05")
@@ -352,26 +351,3 @@ def _check_outliers(outliers, n: int):
     else:
         lo = hi = _check_positive(size, "outliers size", "in model sigmas, e.g. 20")
     return count, lo, hi
-
-
-def _check_int(v, name: str, *, minimum: int, fix: str) -> int:
-    if isinstance(v, bool) or not isinstance(v, numbers.Integral):
-        raise TypeError(f"{name} must be an integer, not {type(v).__name__} ({v!r}); "
-                        f"pass int({name})")
-    v = int(v)
-    if v < minimum:
-        raise ValueError(f"{name} = {v} must be >= {minimum}: {fix}")
-    return v
-
-
-def _check_dt(dt) -> float:
-    if isinstance(dt, (str, bytes, bool)):
-        raise TypeError(f"dt must be a number of seconds, not {type(dt).__name__} ({dt!r})")
-    try:
-        f = float(dt)
-    except (TypeError, ValueError):
-        raise TypeError(f"dt must be a number of seconds, not {type(dt).__name__}") from None
-    if not math.isfinite(f) or f <= 0:
-        raise ValueError(f"dt = {dt!r} must be a positive finite number of seconds "
-                         "(the sampling interval)")
-    return f

@@ -728,16 +728,7 @@ def _check_scalar_param(v, name: str, *, allow_zero: bool):
 def _check_tau(tau, dt):
     """Return (tau as a float64 array, m) where m is the int64 array tau/dt or None."""
     if dt is not None:
-        if _is_tracer(dt):
-            raise TypeError("dt must be a concrete float (seconds), not a traced value")
-        if isinstance(dt, (str, bytes, bool)):
-            raise TypeError(f"dt must be a number of seconds, not {type(dt).__name__} ({dt!r})")
-        try:
-            dt_f = float(dt)
-        except (TypeError, ValueError):
-            raise TypeError(f"dt must be a number of seconds, not {type(dt).__name__}") from None
-        if not math.isfinite(dt_f) or dt_f <= 0:
-            raise ValueError(f"dt = {dt!r} must be a positive finite number of seconds")
+        dt_f = check_dt(dt)
     if _is_tracer(tau):
         if dt is not None:
             raise TypeError("tau must be concrete (a NumPy array or list, not traced through "

@@ -1,1 +1,0 @@
-from noisefit.validation import as_generator  # noqa: F401  (simulate.py still imports it from here)
