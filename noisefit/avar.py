@@ -442,6 +442,26 @@ def _warn_if_phase_like(m, avar) -> None:
                       stacklevel=3)
 
 
+def grid_factors(name: str, m_max: int) -> np.ndarray:
+    """Averaging factors m <= `m_max` (int64, increasing) of the named tau grid: "octave"
+    (powers of 2), "decade" (1, 2, 4 per decade), "dense" (10 per decade), "all" (every m).
+    Shared by the Allan variance and the clock deviations."""
+    if name == "octave":
+        m = 2 ** np.arange(int(math.log2(m_max)) + 1, dtype=np.int64)
+    elif name == "decade":
+        dec = 10 ** np.arange(int(math.log10(m_max)) + 1, dtype=np.int64)
+        m = (dec[:, None] * np.array([1, 2, 4], dtype=np.int64)).ravel()
+    elif name == "dense":
+        k = np.arange(int(10 * math.log10(m_max)) + 2)
+        m = np.unique(np.round(10.0 ** (k / 10)).astype(np.int64))
+    elif name == "all":
+        m = np.arange(1, m_max + 1, dtype=np.int64)
+    else:
+        raise ValueError(f"taus = {name!r} is not a grid name; use one of {TAU_GRIDS} or an "
+                         "array of taus in s")
+    return m[m <= m_max]
+
+
 def averaging_factors(taus, n_samples: int, dt: float, *, overlapping: bool = True) -> np.ndarray:
     """Averaging factors m (int64, increasing) of a tau grid for ``n_samples`` rate samples.
 
@@ -455,20 +475,7 @@ def averaging_factors(taus, n_samples: int, dt: float, *, overlapping: bool = Tr
         raise ValueError(f"y has {n_samples} samples; the Allan variance needs at least {need} "
                          "(two second differences at tau = dt)")
     if isinstance(taus, str):
-        if taus == "octave":
-            m = 2 ** np.arange(int(math.log2(m_max)) + 1, dtype=np.int64)
-        elif taus == "decade":
-            dec = 10 ** np.arange(int(math.log10(m_max)) + 1, dtype=np.int64)
-            m = (dec[:, None] * np.array([1, 2, 4], dtype=np.int64)).ravel()
-        elif taus == "dense":
-            k = np.arange(int(10 * math.log10(m_max)) + 2)
-            m = np.unique(np.round(10.0 ** (k / 10)).astype(np.int64))
-        elif taus == "all":
-            m = np.arange(1, m_max + 1, dtype=np.int64)
-        else:
-            raise ValueError(f"taus = {taus!r} is not a grid name; use one of {TAU_GRIDS} or an "
-                             "array of taus in s")
-        return m[m <= m_max]
+        return grid_factors(taus, m_max)
     return _explicit_factors(taus, n_samples, dt, overlapping)
 
 

@@ -52,6 +52,7 @@ import scipy.special
 import scipy.stats
 from numba import njit, prange
 
+from noisefit.avar import grid_factors
 from noisefit.avar import noise_alpha as _avar_noise_alpha
 from noisefit.validation import check_bool, check_dt, check_level
 
@@ -302,17 +303,10 @@ def _factors(taus, kind: str, N: int, tau0: float) -> np.ndarray:
         raise ValueError(f"{kind}: {N} phase points are too few for tau = tau0; pass more data")
     if isinstance(taus, str):
         stop = max(1, min(hard, N // STOP_RATIO[kind]))
-        if taus == "octave":
-            m = 2 ** np.arange(int(math.log2(stop)) + 1, dtype=np.int64)
-        elif taus == "decade":
-            dec = 10 ** np.arange(int(math.log10(stop)) + 1, dtype=np.int64)
-            m = (dec[:, None] * np.array([1, 2, 4], dtype=np.int64)).ravel()
-        elif taus == "all":
-            m = np.arange(1, stop + 1, dtype=np.int64)
-        else:
+        if taus not in TAU_GRIDS:
             raise ValueError(f"taus = {taus!r} is not a grid name; use one of {TAU_GRIDS} or an "
                              "array of taus in s (multiples of tau0)")
-        return m[m <= stop]
+        return grid_factors(taus, stop)
     tau = np.asarray(taus)
     if tau.dtype.kind not in "iuf":
         raise TypeError(f"taus must be a grid name {TAU_GRIDS} or an array of taus in s, not dtype "
