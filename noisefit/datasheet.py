@@ -30,7 +30,7 @@ import numpy as np
 from noisefit import units as _units
 from noisefit._files import atomic_write_text
 from noisefit.params import NAMES, NoiseParams
-from noisefit.quantities import BI_FACTOR, datasheet_factor, default_unit
+from noisefit.quantities import BI_FACTOR, datasheet_factor, default_unit, has_datasheet
 from noisefit.results import is_posterior
 from noisefit.validation import check_level
 
@@ -369,7 +369,7 @@ def results_dict(result, *, bias_convention: str = "adev_floor", interval: float
         from noisefit.clock import h_frame
 
         out["h_coefficients"] = _jsonable(h_frame(result).reset_index().to_dict(orient="records"))
-    elif u is not None and _has_rate_kind(u):
+    elif has_datasheet(u):
         sheet = {}
         posterior = is_posterior(result)
         for quantity in params.to_datasheet(u, bias_convention=bias_convention):
@@ -391,14 +391,6 @@ def results_dict(result, *, bias_convention: str = "adev_floor", interval: float
         chk = result.predictive.check()
         out["misfit_taus"] = [float(t) for t in chk["tau"][chk["misfit"].astype(bool)]]
     return out
-
-
-def _has_rate_kind(u) -> bool:
-    try:
-        _units.rate_kind(u)
-    except ValueError:
-        return False
-    return True
 
 
 def _stability_dict(d, level: float = 0.683) -> dict:

@@ -153,7 +153,7 @@ class Posterior:
         import pandas as pd
 
         from noisefit import units as _units
-        from noisefit.quantities import datasheet_values
+        from noisefit.quantities import datasheet_values, has_datasheet
 
         level = self.level if level is None else check_level(level)
         iv = self.interval(level)
@@ -167,7 +167,7 @@ class Posterior:
                    "unit": _units.param_unit(n, self.units or "u") if n in NAMES else "",
                    "median": med, "lo": iv[n][0], "hi": iv[n][1],
                    "upper_limit": bool(self.upper_limits.get(n, False))}
-            if self.units is not None and n in NAMES:
+            if has_datasheet(self.units) and n in NAMES:
                 q, v, lo, hi, unit = datasheet_values(n, med, iv[n][0], iv[n][1], self.units)
                 row.update({"datasheet": q, "ds_median": v, "ds_lo": lo, "ds_hi": hi,
                             "ds_unit": unit})

@@ -27,6 +27,7 @@ import math
 from noisefit import units as _units
 
 __all__ = ["BI_FACTOR", "BIAS_CONVENTIONS", "DATASHEET", "bias_factor", "default_unit",
+           "has_datasheet",
            "datasheet_factor", "datasheet_values", "quantities_for", "quantity_of"]
 
 BI_FACTOR = math.sqrt(2 * math.log(2) / math.pi)  # ADEV floor of flicker noise / B = 0.6643
@@ -84,6 +85,18 @@ def datasheet_factor(quantity: str, rate_unit: str, unit: str | None = None, *,
     if name == "B":
         factor *= bias_factor(bias_convention)
     return name, factor
+
+
+def has_datasheet(units) -> bool:
+    """True for gyro or accelerometer rate units, the ones with datasheet quantities; False
+    for None and for clock data (fractional frequency, units "1")."""
+    if units is None:
+        return False
+    try:
+        _units.rate_kind(units)
+    except ValueError:
+        return False
+    return True
 
 
 def quantities_for(rate_unit: str) -> list[str]:

@@ -27,7 +27,7 @@ from noisefit import units as _units
 from noisefit._files import atomic_write_bytes, atomic_write_text
 from noisefit.datasheet import kalibr_yaml, write_results_json
 from noisefit.params import LONG_NAMES, NAMES
-from noisefit.quantities import BI_FACTOR, datasheet_factor, default_unit, quantities_for
+from noisefit.quantities import BI_FACTOR, datasheet_factor, default_unit, has_datasheet, quantities_for
 from noisefit.results import is_posterior, misfit_taus
 
 __all__ = ["ChannelReport", "datasheet_table", "has_datasheet_units", "rate_table", "write_report"]
@@ -35,14 +35,8 @@ __all__ = ["ChannelReport", "datasheet_table", "has_datasheet_units", "rate_tabl
 
 def has_datasheet_units(units) -> bool:
     """True for gyro or accelerometer rate units (those with datasheet quantities); False for
-    None and for clock data (fractional frequency "1")."""
-    if units is None:
-        return False
-    try:
-        _units.rate_kind(units)
-    except ValueError:
-        return False
-    return True
+    None and for clock data (fractional frequency "1"). :func:`noisefit.quantities.has_datasheet`."""
+    return has_datasheet(units)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -331,6 +325,22 @@ def stability_frame(d):
     return frame.set_index("AF")
 
 
+def h_section(results) -> str:
+    """HTML: each result's parameters as the clock's power-law coefficients
+    (:func:`noisefit.clock.h_frame`, f_h = 1/(2 tau0))."""
+    from noisefit.clock import h_frame
+
+    parts = ['<h3>Power-law coefficients (S_y(f) = sum h_alpha f^alpha, one-sided)</h3>',
+             '<p class="note">h0 = 2 N&sup2;, h-1 = B&sup2;/pi, h-2 = K&sup2;/(2 pi&sup2;), '
+             "h2 = 4 pi&sup2; Q&sup2;/f_h with f_h = 1/(2 tau0), D = R (noisefit.clock); h1 "
+             "(flicker PM) is not in the model.</p>"]
+    for r in results:
+        frame = h_frame(r)
+        parts.append(f"<p>{html.escape(str(r.method))}</p>")
+        parts.append(_html_table(frame))
+    return "".join(parts)
+
+
 def write_report(out_dir, channels: Sequence[ChannelReport], *, title: str = "noisefit report",
                  meta: Mapping | None = None, quantile: float = 0.5, intro: str = "") -> Path:
     """Write ``report.html``, the PNG figures, ``results.json`` and (where it applies) ``imu.yaml``
@@ -385,6 +395,8 @@ def write_report(out_dir, channels: Sequence[ChannelReport], *, title: str = "no
                 body.append(_html_table(datasheet_table(ch.results, truth=ch.truth, units=ch.units)))
             body.append("<h3>Comparison in rate units</h3>")
             body.append(_html_table(rate_table(ch.results, truth=ch.truth, units=ch.units)))
+            if ch.units == "1":
+                body.append(h_section(ch.results))
         if ch.checks:
             body.append("<h3>Datasheet claims</h3>")
             body.append(_html_table(pd.concat(list(ch.checks)), verdicts=True))
