@@ -38,6 +38,36 @@ written as a state-space term of these interval means:
   the same constant. It does not depend on R (nor on the bias): R's estimate is the GLS
   (smoothed diffuse state) slope, :meth:`KalmanLikelihood.trend`.
 
+Terms beyond eq. (14) (issue 11; ``extra=`` terms of :mod:`noisefit.theory`, their
+parameters traced, a MovingAverage's L static). Some of them need a measurement noise
+correlated with the process noise of the same step, ``Cov(w[k], v[k]) = S``
+(:class:`CorrelatedStateSpaceMatrices`; the filter's gain is then ``(A P H' + S) / F``,
+the DARE that of ``(A - S H'/r, Qs - S S'/r)``); the five-term model has no S and its
+numbers are bit for bit what they were:
+
+* **GaussMarkov(sigma, Tc)**, exact for interval means of the OU rate: one state, the point
+  value ``x[k]`` at the interval start, ``a = dt/Tc``, ``phi = e^-a``: ``x[k+1] = phi x[k] +
+  e1``, ``y[k] = c x[k] + e2`` with ``c = (1 - phi)/a``, ``Var e1 = sigma^2 (1 - phi^2)``,
+  ``Cov(e1, e2) = sigma^2 (1 - phi)^2 / a``, ``Var e2 = 2 sigma^2 g(a) / a^2``,
+  ``g(a) = a - 2 (1 - e^-a) + (1 - e^-2a)/2`` (a series below a = 1: no cancellation
+  for Tc up to 1e5 dt and beyond), start ``N(0, sigma^2)``. Its autocovariance is the
+  ARMA(1,1) of ``theory.extra_autocovariance`` exactly (tests, 1e-10).
+* **Sinusoid(A, f0)**, random phase: two states rotating by ``w = 2 pi f0 dt`` per sample,
+  ``(A', 0)`` read out, ``A' = A sinc(f0 dt)``, no process noise, start ``N(0, A'^2/2 I)``
+  (the random phase's covariance: the Gaussian with the sinusoid's second moments, so the
+  likelihood is Gaussian in the amplitude where the simulated sinusoid has fixed A).
+* **LowPass(a)** on the white part ``w[k]`` (variance N^2/dt): ``x[k] = a x[k-1] + (1-a) w[k]``,
+  one state ``x[k-1]``, ``y[k] = a x[k-1] + v[k]``, ``v[k] = (1-a) w[k]`` both the
+  measurement noise and the state's innovation (S = r_LP), stationary start.
+* **MovingAverage(L)** on the white part: L - 1 lag states ``(w[k-1], ..., w[k-L+1])``,
+  ``y[k] = (w[k] + sum of the states)/L``, measurement noise ``w[k]/L``, S = ``(N^2/dt)/L``
+  on the first lag state. With N alone the MA has zeros on the unit circle (no stabilising
+  DARE solution): the steady state is then P = 0 on those modes, an exact fixed point, and
+  the fast path's start correction stays exact (tests).
+
+A filter replaces N's white measurement noise; GaussMarkov adds its own ``Var e2`` to r.
+The extra states follow the five terms' (before the trend states of ``trend_variance``).
+
 Two evaluations of the same number:
 
 * ``method="exact"``: the textbook time-varying Kalman filter (``lax.scan`` over the samples),
@@ -91,9 +121,10 @@ from noisefit.params import NAMES, NoiseParams, parse_components
 from noisefit.validation import check_dt, check_series
 
 __all__ = [
-    "BLOCK", "FLICKER_TOLERANCE", "MAX_SEGMENTS", "FlickerBasis", "KalmanLikelihood",
-    "StateSpaceMatrices", "StateSpaceModel", "TrendEstimate", "block_means", "build_loglik",
-    "build_model", "filter_loglik", "flicker_basis", "kalman_loglik",
+    "BLOCK", "EXTRA_STATES", "FLICKER_TOLERANCE", "MAX_SEGMENTS", "CorrelatedStateSpaceMatrices",
+    "FlickerBasis", "KalmanLikelihood", "StateSpaceMatrices", "StateSpaceModel", "TrendEstimate",
+    "block_means", "build_loglik", "build_model", "extra_spec", "filter_loglik", "flicker_basis",
+    "kalman_loglik",
 ]
 
 FLICKER_COEF = 2.0 * math.log(2.0) / math.pi
@@ -217,24 +248,53 @@ class StateSpaceMatrices(NamedTuple):
     P0: Any
 
 
+class CorrelatedStateSpaceMatrices(NamedTuple):
+    """:class:`StateSpaceMatrices` plus ``S`` (s,), the covariance ``Cov(w[k], v[k])`` of the
+    process noise and the measurement noise of the same step: what the terms beyond eq. (14)
+    need (:meth:`StateSpaceModel.matrices` returns it when the model has ``extra`` terms).
+    The one-step predictor is then ``x[k+1|k] = A x[k|k-1] + G (y[k] - H x[k|k-1])`` with
+    ``G = (A P H' + S) / F`` and ``P' = A P A' + Qs - F G G'``; the implied autocovariance
+    of a stationary model is ``H P0 H' + r`` at lag 0 and ``H A^h P0 H' + H A^(h-1) S`` at
+    lag h >= 1."""
+
+    A: Any
+    H: Any
+    Qs: Any
+    r: Any
+    P0: Any
+    S: Any
+
+
+def _cross(mats):
+    """The noise cross-covariance S of `mats`, or None (five-term matrices)."""
+    return getattr(mats, "S", None)
+
+
 @dataclasses.dataclass(frozen=True)
 class StateSpaceModel:
     """Static configuration (hashable): which components, dt, the flicker basis.
 
     Parameters are separate (a NoiseParams pytree, traced); :meth:`matrices` maps them to the
     state-space matrices. State order: Q ``(e[k+1], e[k])``, K ``(w_k, u_k)``, B (J GM
-    states). The bias (always) and the drift (when R is a component) are the regression.
+    states), then the ``extra`` terms in their order (:data:`EXTRA_STATES`). The bias
+    (always) and the drift (when R is a component) are the regression.
+
+    ``extra``: the static description of the terms beyond eq. (14), one ``(KIND, L)`` pair
+    per term (``L`` the MovingAverage length, else None), as :func:`extra_spec` gives it;
+    their parameter values are passed to :meth:`matrices` (traced).
     """
 
     components: tuple
     dt: float
     flicker: FlickerBasis | None = None
     n_span: int = 1024
+    extra: tuple = ()
 
     @property
     def n_states(self) -> int:
         return (2 * ("Q" in self.components) + 2 * ("K" in self.components)
-                + (len(self.flicker.T) if "B" in self.components else 0))
+                + (len(self.flicker.T) if "B" in self.components else 0)
+                + sum(_extra_states(kind, L) for kind, L in self.extra))
 
     @property
     def n_regressors(self) -> int:
@@ -244,12 +304,16 @@ class StateSpaceModel:
     def has_white(self) -> bool:
         return "N" in self.components
 
-    def matrices(self, params: NoiseParams, *, trend_variance: float | None = None
-                 ) -> StateSpaceMatrices:
+    def matrices(self, params: NoiseParams, *, trend_variance: float | None = None,
+                 extra=None) -> StateSpaceMatrices | CorrelatedStateSpaceMatrices:
         """State-space matrices for `params` (Q u s, N u s^1/2, B u, K u s^-1/2; R unused).
 
         `trend_variance`: add the bias and drift as states with that prior variance (for
         comparing with filters that have no diffuse regression).
+        `extra`: the values of the model's extra terms (a tuple of noisefit.theory terms
+        matching :attr:`extra`; floats or tracers); required when the model has extra terms,
+        and then the result is a :class:`CorrelatedStateSpaceMatrices` (module docstring,
+        "Terms beyond eq. (14)").
         """
         dt = self.dt
         f64 = jnp.float64
@@ -274,6 +338,27 @@ class StateSpaceModel:
             blocks_Q.append(jnp.diag(jnp.asarray(-np.expm1(-2.0 / T) * v)) * b2)
             blocks_P.append(jnp.diag(jnp.asarray(v)) * b2)
             loads.append(jnp.ones(len(T)))
+        n_plain = sum(b.shape[0] for b in blocks_A)
+        r_extra = None
+        cross = []
+        if self.extra:
+            terms = _check_extra_values(extra, self.extra)
+            nvar = (jnp.asarray(params.N, f64) ** 2 / dt if "N" in self.components
+                    else jnp.zeros((), f64))
+            r_extra = jnp.zeros((), f64)
+            for term in terms:
+                blk = _extra_block(term, dt, nvar)
+                r_extra = r_extra + blk[4]
+                if blk[0] is None:
+                    continue
+                blocks_A.append(blk[0])
+                blocks_Q.append(blk[1])
+                blocks_P.append(blk[3])
+                loads.append(blk[2])
+                cross.append(blk[5])
+        elif extra:
+            raise ValueError("extra terms given, but this model has none: build it with "
+                             "build_model(..., extra=terms)")
         if trend_variance is not None:
             kappa = float(trend_variance)
             blocks_A.append(jnp.array([[1.0, dt], [0.0, 1.0]]))
@@ -287,8 +372,17 @@ class StateSpaceModel:
         Qs = jax.scipy.linalg.block_diag(*blocks_Q)
         P0 = jax.scipy.linalg.block_diag(*blocks_P)
         H = jnp.concatenate(loads)
-        r = jnp.asarray(params.N, f64) ** 2 / dt if "N" in self.components else jnp.zeros((), f64)
-        return StateSpaceMatrices(A=A, H=H, Qs=Qs, r=r, P0=P0)
+        if r_extra is None:
+            r = (jnp.asarray(params.N, f64) ** 2 / dt if "N" in self.components
+                 else jnp.zeros((), f64))
+            return StateSpaceMatrices(A=A, H=H, Qs=Qs, r=r, P0=P0)
+        filtered = any(_is_filter(kind) for kind, _ in self.extra)
+        r = r_extra
+        if "N" in self.components and not filtered:
+            r = r + jnp.asarray(params.N, f64) ** 2 / dt
+        tail = A.shape[0] - n_plain - sum(c.shape[0] for c in cross)
+        S = jnp.concatenate([jnp.zeros(n_plain, f64), *cross, jnp.zeros(tail, f64)])
+        return CorrelatedStateSpaceMatrices(A=A, H=H, Qs=Qs, r=r, P0=P0, S=S)
 
     def regressors(self, n: int) -> np.ndarray:
         """(n, p) regression columns: 1 and, with R, the scaled time ``((k + 1/2) - n/2) / n``
@@ -300,15 +394,144 @@ class StateSpaceModel:
         return np.stack(cols, axis=1)
 
 
+# ============================================================================ extra terms
+
+
+EXTRA_STATES = {"GaussMarkov": 1, "Sinusoid": 2, "LowPass": 1, "MovingAverage": None}
+"""States per extra term (MovingAverage: L - 1 lag states, one placeholder state for L = 1)."""
+
+
+def _extra_states(kind: str, L) -> int:
+    if kind == "MovingAverage":
+        return max(int(L) - 1, 1)
+    return EXTRA_STATES[kind]
+
+
+def _is_filter(kind: str) -> bool:
+    return kind in ("MovingAverage", "LowPass")
+
+
+def extra_spec(extra) -> tuple:
+    """The static (hashable) description of extra terms: ``((KIND, L or None), ...)`` (L the
+    MovingAverage length). Accepts noisefit.theory terms or an existing spec."""
+    if isinstance(extra, tuple) and all(isinstance(t, tuple) and len(t) == 2
+                                        and isinstance(t[0], str) for t in extra):
+        return extra
+    terms = theory.check_extra(extra)
+    return tuple((t.KIND, int(t.L) if t.KIND == "MovingAverage" else None) for t in terms)
+
+
+def _check_extra_values(extra, spec: tuple) -> tuple:
+    """`extra` (terms) against the model's static `spec`; float leaves as float64 scalars."""
+    if extra is None:
+        raise ValueError(f"this model has extra terms {[k for k, _ in spec]}: pass their values "
+                         "(extra=(theory.GaussMarkov(sigma, Tc), ...))")
+    terms = theory.check_extra(extra)
+    got = tuple((t.KIND, int(t.L) if t.KIND == "MovingAverage" else None) for t in terms)
+    if got != spec:
+        raise ValueError(f"extra terms {got} do not match the model's {spec} (same kinds, order "
+                         "and MovingAverage L; build a new likelihood for other terms)")
+    out = []
+    for t in terms:
+        leaves, tree = jax.tree_util.tree_flatten(t)
+        vals = []
+        for v in leaves:
+            if not isinstance(v, jax.core.Tracer) and np.ndim(v) != 0:
+                raise ValueError(f"{t.KIND} has a field of shape {np.shape(v)}: the Kalman path "
+                                 "takes scalar parameters; use jax.vmap over a batch")
+            vals.append(jnp.asarray(v, dtype=jnp.float64))
+        out.append(jax.tree_util.tree_unflatten(tree, vals))
+    return tuple(out)
+
+
+# g(a)/a^3 with g(a) = a - 2 (1 - e^-a) + (1 - e^-2a)/2 = sum_{k>=3} (-1)^(k+1) (2^(k-1) - 2) a^k / k!
+_GMU_SERIES = tuple((-1) ** (k + 1) * (2 ** (k - 1) - 2) / math.factorial(k) for k in range(3, 30))
+
+
+def _horner(coefs, x):
+    acc = jnp.zeros_like(x) + coefs[-1]
+    for c in coefs[-2::-1]:
+        acc = acc * x + c
+    return acc
+
+
+def _gm_noise(a):
+    """For interval means of an OU process with a = dt/Tc, per unit sigma^2: (c, Var e1,
+    Cov(e1, e2), Var e2) of the exact form ``x[k+1] = phi x[k] + e1``, ``y[k] = c x[k] + e2``
+    (x the point value at the interval start, e1 and e2 the same interval's noise):
+    c = (1 - phi)/a, Var e1 = 1 - phi^2, Cov = (1 - phi)^2 / a, Var e2 = 2 g(a)/a^2, all
+    without cancellation (series below a = 1)."""
+    small = a < 1.0
+    a_s = jnp.where(small, a, 0.5)
+    a_l = jnp.where(small, 2.0, a)
+    e1 = -jnp.expm1(-a)                       # 1 - phi
+    c = e1 / a
+    var_e1 = -jnp.expm1(-2.0 * a)
+    cov = e1 * c
+    g_l = (a_l + 2.0 * jnp.expm1(-a_l) - 0.5 * jnp.expm1(-2.0 * a_l)) / a_l**2
+    var_e2 = 2.0 * jnp.where(small, a_s * _horner(_GMU_SERIES, a_s), g_l)
+    return c, var_e1, cov, var_e2
+
+
+def _extra_block(term, dt: float, nvar):
+    """(A, Qs, H, P0, r, S) of one extra term; `nvar` = N^2/dt, the white variance a filter
+    acts on. The exact interval-mean forms (module docstring, "Terms beyond eq. (14)")."""
+    f64 = jnp.float64
+    if term.KIND == "GaussMarkov":
+        s2 = term.sigma**2
+        a = dt / term.Tc
+        c, var_e1, cov, var_e2 = _gm_noise(a)
+        phi = jnp.exp(-a)
+        return (phi.reshape(1, 1), (s2 * var_e1).reshape(1, 1), c.reshape(1),
+                s2.reshape(1, 1), s2 * var_e2, (s2 * cov).reshape(1))
+    if term.KIND == "Sinusoid":
+        w = 2.0 * math.pi * term.f0 * dt
+        cw, sw = jnp.cos(w), jnp.sin(w)
+        amp2 = (term.A * jnp.sinc(term.f0 * dt)) ** 2
+        A = jnp.stack([jnp.stack([cw, sw]), jnp.stack([-sw, cw])])
+        return (A, jnp.zeros((2, 2), f64), jnp.array([1.0, 0.0]), 0.5 * amp2 * jnp.eye(2),
+                jnp.zeros((), f64), jnp.zeros(2, f64))
+    if term.KIND == "LowPass":
+        a = term.a
+        v = (1.0 - a) ** 2 * nvar
+        return (a.reshape(1, 1), v.reshape(1, 1), a.reshape(1),
+                (nvar * (1.0 - a) / (1.0 + a)).reshape(1, 1), v, v.reshape(1))
+    # MovingAverage: states (w[k-1], ..., w[k-L+1]), y[k] = (w[k] + sum of the states) / L
+    L = int(term.L)
+    if L == 1:
+        z = jnp.zeros((1, 1), f64)
+        return z, z, jnp.zeros(1, f64), z, nvar, jnp.zeros(1, f64)
+    s = L - 1
+    A = jnp.asarray(np.eye(s, k=-1))
+    e0 = np.zeros((s, s))
+    e0[0, 0] = 1.0
+    return (A, jnp.asarray(e0) * nvar, jnp.full(s, 1.0 / L), jnp.eye(s) * nvar,
+            nvar / L**2, jnp.asarray(np.eye(s)[0]) * (nvar / L))
+
+
 @functools.lru_cache(maxsize=64)
-def build_model(components="QNBKR", dt: float = 1.0, n: int = 1024, *,
-                flicker_per_decade: float = 2.0) -> StateSpaceModel:
-    """The StateSpaceModel for `components`, sample interval `dt` (s) and a record of `n`
-    samples (the flicker basis spans ``flicker_span(n)`` samples). Cached."""
+def _build_model(components="QNBKR", dt: float = 1.0, n: int = 1024, *,
+                 flicker_per_decade: float = 2.0, extra: tuple = ()) -> StateSpaceModel:
     comps = parse_components(components)
     dt = check_dt(dt)
+    if any(_is_filter(kind) for kind, _ in extra) and "N" not in comps:
+        raise ValueError("a filter (MovingAverage, LowPass) acts on the white rate noise N: "
+                         "add N to components")
     basis = flicker_basis(flicker_span(n), float(flicker_per_decade)) if "B" in comps else None
-    return StateSpaceModel(components=comps, dt=dt, flicker=basis, n_span=flicker_span(n))
+    return StateSpaceModel(components=comps, dt=dt, flicker=basis, n_span=flicker_span(n),
+                           extra=extra)
+
+
+def build_model(components="QNBKR", dt: float = 1.0, n: int = 1024, *,
+                flicker_per_decade: float = 2.0, extra=()) -> StateSpaceModel:
+    """The StateSpaceModel for `components`, sample interval `dt` (s) and a record of `n`
+    samples (the flicker basis spans ``flicker_span(n)`` samples). Cached.
+
+    `extra`: terms beyond eq. (14) (noisefit.theory GaussMarkov, Sinusoid, and at most one
+    filter MovingAverage / LowPass on N), or their :func:`extra_spec`; only their kinds and
+    the MovingAverage L are part of the model, their values go to :meth:`StateSpaceModel.matrices`."""
+    return _build_model(components, dt, n, flicker_per_decade=flicker_per_decade,
+                        extra=extra_spec(extra) if extra else ())
 
 
 # ============================================================================ linear algebra
@@ -372,9 +595,12 @@ class _Sums(NamedTuple):
 def _exact_sums(mats: StateSpaceMatrices, Y, ok) -> _Sums:
     """Time-varying Kalman filter over all samples (gaps: predict only), columns of Y filtered
     with the same gains (de Jong's augmented filter). Y (n, c) with zeros at gaps, ok (n,)."""
-    A, H, Qs, r, P0 = mats
+    A, H, Qs, r, P0 = mats[:5]
     s = A.shape[0]
     c = Y.shape[1]
+    Sx = _cross(mats)
+    if Sx is not None:
+        return _exact_sums_correlated(A, H, Qs, r, P0, Sx, Y, ok)
 
     def step(carry, inp):
         x, P, logdet, S = carry
@@ -391,6 +617,32 @@ def _exact_sums(mats: StateSpaceMatrices, Y, ok) -> _Sums:
         S = S + jnp.where(okk, jnp.outer(v, v) / F, 0.0)
         x = A @ x
         P = A @ P @ A.T + Qs
+        return (x, 0.5 * (P + P.T), logdet, S), None
+
+    init = (jnp.zeros((s, c)), P0, jnp.zeros(()), jnp.zeros((c, c)))
+    (_, _, logdet, S), _ = jax.lax.scan(step, init, (Y, ok))
+    return _Sums(logdet, S)
+
+
+def _exact_sums_correlated(A, H, Qs, r, P0, Sx, Y, ok) -> _Sums:
+    """:func:`_exact_sums` with correlated process and measurement noise, Cov(w[k], v[k]) =
+    Sx: the one-step predictor with gain G = (A P H' + Sx)/F (gaps: predict only)."""
+    s = A.shape[0]
+    c = Y.shape[1]
+
+    def step(carry, inp):
+        x, P, logdet, S = carry
+        yk, okk = inp
+        v = yk - H @ x
+        PH = P @ H
+        F = H @ PH + r
+        G = (A @ PH + Sx) / F
+        Ax = A @ x
+        APA = A @ P @ A.T + Qs
+        x = jnp.where(okk, Ax + G[:, None] * v[None, :], Ax)
+        P = jnp.where(okk, APA - F * jnp.outer(G, G), APA)
+        logdet = logdet + jnp.where(okk, jnp.log(F), 0.0)
+        S = S + jnp.where(okk, jnp.outer(v, v) / F, 0.0)
         return (x, 0.5 * (P + P.T), logdet, S), None
 
     init = (jnp.zeros((s, c)), P0, jnp.zeros(()), jnp.zeros((c, c)))
@@ -427,12 +679,20 @@ class _Steady(NamedTuple):
 
 
 def _steady(mats: StateSpaceMatrices, L: int, iterations: int) -> _Steady:
-    A, H, Qs, r, _ = mats
+    A, H, Qs, r = mats[:4]
     s = A.shape[0]
-    P = _dare(A, H, Qs, r, iterations)
-    F = H @ P @ H + r
-    Kg = P @ H / F
-    AK = A @ Kg
+    Sx = _cross(mats)
+    if Sx is None:
+        P = _dare(A, H, Qs, r, iterations)
+        F = H @ P @ H + r
+        Kg = P @ H / F
+        AK = A @ Kg
+    else:
+        # correlated noises: the DARE of (A - Sx H'/r, Qs - Sx Sx'/r) (Anderson & Moore)
+        Qt = Qs - jnp.outer(Sx, Sx) / r
+        P = _dare(A - jnp.outer(Sx, H) / r, H, 0.5 * (Qt + Qt.T), r, iterations)
+        F = H @ P @ H + r
+        AK = (A @ (P @ H) + Sx) / F
     Acl = A - jnp.outer(AK, H)
 
     def pw(Pk, _):
@@ -540,7 +800,7 @@ def _segment(st: _Steady, xy, xX, P_in, y, c0, c1):
 def _fast_sums(mats: StateSpaceMatrices, segments, structure) -> _Sums:
     """Fast exact path: `segments` a tuple of (n_s,) arrays of observed runs; the static
     `structure` holds the gaps before each run and the regression columns' coefficients."""
-    A, _, Qs, _, P0 = mats
+    A, Qs, P0 = mats.A, mats.Qs, mats.P0
     st = _steady(mats, structure.block, _sda_iterations(structure.model.n_span))
     s = A.shape[0]
     p = structure.p
@@ -606,8 +866,8 @@ def _reml(sums: _Sums, st: _Structure):
     return jnp.where(jnp.isfinite(ll), ll, -jnp.inf)
 
 
-def _sums_for(st: _Structure, params: NoiseParams, data) -> _Sums:
-    mats = st.model.matrices(params)
+def _sums_for(st: _Structure, params: NoiseParams, data, extra=()) -> _Sums:
+    mats = st.model.matrices(params, extra=extra) if st.model.extra else st.model.matrices(params)
     if st.method == "exact":
         Y, ok = data
         return _exact_sums(mats, Y, ok)
@@ -622,11 +882,11 @@ def _compiled(st: _Structure, names: tuple | None = None) -> dict:
     ``value_grad`` (of minus loglik) and ``drift`` (vmapped GLS slope and sd, u/s)."""
     from noisefit.priors import to_params
 
-    def loglik(params, data):
-        return _reml(_sums_for(st, params, data), st)
+    def loglik(params, data, extra=()):
+        return _reml(_sums_for(st, params, data, extra), st)
 
-    def trend(params, data):
-        return _gls(_sums_for(st, params, data))
+    def trend(params, data, extra=()):
+        return _gls(_sums_for(st, params, data, extra))
 
     fns = {"loglik": jax.jit(loglik), "trend": jax.jit(trend)}
     if names is None:
@@ -671,6 +931,7 @@ class KalmanLikelihood:
 
     structure: _Structure
     data: Any
+    extra: tuple = ()
 
     @property
     def model(self) -> StateSpaceModel:
@@ -680,16 +941,32 @@ class KalmanLikelihood:
     def method(self) -> str:
         return self.structure.method
 
-    def __call__(self, params: NoiseParams) -> jax.Array:
-        theta = _check_params(params, self.model.components)
-        return _compiled(self.structure)["loglik"](theta, self.data)
+    def _extra(self, extra):
+        if not self.model.extra:
+            if extra:
+                raise ValueError("extra terms given, but this likelihood was built without "
+                                 "them: build_loglik(..., extra=terms)")
+            return None
+        return _check_extra_values(self.extra if extra is None else extra, self.model.extra)
 
-    def trend(self, params: NoiseParams) -> TrendEstimate:
+    def __call__(self, params: NoiseParams, extra=None) -> jax.Array:
+        """Log-likelihood at `params` and, for a model with extra terms, at their values
+        `extra` (a tuple of noisefit.theory terms of the kinds, order and MovingAverage L
+        the likelihood was built with; floats or tracers). ``None``: the build-time terms."""
+        theta = _check_params(params, self.model.components)
+        terms = self._extra(extra)
+        if terms is None:
+            return _compiled(self.structure)["loglik"](theta, self.data)
+        return _compiled(self.structure)["loglik"](theta, self.data, terms)
+
+    def trend(self, params: NoiseParams, extra=None) -> TrendEstimate:
         """GLS estimate of the bias (u, at mid-record) and drift slope (u/s) at `params`:
         the smoothed estimate of the diffuse regression states, with its standard deviation
-        (``(X' Sigma^-1 X)^-1``)."""
+        (``(X' Sigma^-1 X)^-1``). `extra` as in :meth:`__call__`."""
         theta = _check_params(params, self.model.components)
-        beta, cov = _compiled(self.structure)["trend"](theta, self.data)
+        terms = self._extra(extra)
+        fn = _compiled(self.structure)["trend"]
+        beta, cov = fn(theta, self.data) if terms is None else fn(theta, self.data, terms)
         beta = np.asarray(beta)
         sd = np.sqrt(np.diag(np.asarray(cov)))
         if self.structure.p == 1:
@@ -748,14 +1025,18 @@ class Log10Kalman:
 
 def build_loglik(y, dt: float, *, components="QNBKR", method: str = "auto",
                  flicker_per_decade: float = 2.0, n_span: int | None = None,
-                 block: int = BLOCK) -> KalmanLikelihood:
+                 block: int = BLOCK, extra=()) -> KalmanLikelihood:
     """Validate a series and build its Kalman likelihood (:class:`KalmanLikelihood`).
 
     `y` (n,) rate samples in ``u`` (interval means, design.md), NaN = missing sample (gap);
     `dt` (s); `components` as in :func:`kalman_loglik`; `method` "auto" | "exact" | "fast";
     `n_span`: record length the flicker basis is designed for (default: len(y)); `block`:
-    block length of the fast path.
+    block length of the fast path; `extra`: terms beyond eq. (14) (as in
+    :func:`kalman_loglik`): their kinds, order and MovingAverage L fix the model, their
+    values are the likelihood's defaults (``lik(params)``; ``lik(params, extra=terms)`` for
+    other values, traced).
     """
+    terms = theory.check_extra(extra)
     comps = parse_components(components)
     dt = check_dt(dt)
     y = check_series(y, "y")
@@ -766,7 +1047,7 @@ def build_loglik(y, dt: float, *, components="QNBKR", method: str = "auto",
     if block < 2:
         raise ValueError(f"block={block}: use a block length >= 2 (64 is the default)")
     model = build_model(comps, dt, n if n_span is None else int(n_span),
-                        flicker_per_decade=float(flicker_per_decade))
+                        flicker_per_decade=float(flicker_per_decade), extra=terms)
     if model.n_states == 0:
         raise ValueError(f"components={''.join(comps)!r}: the Kalman model needs at least one "
                          "stochastic term (N, Q, B or K)")
@@ -796,11 +1077,12 @@ def build_loglik(y, dt: float, *, components="QNBKR", method: str = "auto",
     else:
         data = (jnp.asarray(Yfull), jnp.asarray(ok))
         st = _Structure(model, "exact", n, n_obs, p, float(logdet_xtx), (), (), (), block)
-    return KalmanLikelihood(structure=st, data=data)
+    return KalmanLikelihood(structure=st, data=data, extra=terms)
 
 
 def kalman_loglik(params: NoiseParams, y, dt: float, *, components="QNBKR", method: str = "auto",
-                  flicker_per_decade: float = 2.0, n_span: int | None = None) -> jax.Array:
+                  flicker_per_decade: float = 2.0, n_span: int | None = None,
+                  extra=()) -> jax.Array:
     """Exact log-likelihood of interval-mean rate samples under the five-term noise model.
 
     Parameters
@@ -819,6 +1101,12 @@ def kalman_loglik(params: NoiseParams, y, dt: float, *, components="QNBKR", meth
     method : "auto" | "exact" | "fast"
         See the module docstring; both give the same value (to ~1e-10 relative).
     flicker_per_decade, n_span : the flicker basis (:func:`flicker_basis`).
+    extra : tuple of noisefit.theory terms, optional
+        Terms beyond eq. (14), with their values (floats or tracers: jit/grad-able; the
+        MovingAverage L is static): ``GaussMarkov(sigma, Tc)``, ``Sinusoid(A, f0)`` (random
+        phase), and at most one filter on the white part, ``MovingAverage(L)`` or
+        ``LowPass(a)`` (needs N in `components`). The model's AVAR is then
+        ``theory.avar(params, tau, dt=dt, extra=extra)`` (module docstring).
 
     Returns
     -------
@@ -829,7 +1117,8 @@ def kalman_loglik(params: NoiseParams, y, dt: float, *, components="QNBKR", meth
     For repeated calls on one series (optimisers, samplers) use :func:`build_loglik` once.
     """
     return build_loglik(y, dt, components=components, method=method,
-                        flicker_per_decade=flicker_per_decade, n_span=n_span)(params)
+                        flicker_per_decade=flicker_per_decade, n_span=n_span,
+                        extra=extra)(params)
 
 
 # ============================================================================ helpers
