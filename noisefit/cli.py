@@ -662,7 +662,7 @@ def _build_parser() -> argparse.ArgumentParser:
     s.add_argument("--channels", type=int, default=None, help="number of independent channels")
     s.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     s.add_argument("--quiet", action="store_true", help="no status line")
-    __import__("noisefit.fleet", fromlist=["add_cli"]).add_cli(sub)  # noisefit fleet (issue 14)
+    __import__("noisefit.fleet_cli", fromlist=["add_cli"]).add_cli(sub)  # noisefit fleet (issue 14)
     return p
 
 

@@ -51,26 +51,24 @@ import contextlib
 import dataclasses
 import glob as _glob
 import hashlib
-import json
-import math
 import os
 import re
-import tempfile
 import time
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from noisefit.fleet_store import FleetResult, _Store, load_store  # noqa: F401  (re-exported)
+from noisefit.params import NAMES
+
 __all__ = ["analyze_many", "FleetResult", "Simulated", "SerialExecutor", "task_seed", "Task",
-           "add_cli", "load_store"]
+           "load_store"]
 
 METHODS = ("avar", "kalman")
-NAMES = ("Q", "N", "B", "K", "R")
 _FILE_SUFFIXES = (".csv", ".csv.gz", ".tsv", ".tsv.gz", ".txt", ".txt.gz", ".npz", ".npy",
                   ".parquet", ".bag", ".db3", ".mcap")
-_PARQUET_EVERY_S = 2.0
 
 
 # --------------------------------------------------------------------------------------------
@@ -422,154 +420,6 @@ def _executor(executor, scheduler, n_workers):
 
 
 # --------------------------------------------------------------------------------------------
-# Store
-# --------------------------------------------------------------------------------------------
-
-def _safe(key: str) -> str:
-    base = re.sub(r"[^A-Za-z0-9._-]+", "_", key)[:120]
-    return f"{base}-{hashlib.sha1(key.encode()).hexdigest()[:8]}"
-
-
-def _atomic_write(path: Path, write: Callable[[Any], None], mode: str = "wb") -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, mode) as f:
-            write(f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        raise
-
-
-def _jsonable(v):
-    if isinstance(v, (np.floating, float)):
-        v = float(v)
-        return v if math.isfinite(v) else None
-    if isinstance(v, (np.integer,)):
-        return int(v)
-    if isinstance(v, np.bool_):
-        return bool(v)
-    return v
-
-
-class _Store:
-    def __init__(self, root):
-        self.root = Path(root)
-        (self.root / "records").mkdir(parents=True, exist_ok=True)
-        (self.root / "draws").mkdir(parents=True, exist_ok=True)
-        self._last_parquet = 0.0
-
-    def record_path(self, key):
-        return self.root / "records" / f"{_safe(key)}.json"
-
-    def draws_path(self, key):
-        return self.root / "draws" / f"{_safe(key)}.npz"
-
-    def done(self, key, config) -> dict | None:
-        p = self.record_path(key)
-        if not p.exists():
-            return None
-        try:
-            rec = json.loads(p.read_text())
-        except (OSError, ValueError):
-            return None
-        if rec.get("config") != config:
-            return None
-        return rec
-
-    def write(self, row, draws, config):
-        if draws is not None:
-            _atomic_write(self.draws_path(row["key"]), lambda f: np.savez(f, **draws))
-        rec = {k: _jsonable(v) for k, v in row.items()}
-        rec["config"] = config
-        text = json.dumps(rec, indent=1)
-        _atomic_write(self.record_path(row["key"]), lambda f: f.write(text), mode="w")
-
-    def write_table(self, rows, force=False):
-        if not force and time.monotonic() - self._last_parquet < _PARQUET_EVERY_S:
-            return
-        import pandas as pd
-
-        frame = pd.DataFrame(rows)
-        _atomic_write(self.root / "summary.parquet", lambda f: frame.to_parquet(f, index=False))
-        self._last_parquet = time.monotonic()
-
-    def load_draws(self, key) -> dict:
-        with np.load(self.draws_path(key)) as z:
-            return {k: z[k] for k in z.files}
-
-
-# --------------------------------------------------------------------------------------------
-# Results
-# --------------------------------------------------------------------------------------------
-
-@dataclasses.dataclass
-class FleetResult:
-    """What :func:`analyze_many` returns.
-
-    table : pandas DataFrame, one row per task in task order: key, unit, channel, method, status
-        ("ok" / "failed"), error, Q..R medians and 90% intervals (``N_median``, ``N_lo``,
-        ``N_hi``, ``N_upper_limit``; rate units), units, n_samples, dt, seconds (the task's own
-        wall time), pid, worker_task (tasks that worker ran before this one), seed, skipped
-        (True where a previous run's result was reused).
-    store : the results folder or None.
-    timing : wall time of the run, tasks run and skipped, the executor used.
-    """
-
-    table: Any
-    store: Path | None
-    timing: dict
-    _draws: dict = dataclasses.field(default_factory=dict, repr=False)
-
-    @property
-    def failed(self):
-        return self.table[self.table["status"] != "ok"]
-
-    def draws(self, key: str) -> dict[str, np.ndarray]:
-        """The posterior draws of task `key` (see :func:`draws_of`)."""
-        if key in self._draws:
-            return self._draws[key]
-        if self.store is None:
-            raise KeyError(f"no draws for {key!r}")
-        return _Store(self.store).load_draws(key)
-
-    def compile_cost(self):
-        """Per worker process: seconds of its first task, median of its later tasks, and their
-        difference (the one-off cost of imports, JAX compilation and numba cache loads)."""
-        import pandas as pd
-
-        t = self.table[(self.table["status"] == "ok") & ~self.table["skipped"]]
-        rows = []
-        for pid, g in t.groupby("pid"):
-            first = g[g["worker_task"] == g["worker_task"].min()]["seconds"].iloc[0]
-            rest = g[g["worker_task"] > g["worker_task"].min()]["seconds"]
-            med = float(rest.median()) if len(rest) else np.nan
-            rows.append(dict(pid=pid, tasks=len(g), first_task_s=float(first), later_task_median_s=med,
-                             compile_s=float(first) - med))
-        return pd.DataFrame(rows)
-
-
-def load_store(store) -> FleetResult:
-    """A FleetResult from a results folder written by :func:`analyze_many` (no computing)."""
-    import pandas as pd
-
-    st = _Store(store)
-    recs = []
-    for p in sorted((st.root / "records").glob("*.json")):
-        rec = json.loads(p.read_text())
-        rec.pop("config", None)
-        rec["skipped"] = True
-        recs.append(rec)
-    if not recs:
-        raise FileNotFoundError(f"{store}: no task records (records/*.json)")
-    return FleetResult(pd.DataFrame(recs), st.root, {"tasks_run": 0, "tasks_skipped": len(recs)})
-
-
-# --------------------------------------------------------------------------------------------
 # analyze_many
 # --------------------------------------------------------------------------------------------
 
@@ -712,125 +562,3 @@ def analyze_many(sources, *, methods: Sequence[str] | str = ("avar",), column=No
     timing = dict(wall_s=time.perf_counter() - t_start, tasks=len(tasks), tasks_run=len(todo),
                   tasks_skipped=len(tasks) - len(todo), executor=how)
     return FleetResult(table, Path(store) if store is not None else None, timing, draws)
-
-
-# --------------------------------------------------------------------------------------------
-# CLI (registered in noisefit.cli)
-# --------------------------------------------------------------------------------------------
-
-def add_cli(subparsers) -> None:
-    """Add ``noisefit fleet`` to the CLI's subparsers (see :func:`cmd_fleet`)."""
-    f = subparsers.add_parser(
-        "fleet", help="analyse a lot of recordings and pool the units",
-        description="Run the AVAR posterior on every channel of every recording (in parallel on "
-        "dask), pool the units (log10 of each parameter normal across units) and check population "
-        "claims such as 'arw:typ<=0.3 deg/sqrt(h)' (the population median) and 'arw:max<=0.5 "
-        "deg/sqrt(h)' (the 95th percentile). Writes units.csv, population.csv, claims.csv, "
-        "fleet.html and the results store (resumable) to --out.")
-    f.add_argument("sources", nargs="*", help="files, folders or globs (quote the glob)")
-    f.add_argument("--demo", action="store_true", help="an embedded simulated lot of gyros")
-    f.add_argument("--column", action="append", metavar="C",
-                   help="channel(s) to analyse (repeat or comma-separate)")
-    f.add_argument("--units", help="rate units of the data where the files do not say (e.g. deg/s)")
-    f.add_argument("--rate", type=float, help="sampling rate in Hz where the files have no time column")
-    f.add_argument("--claims", nargs="+", metavar="CLAIM", default=[],
-                   help="population claims quantity:stat<=value unit, stat typ (median), max "
-                   "(--max-quantile), q99 (a quantile) or all (every unit)")
-    f.add_argument("--max-quantile", type=float, default=0.95, dest="max_quantile",
-                   help="the population quantile a 'max' claim is about (default 0.95)")
-    f.add_argument("--level", type=float, default=0.95, help="verdict level (default 0.95)")
-    f.add_argument("--group-by", dest="group_by", choices=("none", "channel", "unit"), default="channel",
-                   help="pool units per channel (default), every channel together, or axes per unit")
-    f.add_argument("--components", default="QNBKR", help="noise terms fitted (default QNBKR)")
-    f.add_argument("--scheduler", help="dask scheduler address, e.g. tcp://host:8786")
-    f.add_argument("--workers", type=int, help="local workers (default: one per core)")
-    f.add_argument("--serial", action="store_true", help="run in this process (no dask)")
-    f.add_argument("--out", default="noisefit-fleet", help="output folder (default noisefit-fleet)")
-    f.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
-    f.add_argument("--quiet", action="store_true", help="no progress bar")
-    f.set_defaults(handler=cmd_fleet)
-
-
-DEMO_LOT = dict(units=12, duration=900.0, rate=100.0, arw=(0.25, 0.15), bias_instability=(5.0, 0.2),
-                rrw=(8.0, 0.25))
-
-
-def demo_lot(n_units: int | None = None, seed: int = 0) -> dict[str, Simulated]:
-    """The embedded simulated lot of ``noisefit fleet --demo``: gyros (deg/s) whose ARW, BI and RRW
-    are log-normal across units (median, sd of log10) as in ``DEMO_LOT``; 15 min at 100 Hz."""
-    from noisefit.params import NoiseParams
-
-    n_units = int(n_units or DEMO_LOT["units"])
-    rng = np.random.default_rng(seed)
-    lot = {}
-    for i in range(n_units):
-        q = {k: float(10 ** (math.log10(DEMO_LOT[k][0]) + DEMO_LOT[k][1] * rng.standard_normal()))
-             for k in ("arw", "bias_instability", "rrw")}
-        p = NoiseParams.from_datasheet("deg/s", **q)
-        lot[f"unit{i:02d}"] = Simulated(p, int(DEMO_LOT["duration"] * DEMO_LOT["rate"]),
-                                        1.0 / DEMO_LOT["rate"], seed=1000 + i, units="deg/s")
-    return lot
-
-
-def cmd_fleet(args) -> int:
-    """``noisefit fleet``: numerics imported here, not at CLI start-up."""
-    import sys
-
-    from noisefit import population
-
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    column = None
-    if args.column:
-        column = [c.strip() for item in args.column for c in item.split(",") if c.strip()]
-        column = [int(c) if c.isdigit() else c for c in column]
-    if args.demo:
-        if args.sources:
-            raise ValueError("give sources or --demo, not both")
-        sources = demo_lot(seed=args.seed)
-        components, units = "NBK", "deg/s"
-    else:
-        if not args.sources:
-            raise ValueError("give files, folders or a glob (or --demo)")
-        sources, components, units = list(args.sources), args.components, args.units
-    claims = [population.parse_population_claim(c) for c in args.claims]
-    if args.demo and not claims:
-        claims = [population.parse_population_claim(c) for c in
-                  ("arw:typ<=0.3 deg/sqrt(h)", "arw:max<=0.5 deg/sqrt(h)", "bias_instability:typ<=6 deg/h")]
-    res = analyze_many(sources, column=column, units=units, components=components,
-                       executor="serial" if args.serial else None, scheduler=args.scheduler,
-                       n_workers=args.workers, store=out / "store", seed=args.seed,
-                       progress=not args.quiet and sys.stderr.isatty(),
-                       load_options={"rate": args.rate} if args.rate else None)
-    res.table.to_csv(out / "units.csv", index=False)
-    nfail = int((res.table["status"] != "ok").sum())
-    group = {"none": None, "channel": "channel", "unit": "unit"}[args.group_by]
-    fits = population.fit(res, group_by=group, max_quantile=args.max_quantile, seed=args.seed)
-    if not isinstance(fits, dict):
-        fits = {"all": fits}
-    pop_rows, claim_rows = [], []
-    for g, pf in fits.items():
-        s = pf.summary()
-        s.insert(0, "group", g)
-        pop_rows.append(s)
-        if claims:
-            c = pf.check(claims, level=args.level)
-            c.insert(0, "group", g)
-            claim_rows.append(c)
-    import pandas as pd
-
-    pop = pd.concat(pop_rows) if pop_rows else pd.DataFrame()
-    pop.to_csv(out / "population.csv", index=False)
-    ctab = pd.concat(claim_rows) if claim_rows else pd.DataFrame()
-    ctab.to_csv(out / "claims.csv", index=False)
-    population.write_html(out / "fleet.html", fits, ctab, res)
-    if not args.quiet:
-        print(f"{len(res.table)} tasks ({res.timing['tasks_skipped']} from the store, {nfail} failed) "
-              f"in {res.timing['wall_s']:.1f} s on {res.timing['executor']}")
-        with pd.option_context("display.width", 160, "display.max_columns", 20):
-            print(pop.to_string(index=False))
-            if len(ctab):
-                cols = ["group", "claim", "estimate", "lo", "hi", "p_holds", "verdict"]
-                print(ctab[cols].to_string(index=False))
-        print(f"wrote {out / 'fleet.html'}, units.csv, population.csv, claims.csv")
-    return 0
