@@ -54,6 +54,9 @@ FIELDS = (["dataset", "seed", "param", "truth", "present", "share", "z", "share_
           + [f"ul_{r}" for r in UPPER_LIMIT_RULES]
           + ["converged", "n_steps", "seconds", "tau_min"])
 BINS = ((0.0, 0.01, "< 1%"), (0.01, 0.05, "1-5%"), (0.05, 0.25, "5-25%"), (0.25, 1.01, "> 25%"))
+#: bins of z = share / sqrt(2/edf) at the most sensitive tau: the truth's size in standard
+#: errors of the AVAR estimate (what the data can resolve), for the second table
+Z_BINS = ((0.0, 1.0, "z < 1"), (1.0, 3.0, "z 1-3"), (3.0, 10.0, "z 3-10"), (10.0, np.inf, "z > 10"))
 
 
 def true_shares(truth, av, tau_range):
@@ -87,7 +90,7 @@ def precision_quantile(samples, av, tau_range, q=0.05, draws=1000):
 
 
 FOCUS_SHARE = (0.005, 0.30)  # --focus Q: Q's share of AVAR(dt), log-uniform in this range
-FOCUS = {"": None}
+FOCUS = {"": None, "knee_factor": 1.0}
 
 
 def focus_q(truth, rng):
@@ -112,7 +115,16 @@ def analyse(dataset: int, seed: int) -> list[dict]:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", bayes.ConvergenceWarning)
         t0 = time.perf_counter()
-        post = avar_posterior(av, seed=int(rng.integers(2**31)))
+        kw = {}
+        if FOCUS["knee_factor"] != 1.0:  # a prior experiment: the default prior, knee moved
+            from noisefit.avar_posterior import default_tau_range
+            from noisefit.priors import LogUniformPrior, default_prior
+
+            lo, hi = default_tau_range(av)
+            pr = default_prior(av.select(tau_min=lo, tau_max=hi))
+            kw["prior"] = LogUniformPrior(pr.bounds, {n: k * FOCUS["knee_factor"]
+                                                      for n, k in pr.knee.items()})
+        post = avar_posterior(av, seed=int(rng.integers(2**31)), **kw)
         sec = time.perf_counter() - t0
     tr = post.fit.tau_range
     shares = true_shares(truth, av, tr)
@@ -182,6 +194,27 @@ def report(outs: list[Path]) -> None:
                 ul = np.mean(g[f"ul_{r}"].astype(str) == "True")
                 cells.append(f"{c.mean():6.3f} +-{se:5.3f} {ul:5.2f}")
             print(f"{n:5s} {lab:7s} {len(g):4d} " + " ".join(cells))
+    print("\nThe same by z = share / sqrt(2/edf) at that tau (the truth in standard errors of the "
+          "AVAR estimate), present terms; lo/hi miss = truth below / above the reported interval")
+    print(f"{'param':5s} {'bin':7s} {'n':>4s} " + " ".join(
+        f"{'cov_' + r:>14s} {'ul':>5s} {'lo/hi miss':>11s}" for r in UPPER_LIMIT_RULES))
+    for n in NAMES:
+        s = df[(df["param"] == n) & df["present"]]
+        for lo, hi, lab in Z_BINS:
+            g = s[(s["z"] >= lo) & (s["z"] < hi)]
+            if g.empty:
+                continue
+            cells = []
+            for r in UPPER_LIMIT_RULES:
+                c = covered(g, r)
+                se = math.sqrt(max(c.mean() * (1 - c.mean()), 1e-12) / len(c))
+                ul = (g[f"ul_{r}"].astype(str) == "True").to_numpy()
+                t = g["truth"].to_numpy(float)
+                low = np.mean(~ul & (t < g["q05"].to_numpy(float)))
+                high = np.mean(np.where(ul, t > g["q90"].to_numpy(float),
+                                        t > g["q95"].to_numpy(float)))
+                cells.append(f"{c.mean():6.3f} +-{se:5.3f} {ul.mean():5.2f} {low:5.3f}/{high:5.3f}")
+            print(f"{n:5s} {lab:7s} {len(g):4d} " + " ".join(cells))
     print("\nMedian log10(posterior median / truth) and log10(lsq / truth) by bin (present terms; "
           "bias), and the share of truths below q05 / above q95")
     for n in NAMES:
@@ -209,8 +242,11 @@ def main(argv=None) -> None:
     ap.add_argument("--report", action="store_true")
     ap.add_argument("--focus", default="", choices=["", "Q"],
                     help="Q: replace Q by a share of AVAR(dt) log-uniform in 0.5-30%%")
+    ap.add_argument("--knee-factor", type=float, default=1.0,
+                    help="experiment: the default prior with its knee times this factor")
     a = ap.parse_args(argv)
     FOCUS[""] = a.focus or None
+    FOCUS["knee_factor"] = a.knee_factor
     outs = a.out or [DEFAULT_OUT]
     if a.report:
         report(outs)
