@@ -75,7 +75,7 @@ def cmd_fleet(args) -> int:
     """``noisefit fleet``: numerics imported here, not at CLI start-up."""
     import sys
 
-    from noisefit import population
+    from noisefit import population, population_report
     from noisefit.fleet import analyze_many
 
     out = Path(args.out)
@@ -123,7 +123,7 @@ def cmd_fleet(args) -> int:
     pop.to_csv(out / "population.csv", index=False)
     ctab = pd.concat(claim_rows) if claim_rows else pd.DataFrame()
     ctab.to_csv(out / "claims.csv", index=False)
-    population.write_html(out / "fleet.html", fits, ctab, res)
+    population_report.write_html(out / "fleet.html", fits, ctab, res)
     if not args.quiet:
         print(f"{len(res.table)} tasks ({res.timing['tasks_skipped']} from the store, {nfail} failed) "
               f"in {res.timing['wall_s']:.1f} s on {res.timing['executor']}")
