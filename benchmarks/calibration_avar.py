@@ -40,8 +40,9 @@ import _grades  # noqa: E402
 from _resumable import run_datasets  # noqa: E402
 
 import noisefit as nf  # noqa: E402
-from noisefit import bayes  # noqa: E402
+from noisefit import priors  # noqa: E402
 from noisefit.params import NAMES, NoiseParams  # noqa: E402
+from noisefit.sampler import ConvergenceWarning  # noqa: E402
 
 DEFAULT_OUT = HERE / "results" / "calibration_avar.csv"
 FIELDS = ["dataset", "seed", "run", "param", "truth", "present", "median", "q05", "q25", "q75",
@@ -73,11 +74,11 @@ def analyse(dataset: int, seed: int) -> list[dict]:
                          "lo90": iv[0] if iv else np.nan, "hi90": iv[1] if iv else np.nan,
                          "seconds": sec})
     # posteriors
-    matched_prior = bayes.LogUniformPrior({n: _grades.BOUNDS[n] for n in present})
+    matched_prior = priors.LogUniformPrior({n: _grades.BOUNDS[n] for n in present})
     for run, kw in (("matched", {"components": "".join(present), "prior": matched_prior}),
                     ("default", {})):
         with warnings.catch_warnings():
-            warnings.simplefilter("ignore", bayes.ConvergenceWarning)
+            warnings.simplefilter("ignore", ConvergenceWarning)
             t0 = time.perf_counter()
             post = nf.avar_posterior(av, seed=int(rng.integers(2**31)), **kw)
             sec = time.perf_counter() - t0
@@ -92,9 +93,9 @@ def analyse(dataset: int, seed: int) -> list[dict]:
                          "lo90": iv90[n][0], "hi90": iv90[n][1], "lo50": iv50[n][0],
                          "hi50": iv50[n][1], "upper_limit": post.upper_limits[n],
                          "rank": int(np.sum(s[pick] < t)), "n_rank": N_RANK,
-                         "converged": post.diagnostics["converged"],
-                         "n_steps": post.diagnostics["n_steps"], "seconds": sec,
-                         "tau_min": post.diagnostics["tau_range"][0],
+                         "converged": post.diagnostics.converged,
+                         "n_steps": post.diagnostics.n_steps, "seconds": sec,
+                         "tau_min": post.fit.tau_range[0],
                          **dict(zip(("best2x", "p2x"), _best_within(s, 2.0)))})
     return rows
 

@@ -42,8 +42,9 @@ import _grades  # noqa: E402
 from _resumable import run_datasets  # noqa: E402
 
 import noisefit as nf  # noqa: E402
-from noisefit import bayes  # noqa: E402
+from noisefit import priors  # noqa: E402
 from noisefit.params import NAMES  # noqa: E402
+from noisefit.sampler import ConvergenceWarning  # noqa: E402
 
 DEFAULT_OUT = HERE / "results" / "calibration_kalman.csv"
 DURATION = 1200.0
@@ -61,10 +62,10 @@ def analyse(dataset: int, seed: int, runs: tuple[str, ...], kalman_kw: dict | No
     base = {"dataset": dataset, "seed": seed}
     rows = []
     jobs = [("kalman_matched", "kalman", {"components": "".join(present),
-                                          "prior": bayes.LogUniformPrior({n: _grades.BOUNDS[n] for n in present})}),
+                                          "prior": priors.LogUniformPrior({n: _grades.BOUNDS[n] for n in present})}),
             ("kalman_default", "kalman", {}),
             ("avar_matched", "avar", {"components": "".join(present),
-                                      "prior": bayes.LogUniformPrior({n: _grades.BOUNDS[n] for n in present})}),
+                                      "prior": priors.LogUniformPrior({n: _grades.BOUNDS[n] for n in present})}),
             ("avar_default", "avar", {})]
     av = nf.allan_variance(y, _grades.DT, units=_grades.UNITS)
     for run, kind, kw in jobs:
@@ -73,7 +74,7 @@ def analyse(dataset: int, seed: int, runs: tuple[str, ...], kalman_kw: dict | No
         if run not in runs:
             continue
         with warnings.catch_warnings():
-            warnings.simplefilter("ignore", bayes.ConvergenceWarning)
+            warnings.simplefilter("ignore", ConvergenceWarning)
             t0 = time.perf_counter()
             try:
                 if kind == "kalman":
@@ -94,8 +95,8 @@ def analyse(dataset: int, seed: int, runs: tuple[str, ...], kalman_kw: dict | No
                          "present": n in present, "median": med, "q05": q05, "q95": q95,
                          "lo90": iv[n][0], "hi90": iv[n][1],
                          "upper_limit": bool(post.upper_limits.get(n, False)),
-                         "converged": post.diagnostics["converged"],
-                         "n_steps": post.diagnostics["n_steps"], "seconds": sec,
+                         "converged": post.diagnostics.converged,
+                         "n_steps": post.diagnostics.n_steps, "seconds": sec,
                          "block": post.diagnostics.get("block", "")})
     return rows
 

@@ -66,10 +66,7 @@ def main(argv=None):
     bound_n = 1 / math.sqrt(2 * n)
     print(f"white + RRW: N = {N:g}, K = {K:.4g} (tau_c = {args.tau_c:g} s), n = {n}, dt = {dt} s, "
           f"T = {T:g} s; {args.n} replicates")
-    try:
-        from noisefit.bayes import avar_posterior
-    except ImportError:
-        avar_posterior = None
+    from noisefit.avar_posterior import avar_posterior
     names = ("N", "K")
     x_true = np.log10([N, K])
     bounds = np.stack([x_true - 2, x_true + 2], axis=1)
@@ -81,7 +78,7 @@ def main(argv=None):
         y = nf.simulate(truth, n, dt, seed=np.random.default_rng([args.seed, r]))
         lik = ss.build_loglik(y, dt, components="NK")
         start = x_true + rng.uniform(-0.3, 0.3, size=2)
-        ml = kalman.maximum_likelihood(lik, names, bounds, start[None, :])
+        ml = kalman.maximum_likelihood(lik.log10(names), bounds, start[None, :])
         est["kalman"].append([ml.params.N, ml.params.K])
 
         def f(x, lik=lik):
@@ -94,7 +91,7 @@ def main(argv=None):
             warnings.simplefilter("ignore")
             e = nf.lsq_fit(av, components="NK")
             est["lsq_fit"].append([e.params.N, e.params.K])
-            if avar_posterior is not None and r < args.avar_n:
+            if r < args.avar_n:
                 post = avar_posterior(av, components="NK", seed=r)
                 est["avar_posterior"].append([np.median(post.samples["N"]), np.median(post.samples["K"])])
         if (r + 1) % 10 == 0:

@@ -164,7 +164,8 @@ def kalman_posterior(y, dt: float, *, components="QNBKR", prior=None, walkers: i
         times, ConvergenceWarning otherwise).
     block : "auto" or int
         Block-mean length m (module docstring). "auto": 1 up to `max_samples` samples,
-        ``ceil(n / max_samples)`` above.
+        ``ceil(n / max_samples)`` above. (This path has no tau_min/tau_max: the raw series
+        has no tau grid; the block sets the shortest tau that informs the fit.)
     units : str, optional
         Rate units of `y` (for reports).
     flicker_per_decade : corners per decade of the flicker basis.
