@@ -37,7 +37,7 @@ sys.path.insert(0, str(HERE))
 sys.path.insert(0, str(HERE.parent))
 
 import _grades  # noqa: E402
-from _resumable import run_datasets  # noqa: E402
+from _resumable import add_executor_args, run_datasets  # noqa: E402
 
 import noisefit as nf  # noqa: E402
 from noisefit import priors  # noqa: E402
@@ -141,8 +141,8 @@ def _print_bound(rows, label: str) -> None:
               f"({miss.size} datasets)")
 
 
-def run(n: int, seed: int, out: Path, shard: tuple[int, int]) -> None:
-    run_datasets(analyse, FIELDS, n, seed, out, shard)
+def run(n: int, seed: int, out: Path, shard: tuple[int, int], **executor) -> None:
+    run_datasets(analyse, FIELDS, n, seed, out, shard, **executor)
 
 
 def _chi2_uniform(ranks: np.ndarray, n_rank: int, bins: int = 10) -> tuple[float, float]:
@@ -263,6 +263,7 @@ def main(argv=None) -> None:
                     "with --report it may be given several times (the runs are pooled)")
     ap.add_argument("--shard", default="0/1", help="k/K: process datasets i with i %% K == k")
     ap.add_argument("--report", action="store_true", help="print the tables from --out")
+    add_executor_args(ap)
     a = ap.parse_args(argv)
     outs = a.out or [DEFAULT_OUT]
     if a.report:
@@ -271,7 +272,7 @@ def main(argv=None) -> None:
     if len(outs) > 1:
         ap.error("--out: give one CSV to run into (several only with --report)")
     k, K = (int(v) for v in a.shard.split("/"))
-    run(a.n, a.seed, outs[0], (k, K))
+    run(a.n, a.seed, outs[0], (k, K), scheduler=a.scheduler, workers=a.workers)
     report(outs)
 
 

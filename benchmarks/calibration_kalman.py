@@ -27,6 +27,7 @@ k/K splits the datasets across processes); --report prints the tables.
 from __future__ import annotations
 
 import argparse
+import functools
 import sys
 import time
 import warnings
@@ -39,7 +40,7 @@ sys.path.insert(0, str(HERE))
 sys.path.insert(0, str(HERE.parent))
 
 import _grades  # noqa: E402
-from _resumable import run_datasets  # noqa: E402
+from _resumable import add_executor_args, run_datasets  # noqa: E402
 
 import noisefit as nf  # noqa: E402
 from noisefit import priors  # noqa: E402
@@ -97,13 +98,14 @@ def analyse(dataset: int, seed: int, runs: tuple[str, ...], kalman_kw: dict | No
                          "upper_limit": bool(post.upper_limits.get(n, False)),
                          "converged": post.diagnostics.converged,
                          "n_steps": post.diagnostics.n_steps, "seconds": sec,
-                         "block": post.diagnostics.get("block", "")})
+                         "block": getattr(post.fit, "block", "")})
     return rows
 
 
 def run(n: int, seed: int, out: Path, shard: tuple[int, int], runs: tuple[str, ...],
-        kalman_kw: dict | None = None) -> None:
-    run_datasets(lambda i, s: analyse(i, s, runs, kalman_kw), FIELDS, n, seed, out, shard)
+        kalman_kw: dict | None = None, **executor) -> None:
+    run_datasets(functools.partial(analyse, runs=runs, kalman_kw=kalman_kw), FIELDS, n, seed, out,
+                 shard, **executor)
 
 
 def report(outs: list[Path]) -> None:
@@ -177,6 +179,7 @@ def main(argv=None):
                     "1 = every sample, slow)")
     ap.add_argument("--max-samples", type=int, default=None, help="kalman_posterior max_samples")
     ap.add_argument("--report", action="store_true")
+    add_executor_args(ap)
     args = ap.parse_args(argv)
     outs = args.out or [DEFAULT_OUT]
     if args.report:
@@ -192,7 +195,7 @@ def main(argv=None):
     unknown = sorted(set(runs) - set(RUNS))
     if unknown:
         ap.error(f"--runs: unknown {unknown}; choose among {', '.join(RUNS)}")
-    run(args.n, args.seed, outs[0], (k, K), runs, kw)
+    run(args.n, args.seed, outs[0], (k, K), runs, kw, scheduler=args.scheduler, workers=args.workers)
 
 
 if __name__ == "__main__":

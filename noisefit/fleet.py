@@ -63,7 +63,7 @@ import numpy as np
 from noisefit.fleet_store import FleetResult, _Store, load_store  # noqa: F401  (re-exported)
 from noisefit.params import NAMES
 
-__all__ = ["analyze_many", "FleetResult", "Simulated", "SerialExecutor", "task_seed", "Task",
+__all__ = ["analyze_many", "executor_for", "FleetResult", "Simulated", "SerialExecutor", "task_seed", "Task",
            "load_store"]
 
 METHODS = ("avar", "kalman")
@@ -385,7 +385,12 @@ class SerialExecutor(cf.Executor):
 
 
 @contextlib.contextmanager
-def _executor(executor, scheduler, n_workers):
+def executor_for(executor=None, scheduler=None, n_workers=None):
+    """``(executor, description)`` for a run, as a context manager: `executor` as given (a
+    concurrent.futures.Executor, a distributed.Client, "serial"), else a client of the dask
+    cluster at `scheduler` (tcp://host:port), else a local dask cluster of `n_workers`
+    processes with one thread each (default: one per core), closed on exit. The executor layer
+    of :func:`analyze_many`, and of the calibration studies in benchmarks/."""
     if executor is not None and scheduler is not None:
         raise ValueError("give executor= or scheduler=, not both")
     if isinstance(executor, str):
@@ -527,7 +532,7 @@ def analyze_many(sources, *, methods: Sequence[str] | str = ("avar",), column=No
     how = "nothing to run"
     try:
         if todo:
-            with _executor(executor, scheduler, n_workers) as (ex, how):
+            with executor_for(executor, scheduler, n_workers) as (ex, how):
                 futures = {ex.submit(run_task, t): t for t in todo}
                 attempts = dict.fromkeys((t.key for t in todo), 1)
                 while futures:
