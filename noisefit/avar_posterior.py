@@ -122,8 +122,11 @@ def avar_posterior(av, *, components="QNBKR", prior: LogUniformPrior | None = No
     Parameters
     ----------
     av : AllanVariance
-        One channel of an overlapping AVAR (``allan_variance(y, dt)``), AVAR in u^2. For
-        several channels call it per channel: ``avar_posterior(av.channel(i))``.
+        One channel of an AVAR (``allan_variance(y, dt)``), AVAR in u^2: overlapping, or
+        non-overlapping (``overlapping=False``, or a curve read with
+        :func:`noisefit.io.read_curve` from allan_variance_ros or Stable32), each with its own
+        exact covariance. For several channels call it per channel:
+        ``avar_posterior(av.channel(i))``.
     components : str
         Terms to estimate (letters of "QNBKR"); the others are fixed at zero.
     prior : LogUniformPrior or None
@@ -149,9 +152,6 @@ def avar_posterior(av, *, components="QNBKR", prior: LogUniformPrior | None = No
     names = parse_components(components)
     check_one_channel(av, "avar_posterior")
     units = av.units if units is None else check_units(units)
-    if not getattr(av, "overlapping", True):
-        raise ValueError("avar_posterior needs the overlapping AVAR (allan_variance(..., "
-                         "overlapping=True)): the exact covariance is derived for it")
     d_min, d_max = default_tau_range(av) if (tau_min is None or tau_max is None) else (None, None)
     t_lo = d_min if tau_min is None else float(tau_min)
     t_hi = d_max if tau_max is None else float(tau_max)

@@ -73,7 +73,8 @@ class AvarPredictive:
             return lik
         key = ("likelihood", tau.tobytes())
         if key not in self._cache:
-            self._cache[key] = AvarLikelihood.build(tau, self.av.n_samples, self.av.dt)
+            self._cache[key] = AvarLikelihood.build(tau, self.av.n_samples, self.av.dt,
+                                                    overlapping=getattr(self.av, "overlapping", True))
         return self._cache[key]
 
     def _draw(self, n: int, rng) -> np.ndarray:
