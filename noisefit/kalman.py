@@ -53,11 +53,18 @@ from noisefit.params import NoiseParams, parse_components
 from noisefit.posterior import Posterior, sample_posterior, upper_limits_from_avar
 from noisefit.predictive import AvarPredictive
 from noisefit.priors import LogUniformPrior, default_prior, to_params
-from noisefit.statespace import Log10Kalman, TrendEstimate, block_means, build_loglik, longest_run
+from noisefit.statespace import (
+    Log10Kalman,
+    TrendEstimate,
+    block_means,
+    build_loglik,
+    extra_param_names,
+    longest_run,
+)
 from noisefit.validation import as_generator, check_dt, check_series, check_units
 
 __all__ = ["MAX_SAMPLES", "kalman_posterior", "maximum_likelihood", "MaximumLikelihood",
-           "KalmanFit", "block_length", "draw_rate_ramp"]
+           "KalmanFit", "block_length", "draw_rate_ramp", "default_extra_bounds"]
 
 MAX_SAMPLES = 32768
 """Above this many samples the default posterior works on block means (module docstring)."""
@@ -68,7 +75,8 @@ class MaximumLikelihood(NamedTuple):
 
     ``x`` (d,) log10 parameters in the order ``names``; ``params`` NoiseParams (R from the
     GLS drift); ``loglik``; ``trend`` (statespace.TrendEstimate at the maximum); ``success``,
-    ``message``, ``n_evaluations`` from scipy's L-BFGS-B."""
+    ``message``, ``n_evaluations`` from scipy's L-BFGS-B; ``extra`` the extra terms
+    (noisefit.theory) at the maximum, ``()`` without them."""
 
     x: np.ndarray
     names: tuple
@@ -78,6 +86,7 @@ class MaximumLikelihood(NamedTuple):
     success: bool
     message: str
     n_evaluations: int
+    extra: tuple = ()
 
 
 class KalmanFit(NamedTuple):
@@ -133,18 +142,19 @@ def maximum_likelihood(lik: Log10Kalman, bounds, starts) -> MaximumLikelihood:
             best = res
     x = np.asarray(best.x, dtype=np.float64)
     theta = to_params(x, lik.names)
-    trend = lik.likelihood.trend(theta)
+    terms = lik.extra_terms(x)
+    trend = lik.likelihood.trend(theta, extra=terms or None)
     R = abs(trend.drift) if trend.drift is not None else 0.0
     return MaximumLikelihood(x=x, names=lik.names, params=theta.replace(R=R),
                              loglik=-float(best.fun), trend=trend, success=bool(best.success),
-                             message=str(best.message), n_evaluations=n_eval)
+                             message=str(best.message), n_evaluations=n_eval, extra=terms)
 
 
 def kalman_posterior(y, dt: float, *, components="QNBKR", prior=None, walkers: int = 32,
                      steps: int | None = None, seed=0, progress: bool = False,
                      block="auto", max_samples: int = MAX_SAMPLES, max_steps: int = 20000,
                      units: str | None = None, flicker_per_decade: float = 2.0,
-                     level: float = 0.9) -> Posterior:
+                     level: float = 0.9, extra=()) -> Posterior:
     """Posterior of the noise parameters from the raw series (Kalman likelihood + emcee).
 
     Parameters
@@ -169,6 +179,18 @@ def kalman_posterior(y, dt: float, *, components="QNBKR", prior=None, walkers: i
     units : str, optional
         Rate units of `y` (for reports).
     flicker_per_decade : corners per decade of the flicker basis.
+    extra : tuple of noisefit.theory terms, optional
+        Terms beyond eq. (14) in the model (statespace module docstring). Their float
+        parameters are sampled in log10 beside the components, under the names of
+        :func:`noisefit.statespace.extra_param_names` (``"GaussMarkov.sigma"``,
+        ``"GaussMarkov.Tc"``, ``"Sinusoid.A"``, ``"Sinusoid.f0"``, ``"LowPass.a"``; units
+        ``u``, ``s``, ``u``, ``Hz``, 1), in ``post.names``, ``post.samples`` and the chains;
+        a MovingAverage's L is fixed. The values given are the start of the maximum
+        likelihood search. Bounds: `prior`'s, where it has these names, else
+        :func:`default_extra_bounds` (log-uniform, no knee). A filter needs ``block=1``
+        (it acts on samples, block means are not filtered samples); GaussMarkov and
+        Sinusoid hold for block means as for samples. The posterior predictive AVAR
+        (``post.predictive``) and the upper limits describe the five terms only.
 
     Returns
     -------
@@ -191,12 +213,36 @@ def kalman_posterior(y, dt: float, *, components="QNBKR", prior=None, walkers: i
     if n_used < 16:
         raise ValueError(f"y gives {n_used} usable block means of {m} samples; the posterior "
                          "needs at least 16: use a smaller block or a longer record")
+    from noisefit import theory
+
+    terms = theory.check_extra(extra)
+    if m > 1 and any(t.IS_FILTER for t in terms):
+        raise ValueError(f"extra holds a filter ({[t.KIND for t in terms if t.IS_FILTER]}), which "
+                         f"acts on samples, but block={m}: use block=1 (or a shorter record)")
     av = allan_variance(longest_run(y), dt, units=units)
+    user_prior = prior
     prior, prior_r = _priors(prior, av, comps, names)
-    lik = build_loglik(yb, m * dt, components=comps,
-                       flicker_per_decade=flicker_per_decade).log10(names, max(1, int(walkers) // 2))
+    x_extra = np.zeros(0)
+    if terms:
+        xnames = extra_param_names(terms)
+        bounds = default_extra_bounds(av, terms, n_used, m * dt)
+        if isinstance(user_prior, LogUniformPrior):
+            bounds.update({k: v for k, v in user_prior.bounds.items() if k in bounds})
+        knee = ({k: v for k, v in user_prior.knee.items() if k in bounds}
+                if isinstance(user_prior, LogUniformPrior) else {})
+        prior = LogUniformPrior({**prior.bounds, **bounds}, {**prior.knee, **knee})
+        names = (*names, *xnames)
+        x_extra = np.array([math.log10(max(float(getattr(t, f.name)), 1e-300))
+                            for t in terms for f in dataclasses.fields(t) if f.name != "L"])
+    lik = build_loglik(yb, m * dt, components=comps, flicker_per_decade=flicker_per_decade,
+                       extra=terms).log10(names, max(1, int(walkers) // 2))
     rng = as_generator(seed)
-    x_lsq, how = _avar_start(av, comps, names, prior.log10_bounds)
+    lb = prior.log10_bounds
+    k5 = len(names) - len(x_extra)
+    x_lsq, how = _avar_start(av, comps, names[:k5], lb[:k5])
+    if len(x_extra):
+        x_lsq = np.concatenate([x_lsq, np.clip(x_extra, lb[k5:, 0], lb[k5:, 1])[None, :]], axis=1)
+        how += " (extra terms: the values given)"
     starts = np.vstack([x_lsq, prior.sample(2 * int(walkers) - 1, rng)])
     if progress:
         from tqdm.auto import tqdm
@@ -217,6 +263,48 @@ def kalman_posterior(y, dt: float, *, components="QNBKR", prior=None, walkers: i
                     start=how, seconds_total=time.perf_counter() - t0)
     return dataclasses.replace(post, fit=fit, upper_limits=upper, av=av,
                                predictive=AvarPredictive.from_samples(av, post.samples))
+
+
+_GM_ADEV_PEAK = 0.6174   # max ADEV / sigma of a Gauss-Markov rate (at tau = 1.89 Tc)
+_SIN_ADEV_PEAK = 0.7246  # max ADEV / A of a sinusoid (at tau = 0.371 / f0)
+
+
+def default_extra_bounds(av, extra, n: int, dt: float) -> dict:
+    """Default log-uniform bounds of the extra terms' parameters (names of
+    :func:`noisefit.statespace.extra_param_names`) for a record of `n` samples of `dt` s
+    whose AVAR is `av`: with ``s = max ADEV`` and ``T = n dt``,
+
+    * GaussMarkov: sigma in ``(1e-2, 10) s / 0.617`` (0.617 sigma is the GM ADEV peak),
+      Tc in ``(dt, T)``;
+    * Sinusoid: A in ``(1e-2, 10) s / 0.725`` (its ADEV peak), f0 in ``(1/T, 1/(2 dt))``
+      (record length to Nyquist);
+    * LowPass: a in ``(1e-3, 0.999)``.
+
+    The same decade of margin as :func:`noisefit.priors.default_prior` above the level that
+    alone would explain the largest ADEV, and three decades below."""
+    from noisefit import theory
+
+    terms = theory.check_extra(extra)
+    s = float(np.sqrt(np.nanmax(np.asarray(av.avar, dtype=float))))
+    T = n * dt
+    names = iter(extra_param_names(terms))
+    out = {}
+    for t in terms:
+        for f in dataclasses.fields(t):
+            if f.name == "L":
+                continue
+            key = next(names)
+            if f.name == "sigma":
+                out[key] = (1e-2 * s / _GM_ADEV_PEAK, 10.0 * s / _GM_ADEV_PEAK)
+            elif f.name == "Tc":
+                out[key] = (dt, T)
+            elif f.name == "A":
+                out[key] = (1e-2 * s / _SIN_ADEV_PEAK, 10.0 * s / _SIN_ADEV_PEAK)
+            elif f.name == "f0":
+                out[key] = (1.0 / T, 0.5 / dt)
+            else:
+                out[key] = (1e-3, 0.999)
+    return out
 
 
 def _priors(prior, av, comps, names):

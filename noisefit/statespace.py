@@ -123,8 +123,8 @@ from noisefit.validation import check_dt, check_series
 __all__ = [
     "BLOCK", "EXTRA_STATES", "FLICKER_TOLERANCE", "MAX_SEGMENTS", "CorrelatedStateSpaceMatrices",
     "FlickerBasis", "KalmanLikelihood", "StateSpaceMatrices", "StateSpaceModel", "TrendEstimate",
-    "block_means", "build_loglik", "build_model", "extra_spec", "filter_loglik", "flicker_basis",
-    "kalman_loglik",
+    "block_means", "build_loglik", "build_model", "extra_param_names", "extra_spec",
+    "filter_loglik", "flicker_basis", "kalman_loglik",
 ]
 
 FLICKER_COEF = 2.0 * math.log(2.0) / math.pi
@@ -892,6 +892,22 @@ def _compiled(st: _Structure, names: tuple | None = None) -> dict:
     if names is None:
         return fns
 
+    if st.model.extra:
+        # the extra terms' values: sampled fields from x (log10), the others from `base`
+        # (the likelihood's build-time terms, an argument so that values never recompile)
+        def one(x, data, base):
+            return loglik(to_params(x, names), data, _terms_from_log10(x, names, base))
+
+        def drift(x, data, base):
+            beta, cov = trend(to_params(x, names), data, _terms_from_log10(x, names, base))
+            scale = _drift_scale(st)
+            return beta[1] * scale, jnp.sqrt(cov[1, 1]) * scale
+
+        fns["batch"] = jax.jit(jax.vmap(one, in_axes=(0, None, None)))
+        fns["value_grad"] = jax.jit(jax.value_and_grad(lambda x, data, base: -one(x, data, base)))
+        fns["drift"] = jax.jit(jax.vmap(drift, in_axes=(0, None, None)))
+        return fns
+
     def one(x, data):
         return loglik(to_params(x, names), data)
 
@@ -904,6 +920,37 @@ def _compiled(st: _Structure, names: tuple | None = None) -> dict:
     fns["value_grad"] = jax.jit(jax.value_and_grad(lambda x, data: -one(x, data)))
     fns["drift"] = jax.jit(jax.vmap(drift, in_axes=(0, None)))
     return fns
+
+
+def extra_param_names(extra) -> tuple[str, ...]:
+    """Names of the extra terms' float parameters as the samplers and results use them:
+    ``"<key>.<field>"`` with ``key`` the term's :func:`noisefit.theory.extra_names` key
+    (``"GaussMarkov"``, ``"GaussMarkov_2"``, ``"Sinusoid"``) or, for the filter, its KIND
+    (``"LowPass"``): e.g. ``("GaussMarkov.sigma", "GaussMarkov.Tc", "LowPass.a")``. A
+    MovingAverage has none (its L is static). Units: ``theory.<Term>.UNITS[field]``."""
+    terms = theory.check_extra(extra)
+    keys = iter(theory.extra_names(terms))
+    out = []
+    for t in terms:
+        key = t.KIND if t.IS_FILTER else next(keys)
+        out.extend(f"{key}.{f.name}" for f in dataclasses.fields(t) if f.name != "L")
+    return tuple(out)
+
+
+def _terms_from_log10(x, names, base) -> tuple:
+    """`base` terms with every field named in `names` (:func:`extra_param_names`) set to
+    10^x[k]; the others keep their values. No validation (values may be tracers)."""
+    idx = {n: k for k, n in enumerate(names)}
+    pnames = iter(extra_param_names(base))
+    out = []
+    for t in base:
+        leaves, tree = jax.tree_util.tree_flatten(t)
+        new = []
+        for v in leaves:                 # the leaves are the float fields, in field order
+            key = next(pnames)
+            new.append(10.0 ** x[idx[key]] if key in idx else v)
+        out.append(jax.tree_util.tree_unflatten(tree, new))
+    return tuple(out)
 
 
 def _gls(sums: _Sums):
@@ -980,10 +1027,13 @@ class KalmanLikelihood:
         """This likelihood over log10 parameters `names` (the sampled ones; R is a
         regression, never among them): :class:`Log10Kalman`."""
         names = tuple(names)
-        bad = [n for n in names if n not in self.model.components or n == "R"]
+        allowed = extra_param_names(self.extra) if self.model.extra else ()
+        bad = [n for n in names if (n not in self.model.components or n == "R")
+               and n not in allowed]
         if bad:
+            more = f"; extra parameters: {list(allowed)}" if allowed else ""
             raise ValueError(f"names {bad} are not sampled noise components of this model "
-                             f"({''.join(self.model.components)}; R is a regression)")
+                             f"({''.join(self.model.components)}; R is a regression{more})")
         return Log10Kalman(self, names, int(batch))
 
 
@@ -994,7 +1044,10 @@ class Log10Kalman:
     ``batch(X)``: (W, d) -> (W,) log-likelihoods, evaluated in chunks of exactly
     ``batch_size`` rows (one compiled shape), -inf where not finite; ``value_and_grad(x)``:
     log L and its JAX gradient at one point; ``drift(X)``: the GLS drift slope (u/s) and its
-    sd at each row. One jit cache per record structure (:func:`_compiled`).
+    sd at each row. One jit cache per record structure (:func:`_compiled`). `names` may
+    include the extra terms' parameters (:func:`extra_param_names`, log10 like the others;
+    a field not named keeps the likelihood's build-time value); :meth:`extra_terms` maps
+    a point back to terms.
     """
 
     likelihood: KalmanLikelihood
@@ -1004,22 +1057,39 @@ class Log10Kalman:
     def _fns(self) -> dict:
         return _compiled(self.likelihood.structure, self.names)
 
+    def extra_terms(self, x) -> tuple:
+        """The likelihood's extra terms at log10 point `x` (order :attr:`names`): concrete
+        noisefit.theory terms, the sampled fields set from `x` (``()`` without extra terms)."""
+        base = self.likelihood.extra
+        if not base:
+            return ()
+        vals = _terms_from_log10(np.asarray(x, dtype=np.float64), self.names, base)
+        return tuple(type(t)(**{f.name: (getattr(t, f.name) if f.name == "L"
+                                         else float(getattr(t, f.name)))
+                                for f in dataclasses.fields(t)}) for t in vals)
+
+    def _args(self) -> tuple:
+        lik = self.likelihood
+        if not lik.model.extra:
+            return (lik.data,)
+        return (lik.data, _check_extra_values(lik.extra, lik.model.extra))
+
     def batch(self, X) -> np.ndarray:
         from noisefit._batching import in_batches
 
-        fn, data = self._fns()["batch"], self.likelihood.data
-        out = in_batches(lambda c: fn(jnp.asarray(c), data), X, self.batch_size)[0]
+        fn, args = self._fns()["batch"], self._args()
+        out = in_batches(lambda c: fn(jnp.asarray(c), *args), X, self.batch_size)[0]
         return np.where(np.isnan(out), -np.inf, out)
 
     def value_and_grad(self, x) -> tuple[float, np.ndarray]:
-        v, g = self._fns()["value_grad"](jnp.asarray(x, dtype=jnp.float64), self.likelihood.data)
+        v, g = self._fns()["value_grad"](jnp.asarray(x, dtype=jnp.float64), *self._args())
         return -float(v), -np.asarray(g, dtype=np.float64)
 
     def drift(self, X) -> tuple[np.ndarray, np.ndarray]:
         from noisefit._batching import in_batches
 
-        fn, data = self._fns()["drift"], self.likelihood.data
-        drift, sd = in_batches(lambda c: fn(jnp.asarray(c), data), X, self.batch_size)
+        fn, args = self._fns()["drift"], self._args()
+        drift, sd = in_batches(lambda c: fn(jnp.asarray(c), *args), X, self.batch_size)
         return drift, sd
 
 

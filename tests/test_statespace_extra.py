@@ -358,3 +358,63 @@ def test_extra_validation():
         ss.kalman_loglik(P5, y, DT, components="NK", extra=({"sigma": 1.0},))
     with pytest.raises(ValueError, match="at most one filter"):
         ss.kalman_loglik(P5, y, DT, components="NK", extra=(LP, MA))
+
+
+# ------------------------------------------------------------------ log10 likelihood, posterior
+
+
+@pytest.mark.slow
+def test_log10_kalman_with_extra_parameters():
+    extra = (GM, LP)
+    y = nf.simulate(P5, 300, DT, seed=11, extra=extra)
+    lik = ss.build_loglik(y, DT, components="NKR", extra=extra)
+    names = ("N", "K", *ss.extra_param_names(extra))
+    assert names == ("N", "K", "GaussMarkov.sigma", "GaussMarkov.Tc", "LowPass.a")
+    L = lik.log10(names, batch=4)
+    x = np.log10([0.012, 0.0004, 0.02, 0.3, 0.4])
+    terms = L.extra_terms(x)
+    assert terms == (theory.GaussMarkov(10 ** x[2], 10 ** x[3]), theory.LowPass(10 ** x[4]))
+    want = float(lik(NoiseParams(N=10 ** x[0], K=10 ** x[1]), extra=terms))
+    assert L.batch(x[None, :])[0] == pytest.approx(want, rel=1e-12)
+    assert L.value_and_grad(x)[0] == pytest.approx(want, rel=1e-12)
+    # a field not sampled keeps the build-time value
+    L2 = lik.log10(("N", "K", "GaussMarkov.sigma"), batch=4)
+    assert L2.extra_terms(x[:3]) == (theory.GaussMarkov(10 ** x[2], GM.Tc), LP)
+    with pytest.raises(ValueError, match="extra parameters"):
+        lik.log10(("N", "Sinusoid.A"))
+    assert ss.extra_param_names((GM, SIN, theory.GaussMarkov(1.0, 2.0), MA)) == (
+        "GaussMarkov.sigma", "GaussMarkov.Tc", "Sinusoid.A", "Sinusoid.f0",
+        "GaussMarkov_2.sigma", "GaussMarkov_2.Tc")
+
+
+def test_kalman_posterior_filter_needs_block_one():
+    y = nf.simulate(P5, 400, DT, seed=12)
+    with pytest.raises(ValueError, match="block=1"):
+        nf.kalman_posterior(y, DT, components="N", extra=(LP,), block=2)
+
+
+@pytest.mark.slow
+def test_kalman_posterior_covers_gauss_markov_truth():
+    """White noise plus a Gauss-Markov term (Tc = 5 s in a 400 s record): the extra term's
+    parameters are sampled, named, and their 99% intervals (and N's) hold the truth."""
+    import warnings
+
+    from noisefit.sampler import ConvergenceWarning
+
+    truth_n, truth = 0.01, theory.GaussMarkov(0.02, 5.0)
+    y = nf.simulate(NoiseParams(N=truth_n), 4000, DT, seed=3, extra=(truth,))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        post = nf.kalman_posterior(y, DT, components="N", extra=(theory.GaussMarkov(0.01, 1.0),),
+                                   walkers=16, steps=300, seed=1, block=1)
+    assert post.names == ("N", "GaussMarkov.sigma", "GaussMarkov.Tc")
+    assert post.chains.shape[2] == 3
+    assert post.samples["GaussMarkov.Tc"].shape == post.samples["N"].shape
+    ml_gm = post.fit.ml.extra[0]
+    assert isinstance(ml_gm, theory.GaussMarkov)
+    iv = post.interval(0.99)
+    assert iv["N"][0] < truth_n < iv["N"][1]
+    assert iv["GaussMarkov.sigma"][0] < truth.sigma < iv["GaussMarkov.sigma"][1]
+    assert iv["GaussMarkov.Tc"][0] < truth.Tc < iv["GaussMarkov.Tc"][1]
+    # the default bounds (kalman.default_extra_bounds): Tc within (dt, record length)
+    assert np.all((post.samples["GaussMarkov.Tc"] > DT) & (post.samples["GaussMarkov.Tc"] < 400.0))
