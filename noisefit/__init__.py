@@ -52,7 +52,7 @@ _EXPORTS = {
 }
 _SUBMODULES = ("theory", "plot", "units", "params", "quantities", "statespace", "io", "datasheet",
                "report", "results", "priors", "sampler", "posterior", "predictive", "validation",
-               "classic", "avar", "kalman", "comparison", "simulation")
+               "classic", "avar", "kalman", "comparison", "simulation", "clock", "deviations")
 
 __all__ = sorted([*_EXPORTS, *_SUBMODULES, "__version__"])
 

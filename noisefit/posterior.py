@@ -112,10 +112,11 @@ class Posterior:
     def converged(self) -> bool:
         return bool(self.diagnostics is None or self.diagnostics.converged)
 
-    def to_frame(self, datasheet: bool = False):
+    def to_frame(self, datasheet: bool = False, *, h: bool = False):
         """One row per parameter: median, interval at :attr:`level`, upper_limit, unit
-        (:func:`noisefit.results.result_frame`)."""
-        return result_frame(self, datasheet)
+        (:func:`noisefit.results.result_frame`); ``h=True``: clock data as the power-law
+        coefficients (:func:`noisefit.clock.h_frame`, f_h = 1/(2 dt))."""
+        return result_frame(self, datasheet, h=h)
 
     # ---- arviz -----------------------------------------------------------------------------
     def to_arviz(self):

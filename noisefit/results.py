@@ -74,7 +74,7 @@ class Result(Protocol):
     diagnostics: Any
     predictive: Predictive | None
 
-    def to_frame(self, datasheet: bool = False) -> Any: ...
+    def to_frame(self, datasheet: bool = False, *, h: bool = False) -> Any: ...
 
 
 def is_posterior(result) -> bool:
@@ -91,11 +91,20 @@ def misfit_taus(result) -> np.ndarray:
     return np.asarray(chk["tau"][chk["misfit"].astype(bool)], dtype=float)
 
 
-def result_frame(result, datasheet: bool = False):
+def result_frame(result, datasheet: bool = False, *, h: bool = False):
     """One row per parameter of `result`: value, lo, hi, upper_limit, unit (and the datasheet
     quantity with ``datasheet=True``, which needs the result's units). Shared by every
-    result type's ``to_frame``."""
+    result type's ``to_frame``. ``h=True``: clock data (fractional frequency) as the
+    power-law coefficients h2 .. h-2 and the drift D (:func:`noisefit.clock.h_frame`)."""
     import pandas as pd
+
+    if h:
+        if datasheet:
+            raise ValueError("to_frame: give datasheet=True (gyro/accelerometer quantities) or "
+                             "h=True (clock power-law coefficients), not both")
+        from noisefit.clock import h_frame
+
+        return h_frame(result)
 
     from noisefit import units as _units
     from noisefit.quantities import datasheet_values
@@ -174,13 +183,14 @@ class Estimate:
         d = self.diagnostics
         return dict(d._asdict()) if hasattr(d, "_asdict") else dict(d or {})
 
-    def to_frame(self, datasheet: bool = False):
+    def to_frame(self, datasheet: bool = False, *, h: bool = False):
         """A table, one row per parameter: value, lo, hi, upper_limit, unit (:func:`result_frame`).
 
         ``datasheet=True`` converts to datasheet quantities (ARW, bias instability as the ADEV
-        floor 0.664 B, RRW, ...; :mod:`noisefit.quantities`), which needs ``units``.
+        floor 0.664 B, RRW, ...; :mod:`noisefit.quantities`), which needs ``units``;
+        ``h=True`` to a clock's power-law coefficients (:func:`noisefit.clock.h_frame`).
         """
-        return result_frame(self, datasheet)
+        return result_frame(self, datasheet, h=h)
 
     def __str__(self) -> str:
         lines = [f"{self.method}: {100 * self.level:g}% intervals, rate units "
