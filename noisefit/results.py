@@ -196,7 +196,9 @@ class Estimate:
         lines = [f"{self.method}: {100 * self.level:g}% intervals, rate units "
                  f"{self.units or '(not given)'}"]
         rate = self.to_frame()
-        sheet = self.to_frame(datasheet=True) if self.units is not None else None
+        from noisefit.quantities import has_datasheet
+
+        sheet = self.to_frame(datasheet=True) if has_datasheet(self.units) else None
         fitted = getattr(self.diagnostics, "components", NAMES)
         reasons = getattr(self.diagnostics, "reasons", None) or {}
         for name in NAMES:
