@@ -116,7 +116,7 @@ def avar_posterior(av, *, components="QNBKR", prior: LogUniformPrior | None = No
                    walkers: int = 32, steps: int | None = None, seed=0, progress: bool = False,
                    tau_min: float | None = None, tau_max: float | None = None,
                    max_steps: int = 20000, level: float = 0.9,
-                   units: str | None = None) -> Posterior:
+                   units: str | None = None, extra=()) -> Posterior:
     """Posterior of the noise parameters from an Allan variance curve.
 
     Parameters
@@ -128,7 +128,17 @@ def avar_posterior(av, *, components="QNBKR", prior: LogUniformPrior | None = No
         exact covariance. For several channels call it per channel:
         ``avar_posterior(av.channel(i))``.
     components : str
-        Terms to estimate (letters of "QNBKR"); the others are fixed at zero.
+        Terms to estimate (letters of "QNBKR"); the others are fixed at zero. ``"auto"``:
+        eq. (14) first, then the extra terms the data need (:func:`noisefit.avar_model.
+        choose_model`: BIC on the exact likelihood at its maximum plus the predictive check),
+        fitted on every tau (the filter is modelled, no tau is cut).
+    extra : tuple
+        Terms beyond eq. (14) to fit with `components` (:mod:`noisefit.avar_model`):
+        ``theory.GaussMarkov(...)``, ``theory.Sinusoid(...)``, ``theory.LowPass(...)``
+        (their values are only starts) or their names, and ``theory.MovingAverage(L)`` (L
+        fixed). Their parameters are sampled in log10 and named ``"GaussMarkov.sigma"``,
+        ``"GaussMarkov.Tc"``, ``"Sinusoid.A"``, ``"Sinusoid.f0"``, ``"LowPass.a"``. With
+        extra terms (or "auto") every tau is fitted unless tau_min / tau_max say otherwise.
     prior : LogUniformPrior or None
         Bounds per component in rate units; None: :func:`default_prior` of the fitted taus.
     walkers, steps, seed, progress, max_steps
@@ -149,6 +159,12 @@ def avar_posterior(av, *, components="QNBKR", prior: LogUniformPrior | None = No
     """
     from noisefit.avar_likelihood import AvarLikelihood
 
+    auto = isinstance(components, str) and components.strip().lower() == "auto"
+    if auto or (extra is not None and len(tuple(extra)) > 0):
+        return _model_posterior(av, components="QNBKR" if auto else components, auto=auto,
+                                extra=() if auto else tuple(extra), prior=prior, walkers=walkers,
+                                steps=steps, seed=seed, progress=progress, tau_min=tau_min,
+                                tau_max=tau_max, max_steps=max_steps, level=level, units=units)
     names = parse_components(components)
     check_one_channel(av, "avar_posterior")
     units = av.units if units is None else check_units(units)
@@ -178,6 +194,51 @@ def avar_posterior(av, *, components="QNBKR", prior: LogUniformPrior | None = No
                   likelihood_build_seconds=t_build, start=how)
     lik_all = lik if fit_av.tau.size == av.tau.size else None
     return _finish(post, av, fit, tau_range, lik_all)
+
+
+def _model_posterior(av, *, components, auto, extra, prior, walkers, steps, seed, progress,
+                     tau_min, tau_max, max_steps, level, units) -> Posterior:
+    """avar_posterior with terms beyond eq. (14) (given, or chosen with components="auto")."""
+    from noisefit import avar_model as am
+
+    check_one_channel(av, "avar_posterior")
+    units = av.units if units is None else check_units(units)
+    if not getattr(av, "overlapping", True):
+        raise ValueError("avar_posterior needs the overlapping AVAR (allan_variance(..., "
+                         "overlapping=True)): the exact covariance is derived for it")
+    if prior is not None and not isinstance(prior, LogUniformPrior):
+        raise TypeError(f"prior must be a LogUniformPrior, not {type(prior).__name__}")
+    t_lo = float(av.tau[0]) if tau_min is None else float(tau_min)
+    t_hi = float(av.tau[-1]) if tau_max is None else float(tau_max)
+    fit_av = av.select(tau_min=t_lo, tau_max=t_hi)
+    if auto:
+        mm, selection = am.choose_model(fit_av, components)
+        criterion = (f"auto: eq. (14), then forward selection of {', '.join(am.AUTO_CANDIDATES)} "
+                     f"by BIC (a fall >= {am.AUTO_DELTA_BIC:g} with per-tau misfit, or >= "
+                     f"{2 * am.AUTO_DELTA_BIC:g}) on the exact likelihood at its maximum")
+    else:
+        model = am.AvarModel.make(components, extra, av.dt)
+        if fit_av.tau.size < len(model.names) + 1:
+            raise ValueError(f"tau_min/tau_max = {t_lo}, {t_hi} s leave {fit_av.tau.size} taus "
+                             f"for {len(model.names)} parameters; widen the range")
+        mprior = None
+        if prior is not None:
+            base = am.model_prior(fit_av, model)
+            mprior = LogUniformPrior({n: prior.bounds.get(n, base.bounds[n]) for n in model.names},
+                                     {n: prior.knee[n] for n in model.names if n in prior.knee})
+        mm = am.fit_max(fit_av, model, mprior, fixed_l=True)
+        selection, criterion = (), "given"
+    post = am.fit_posterior(fit_av, mm, walkers=walkers, steps=steps, max_steps=max_steps,
+                            seed=seed, progress=progress, units=units, level=level,
+                            selection=selection, criterion=criterion)
+    if fit_av.tau.size != av.tau.size:
+        import dataclasses
+
+        lik = am.ModelLikelihood.build(mm.model, av.tau, av.n_samples, av.dt, av.avar)
+        pred = am.ModelPredictive(av=av, theta=post.predictive.theta, likelihood=lik,
+                                  tau_range=post.fit.tau_range)
+        post = dataclasses.replace(post, predictive=pred, av=av)
+    return post
 
 
 def _finish(post: Posterior, av, fit, tau_range, likelihood=None) -> Posterior:

@@ -1,0 +1,90 @@
+"""The AVAR likelihood beyond eq. (14) (noisefit.avar_model): the covariance tensor of the
+extra Gaussian terms against the brute-force 2 tr(A S A S), the means against theory, and the
+posterior with extra terms end to end (named parameters, model choice)."""
+
+import numpy as np
+import pytest
+
+import noisefit as nf
+from noisefit import avar_model as am
+from noisefit import theory
+
+DT = 0.01
+
+
+@pytest.mark.parametrize("extra,p", [
+    ((theory.GaussMarkov(1.0, 0.07),), nf.NoiseParams(N=0.05)),
+    ((theory.LowPass(0.6),), nf.NoiseParams(N=0.3, Q=0.002)),
+    ((theory.MovingAverage(5),), nf.NoiseParams(N=0.3)),
+    ((theory.MovingAverage(5), theory.GaussMarkov(0.5, 0.3)), nf.NoiseParams(N=0.3, Q=0.001)),
+], ids=["GM", "LP+Q", "MA", "MA+GM+Q"])
+def test_tensor_equals_toeplitz_trace(extra, p):
+    # oracle: Cov(avar_i, avar_j) = 2 tr(A_i S A_j S) with S the Toeplitz covariance of the
+    # samples (theory.extra_autocovariance); the tensor's quadrature is exact to ~1e-8 here
+    m = np.array([1, 2, 3, 5, 8, 13, 20])
+    n = 120
+    model = am.AvarModel.make("QN", extra, DT)
+    T = am.model_tensor(m, n, DT, model)
+    v = np.zeros(T.shape[2])
+    v[0], v[1] = p.Q**2, p.N**2
+    gm = [t for t in extra if isinstance(t, theory.GaussMarkov)]
+    if gm:
+        v[5] = gm[0].sigma**2
+    V = np.einsum("ijcd,c,d->ij", T, v, v)
+    B = am.toeplitz_covariance(m, n, DT, p, extra)
+    assert np.max(np.abs(V - B) / np.sqrt(np.outer(np.diag(B), np.diag(B)))) < 1e-6
+
+
+def test_moments_mean_is_theory():
+    model = am.AvarModel.make("QNBK", (theory.LowPass(0.4), theory.GaussMarkov(0.2, 1.0),
+                                       theory.Sinusoid(0.1, 2.0)), DT)
+    tau = DT * 2.0 ** np.arange(10)
+    lik = am.ModelLikelihood.build(model, tau, 20000, DT, np.ones(tau.size))
+    theta = np.array([1e-3, 0.05, 0.01, 1e-3, 0.4, 0.2, 1.0, 0.1, 2.0])
+    assert lik.names == ("Q", "N", "B", "K", "LowPass.a", "GaussMarkov.sigma", "GaussMarkov.Tc",
+                         "Sinusoid.A", "Sinusoid.f0")
+    mu, V = lik.moments(theta[None])
+    want = theory.avar(nf.NoiseParams(Q=1e-3, N=0.05, B=0.01, K=1e-3), tau, dt=DT,
+                       extra=model.extra)
+    np.testing.assert_allclose(mu[0], np.asarray(want), rtol=1e-10)
+    assert np.all(np.linalg.eigvalsh(V[0]) > 0)
+
+
+def test_sinusoid_deterministic_mean_calibration():
+    # the sinusoid's treatment (deterministic mean, white-equivalent inflation of the cross
+    # term): over 200 records of white noise plus a sinusoid carrying ~40% of the AVAR at
+    # its peak, the likelihood's sd of the AVAR estimate at each tau is within 35% of the
+    # Monte Carlo sd (the approximation; the Gaussian formula would be several times too big)
+    p = nf.NoiseParams(N=0.02)
+    s = theory.Sinusoid(0.01, 1.5)
+    n = 4000
+    y = nf.simulate(p, n, DT, seed=3, channels=200, extra=(s,))
+    av = nf.allan_variance(y, DT, taus="octave")
+    model = am.AvarModel.make("N", (s,), DT)
+    lik = am.ModelLikelihood.build(model, av.tau, n, DT, None)
+    mu, V = lik.moments(np.array([[0.02, 0.01, 1.5]]))
+    est = np.asarray(av.avar)
+    np.testing.assert_allclose(est.mean(axis=1), mu[0], rtol=0.1)
+    ratio = np.sqrt(np.diag(V[0])) / est.std(axis=1)
+    assert np.all((ratio > 0.65) & (ratio < 1.35)), np.round(ratio, 2)
+
+
+@pytest.mark.slow
+def test_posterior_with_extra_terms_and_auto():
+    truth = nf.NoiseParams(N=0.03, B=0.002)
+    y = nf.simulate(truth, 100_000, DT, seed=11, extra=(theory.MovingAverage(8),))
+    av = nf.allan_variance(y, DT, units="deg/s")
+    post = nf.avar_posterior(av, components="QNB", extra=(theory.LowPass(0.5),), seed=1,
+                             max_steps=2000)
+    assert "LowPass.a" in post.names and "LowPass.a" in post.summary().index
+    assert post.fit.model == "QNB + LowPass"
+    post = nf.avar_posterior(av, components="QNB", extra=(theory.MovingAverage(8),), seed=1,
+                             max_steps=2000)
+    assert post.fit.model == "QNB + MovingAverage(L=8)"
+    lo, hi = post.interval()["N"]
+    assert lo < 0.03 < hi
+    auto = nf.avar_posterior(av, components="auto", seed=1, max_steps=2000)
+    assert auto.fit.chosen[:1] in (("MovingAverage",), ("LowPass",))
+    assert auto.fit.terms[0] == {"term": "MovingAverage", "L": 8}
+    assert auto.fit.selection[0].model == "QNBKR"
+    assert auto.predictive.check()["misfit"].mean() <= 0.1
