@@ -126,6 +126,10 @@ class AllanVariance:
         ``n - 2m + 1`` overlapping, ``n // m - 1`` non-overlapping without gaps). Default: the
         gap-free counts.
     missing : int (1-D curve) or (c,) int array, number of missing (NaN) samples per channel.
+    runs : None, or the present stretches behind a gapped curve: for a 1-D curve an (r, 2) int
+        array of (start, length) of the runs of samples without NaN; for several channels a
+        tuple with one such array (None for a gap-free channel) per channel. None: no gaps
+        (or unknown). Used by the gapped covariance (:mod:`noisefit.avar_gaps`).
     """
 
     tau: np.ndarray
@@ -139,6 +143,7 @@ class AllanVariance:
     units: str | None = None
     n_terms: np.ndarray | None = None
     missing: int | np.ndarray = 0
+    runs: object = None
 
     def __post_init__(self):
         tau = np.array(self.tau, dtype=np.float64)
@@ -194,6 +199,7 @@ class AllanVariance:
             tau=self.tau, m=self.m, avar=self.avar[:, i], n_samples=self.n_samples, dt=self.dt,
             edf=self.edf[:, i], alpha=self.alpha[:, i], overlapping=self.overlapping,
             units=self.units, n_terms=self.n_terms[:, i], missing=int(self.missing[i]),
+            runs=None if self.runs is None else self.runs[i],
         )
 
     def select(self, tau_min: float | None = None, tau_max: float | None = None) -> AllanVariance:
@@ -210,7 +216,7 @@ class AllanVariance:
         return AllanVariance(
             tau=self.tau[keep], m=self.m[keep], avar=self.avar[keep], n_samples=self.n_samples,
             dt=self.dt, edf=self.edf[keep], alpha=self.alpha[keep], overlapping=self.overlapping,
-            units=self.units, n_terms=self.n_terms[keep], missing=self.missing,
+            units=self.units, n_terms=self.n_terms[keep], missing=self.missing, runs=self.runs,
         )
 
     # --- uncertainty -----------------------------------------------------------------------
@@ -392,7 +398,8 @@ def allan_variance(y, dt: float, *, taus="octave", overlapping: bool = True, alp
         _warn_if_phase_like(m, avar)
     return AllanVariance(tau=m * dt, m=m, avar=avar, n_samples=n, dt=dt, edf=edf, alpha=alpha_arr,
                          overlapping=overlapping, units=units, n_terms=terms,
-                         missing=int(s.missing[0]) if s.one_d else s.missing)
+                         missing=int(s.missing[0]) if s.one_d else s.missing,
+                         runs=_runs_of(gaps, c, s.one_d))
 
 
 class PhaseDataWarning(UserWarning):
@@ -1575,3 +1582,12 @@ def _gapped_identify(x: np.ndarray, cnt: np.ndarray, m: np.ndarray) -> np.ndarra
             den = c0 + c1
             deltas[i, d] = c1 / den if den > 0 else 0.0
     return _alpha_from_deltas(deltas, known)
+
+
+def _runs_of(gaps: dict, c: int, one_d: bool):
+    """AllanVariance.runs from the per-channel _Gaps (None when nothing is missing)."""
+    if not gaps:
+        return None
+    runs = tuple(np.stack([gaps[j].starts, gaps[j].lengths], axis=1) if j in gaps else None
+                 for j in range(c))
+    return runs[0] if one_d else runs

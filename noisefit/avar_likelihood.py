@@ -698,9 +698,11 @@ class AvarLikelihood:
 
     @classmethod
     def build(cls, tau, n_samples: int, dt: float, *, avar=None, names=NAMES,
-              overlapping: bool = True) -> AvarLikelihood:
+              overlapping: bool = True, mask=None) -> AvarLikelihood:
         """Tensor and unit curves for taus `tau` (s, multiples of `dt`) of `n_samples` samples,
-        for the overlapping (default) or the non-overlapping estimator."""
+        for the overlapping (default) or the non-overlapping estimator. `mask`: None (no gaps)
+        or the (n_samples,) boolean sample mask of a gapped record (True where present): the
+        tensor then counts the surviving windows (:mod:`noisefit.avar_gaps`)."""
         tau = np.asarray(tau, dtype=float).ravel()
         dt = float(dt)
         if not (math.isfinite(dt) and dt > 0):
@@ -719,8 +721,16 @@ class AvarLikelihood:
             if not np.all(np.isfinite(avar) & (avar > 0)):
                 raise ValueError("avar must be positive and finite at every tau")
         overlapping = bool(overlapping)
-        T = (covariance_tensor(m, n_samples, dt) if overlapping
-             else covariance_tensor_nonoverlapping(m, n_samples, dt))
+        if mask is not None:
+            from noisefit.avar_gaps import covariance_tensor_gapped
+
+            mask = np.asarray(mask, dtype=bool).ravel()
+            if mask.size != int(n_samples):
+                raise ValueError(f"mask has {mask.size} samples; n_samples is {n_samples}")
+            T = covariance_tensor_gapped(m, mask, dt, overlapping=overlapping)
+        else:
+            T = (covariance_tensor(m, n_samples, dt) if overlapping
+                 else covariance_tensor_nonoverlapping(m, n_samples, dt))
         U = unit_curves(m * dt, dt)  # the same mean for both estimators
         return cls(tau=m * dt, m=m, n_samples=int(n_samples), dt=dt, T=T, U=U, avar=avar,
                    names=names, overlapping=overlapping)
@@ -731,8 +741,13 @@ class AvarLikelihood:
         ``av.overlapping`` says)."""
         if np.ndim(av.avar) != 1:
             raise ValueError("AvarLikelihood.from_av: av has several channels; pass av.channel(i)")
+        mask = None
+        if getattr(av, "missing", 0) and getattr(av, "runs", None) is not None:
+            from noisefit.avar_gaps import present_mask  # gaps: count the surviving windows
+
+            mask = present_mask(av.runs, av.n_samples)
         return cls.build(av.tau, av.n_samples, av.dt, avar=av.avar, names=names,
-                         overlapping=getattr(av, "overlapping", True))
+                         overlapping=getattr(av, "overlapping", True), mask=mask)
 
     # ---- JAX side ----------------------------------------------------------------------
     @property
@@ -883,3 +898,35 @@ class AvarLikelihood:
         out["reason"] = "; ".join(reason) if reason else "finite"
         return out
 
+
+# ------------------------------------------------------------------------------------------
+# Public per-lag pieces (used by noisefit.avar_gaps)
+# ------------------------------------------------------------------------------------------
+
+def lag_covariance(lag, mi: int, mj: int, dt: float, components: str = "QNBK") -> np.ndarray:
+    """``C^c_ij(lag) = Cov(z_{i,k}, z_{j,k+lag})`` per unit squared parameter at integer lags
+    (second differences of ``x = cumsum(y)`` at factors `mi`, `mj`; rate-sum units, module
+    docstring): rows in `components` order (letters of "QNBK"), shape (len(components), L).
+    N, K and Q vanish outside ``[-2 mj, 2 mi]``; flicker (B) far out by its multipole series."""
+    lag = np.asarray(lag, dtype=float).ravel()
+    mi, mj, dt = int(mi), int(mj), float(dt)
+    smooth = tuple(c for c in components if c in "NBK")
+    out = np.zeros((len(components), lag.size))
+    if smooth:
+        cs = _c_smooth(lag, mi, mj, dt, comps=smooth)
+        for r, c in enumerate(components):
+            if c in smooth:
+                out[r] = cs[smooth.index(c)]
+    if "Q" in components:
+        bq, cq = _quant_lags(mi, mj, dt)
+        li = np.rint(lag).astype(np.int64)
+        pos = np.searchsorted(bq.astype(np.int64), li)
+        pos = np.minimum(pos, bq.size - 1)
+        hit = bq.astype(np.int64)[pos] == li
+        out[components.index("Q"), hit] = cq[pos[hit]]
+    return out
+
+
+def flicker_gcov_exact(h) -> np.ndarray:
+    """G_B at integer lags h by cumulative sums only (any gauge; for brute-force checks)."""
+    return _flicker_exact(np.asarray(h))
