@@ -42,6 +42,11 @@ covariance of the phase of each term (:mod:`noisefit.avar_likelihood`), and
 ``MVAR = E S^2 / (2 m^4)`` in rate-sum units (ramp: ``R^2 tau^2 / 2``, as AVAR). The
 asymptotic SP 1065 values are ``MVAR / AVAR = 1/m`` (white PM, exactly), 0.5 (white FM),
 0.674 (flicker FM), 0.825 (RW FM), 1 (drift).
+
+HVAR (overlapping Hadamard variance, SP 1065 eq. (18)): `hvar` and `component_hvar`, the same
+way with the third difference ``w = (-1, 3, -3, 1)`` at stride m, ``HVAR = E z^2 / (6 m^2)``
+in rate-sum units; a linear frequency drift has no third difference, so its term is 0, and
+white FM gives ``h0 / (2 tau)`` as AVAR does (SP 1065 Table 6).
 """
 
 from __future__ import annotations
@@ -53,7 +58,7 @@ import numpy as np
 from noisefit.params import NAMES, NoiseParams
 
 __all__ = ["H_NAMES", "H_UNITS", "H_TABLE", "h_to_params", "params_to_h", "h_frame", "mvar",
-           "component_mvar", "mdev", "nyquist_fh"]
+           "component_mvar", "mdev", "hvar", "component_hvar", "nyquist_fh"]
 
 #: The power-law coefficients, SP 1065 order (white PM .. RW FM), and the drift.
 H_NAMES = ("h2", "h1", "h0", "h-1", "h-2", "D")
@@ -223,3 +228,43 @@ def mvar(params, tau, *, dt: float) -> np.ndarray:
 def mdev(params, tau, *, dt: float) -> np.ndarray:
     """``sqrt(mvar)``, u."""
     return np.sqrt(mvar(params, tau, dt=dt))
+
+
+def _unit_hvar(m: int, dt: float) -> np.ndarray:
+    """HVAR per unit squared parameter (NAMES order) at tau = m dt, u^2."""
+    from noisefit.avar_likelihood import _gcov
+
+    w = np.zeros(3 * m + 1)
+    w[[0, m, 2 * m, 3 * m]] = (-1.0, 3.0, -3.0, 1.0)
+    lags = np.array([0, m, 2 * m, 3 * m], dtype=float)
+    coef = np.array([-1.0, 3.0, -3.0, 1.0])
+    h = lags[:, None] - lags[None, :]
+    cc = coef[:, None] * coef[None, :]
+    norm = 6.0 * float(m) ** 2
+    out = np.zeros(5)
+    out[NAMES.index("Q")] = float(np.sum(coef**2)) / dt**2 / norm
+    for c in ("N", "K"):
+        g = _gcov(c, h.astype(np.longdouble), dt)
+        out[NAMES.index(c)] = float(np.sum(cc.astype(np.longdouble) * g)) / norm
+    out[NAMES.index("B")] = float(np.sum(cc * _gcov("B", h, dt))) / norm
+    return out  # R: 0
+
+
+def component_hvar(params, tau, *, dt: float) -> dict:
+    """Each term of `hvar`: dict NAMES -> (n_tau,) array, u^2 (R's is 0)."""
+    tau = np.atleast_1d(np.asarray(tau, dtype=float))
+    dt = float(dt)
+    if not (math.isfinite(dt) and dt > 0):
+        raise ValueError(f"dt = {dt!r} must be a positive number of seconds")
+    m = np.rint(tau / dt).astype(np.int64)
+    if np.any(m < 1) or np.any(np.abs(m * dt - tau) > 1e-9 * tau):
+        raise ValueError("tau must be positive integer multiples of dt")
+    p = params.filled() if hasattr(params, "filled") else NoiseParams(**params).filled()
+    U = np.stack([_unit_hvar(int(mi), dt) for mi in m])
+    return {n: float(getattr(p, n)) ** 2 * U[:, i] for i, n in enumerate(NAMES)}
+
+
+def hvar(params, tau, *, dt: float) -> np.ndarray:
+    """Exact expected overlapping Hadamard variance (SP 1065 eq. (18)) of the five-term model
+    sampled at ``dt`` (s), at ``tau`` = m dt (s), u^2 (the drift R drops out). NumPy."""
+    return sum(component_hvar(params, tau, dt=dt).values())

@@ -188,3 +188,49 @@ def test_results_in_h_coefficients():
         assert lo / 3 < v < hi * 3          # a 90% interval of one record: a loose check
     with pytest.raises(ValueError, match="not both"):
         est.to_frame(datasheet=True, h=True)
+
+
+# ------------------------------------------------------------------------------------------
+# HVAR
+
+
+def _hvar_numpy(y, tau0, ms):
+    """Overlapping HVAR (SP 1065 eq. (18)) of frequency data y (n, reps) at factors ms."""
+    y = y - y.mean(axis=0)
+    x = np.vstack([np.zeros((1, y.shape[1])), np.cumsum(y, axis=0) * tau0])
+    N = x.shape[0]
+    out = []
+    for m in ms:
+        k = np.arange(N - 3 * m)
+        z = x[k + 3 * m] - 3 * x[k + 2 * m] + 3 * x[k + m] - x[k]
+        out.append(np.sum(z**2, axis=0) / (6 * (m * tau0) ** 2 * k.size))
+    return np.array(out)
+
+
+def test_hvar_exact_relations_and_deviations():
+    y = np.random.default_rng(1).standard_normal(700)
+    ms = np.array([1, 3, 20, 100])
+    d = deviation(y, 2.0, kind="hdev", data_type="freq", taus=ms * 2.0, alpha=0)
+    np.testing.assert_allclose(_hvar_numpy(y[:, None], 2.0, ms)[:, 0], d.dev**2, rtol=1e-10)
+    dt = 0.5
+    m = np.array([1, 2, 9, 300])
+    one = NoiseParams(Q=1.0, N=1.0, B=1.0, K=1.0, R=1.0)
+    hv = clock.component_hvar(one, m * dt, dt=dt)
+    av = {k: np.asarray(v) for k, v in nf.theory.component_avar(one, m * dt, dt=dt).items()}
+    # SP 1065 Table 6 against the AVAR: white PM 10/9, white FM 1, RW FM 1/2, drift removed
+    np.testing.assert_allclose(hv["Q"], av["Q"] * 10 / 9, rtol=1e-13)
+    np.testing.assert_allclose(hv["N"], av["N"], rtol=1e-12)
+    np.testing.assert_allclose(hv["K"], av["K"] / 2, rtol=1e-12)
+    assert np.all(hv["R"] == 0.0)
+
+
+@pytest.mark.parametrize("name, seed", [("Q", 5), ("N", 6), ("B", 7), ("K", 8)])
+def test_hvar_matches_monte_carlo(name, seed):
+    n, dt, reps = 1024, 1.0, 1000
+    ms = np.array([1, 2, 4, 8, 16, 32])
+    p = NoiseParams(**{name: 1.0})
+    y = nf.simulate(p, n, dt, seed=seed, channels=reps)
+    v = _hvar_numpy(y, dt, ms)
+    th = clock.hvar(p, ms * dt, dt=dt)
+    z = (v.mean(axis=1) - th) / (v.std(axis=1) / math.sqrt(reps))
+    assert np.abs(z).max() < 4.0, z
