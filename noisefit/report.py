@@ -196,6 +196,42 @@ def _adev_figure(ch: ChannelReport, results, *, components: bool, title: str):
     return fig
 
 
+def _deviations_figure(ch: ChannelReport, result):
+    """Sigma-tau plot: every deviation of the channel with its 68.3% interval (TDEV, in s, on
+    its own axis) and, for ADEV and MDEV, the exact curves of the main result's model."""
+    from noisefit import clock, theory
+
+    frac = [d for d in ch.deviations if d.kind != "tdev"]
+    tdev = [d for d in ch.deviations if d.kind == "tdev"]
+    fig = _figure(9.5 if tdev else 7.5, 4.8)
+    axes = fig.subplots(1, 2 if tdev else 1, squeeze=False)[0]
+    for ax, group in zip(axes, (frac, tdev) if tdev else (frac,)):
+        for d in group:
+            lo, hi = d.ci()
+            line = ax.errorbar(d.tau, d.dev, yerr=[d.dev - lo, hi - d.dev], fmt="o-", ms=3,
+                               lw=1, capsize=2, label=d.kind)
+            params = getattr(result, "params", None)
+            if params is not None and d.kind in ("adev", "mdev"):
+                p = params.filled() if hasattr(params, "filled") else params
+                if d.kind == "adev":
+                    model = np.sqrt(np.asarray(theory.avar(p, d.tau, dt=d.tau0)))
+                else:
+                    model = clock.mdev(p, d.tau, dt=d.tau0)
+                ax.plot(d.tau, model, "--", color=line[0].get_color(), lw=1,
+                        label=f"{d.kind} model ({result.method})")
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel("tau [s]")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize="x-small")
+    unit = "fractional frequency" if ch.units in (None, "1") else ch.units
+    axes[0].set_ylabel(f"sigma(tau) [{unit}]")
+    if tdev:
+        axes[1].set_ylabel("TDEV [s]" if ch.units in (None, "1") else f"TDEV [{ch.units} s]")
+    fig.suptitle(f"{ch.name}: stability (68.3% intervals)")
+    return fig
+
+
 class _Truth:
     """The truth as a point for plot.corner (labelled "truth")."""
 
@@ -381,6 +417,11 @@ def write_report(out_dir, channels: Sequence[ChannelReport], *, title: str = "no
                                title=f"{ch.name}: the terms of eq. (14), {main.method}")
             name = f"adev_{slug}_components.png"
             body.append(_img(_save(fig, out / name), name, "Allan deviation by component"))
+        if ch.deviations:
+            fig = _deviations_figure(ch, main)
+            name = f"adev_{slug}_deviations.png"
+            body.append(_img(_save(fig, out / name), name, "sigma-tau plot of the deviations"))
+            _close(fig)
         for d in ch.deviations:
             body.append(f"<h3>{html.escape(d.kind.upper())}: Stable32 table</h3>")
             body.append(f'<p class="note">{html.escape(_DEV_TITLES.get(d.kind, d.kind))}, '

@@ -173,6 +173,7 @@ def test_analyze_phase_file_end_to_end(s32, tmp_path, capsys):
     assert "mdev (Stable32 table" in printed
     html = (out / "report.html").read_text()
     assert html.count("Stable32 table") == 5 and "min_sigma" in html
+    assert (out / "adev_0_deviations.png").is_file() and "Power-law coefficients" in html
     doc = json.loads((out / "results.json").read_text())
     ch = doc["channels"][0]
     tables = {t["kind"]: t["columns"] for t in ch["stability"]}
