@@ -40,12 +40,12 @@ import _grades  # noqa: E402
 from _resumable import run_datasets  # noqa: E402
 
 import noisefit as nf  # noqa: E402
-from noisefit import bayes  # noqa: E402
 from noisefit.avar_posterior import avar_posterior  # noqa: E402
 from noisefit.classic import lsq_params  # noqa: E402
 from noisefit.params import NAMES  # noqa: E402
 from noisefit.posterior import UPPER_LIMIT_RULES, upper_limits_from_avar  # noqa: E402
 from noisefit.priors import unit_curves  # noqa: E402
+from noisefit.sampler import ConvergenceWarning  # noqa: E402
 
 DEFAULT_OUT = HERE / "results" / "calibration_shares.csv"
 QUANTS = (0.05, 0.10, 0.5, 0.90, 0.95)
@@ -113,7 +113,7 @@ def analyse(dataset: int, seed: int) -> list[dict]:
     y = nf.simulate(truth, _grades.N_SAMPLES, _grades.DT, seed=rng)
     av = nf.allan_variance(y, _grades.DT, units=_grades.UNITS)
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore", bayes.ConvergenceWarning)
+        warnings.simplefilter("ignore", ConvergenceWarning)
         t0 = time.perf_counter()
         kw = {}
         if FOCUS["knee_factor"] != 1.0:  # a prior experiment: the default prior, knee moved
