@@ -245,6 +245,6 @@ def _finish(post: Posterior, av, fit, tau_range, likelihood=None) -> Posterior:
     """The path's additions to a sampled posterior: fit info, upper limits, predictive."""
     import dataclasses
 
-    upper = upper_limits_from_avar(post.samples, post.names, av, tau_range)
+    upper = upper_limits_from_avar(post.samples, post.names, av, tau_range, prior=post.prior)
     pred = AvarPredictive.from_samples(av, post.samples, tau_range, likelihood)
     return dataclasses.replace(post, fit=fit, upper_limits=upper, predictive=pred, av=av)

@@ -256,7 +256,7 @@ def kalman_posterior(y, dt: float, *, components="QNBKR", prior=None, walkers: i
                             method="kalman", units=units, level=level)
     if "R" in comps:
         post = _add_drift(post, lik, ml.trend, rng, prior_r)
-    upper = upper_limits_from_avar(post.samples, post.names, av)
+    upper = upper_limits_from_avar(post.samples, post.names, av, prior=post.prior)
     fit = KalmanFit(block=m, dt_used=m * dt, n_used=n_used,
                     likelihood_method=lik.likelihood.method, ml=ml, ml_seconds=t_ml,
                     informative_tau_min=m * dt, R_method=_R_METHOD if "R" in comps else "",

@@ -131,10 +131,10 @@ def result_frame(result, datasheet: bool = False, *, h: bool = False):
 
 def format_value(value, lo, hi, unit, upper: bool = False) -> str:
     """``value [lo, hi] unit``, ``< hi unit`` for an upper limit, or "not identified"."""
+    if upper and hi is not None:  # a bound, with or without a point value
+        return f"< {hi:.4g} {unit}"
     if value is None or (isinstance(value, float) and math.isnan(value)):
         return "not identified"
-    if upper and hi is not None:
-        return f"< {hi:.4g} {unit}"
     text = f"{value:.4g}"
     if lo is not None and hi is not None and not (isinstance(lo, float) and math.isnan(lo)):
         text += f" [{lo:.4g}, {hi:.4g}]"
