@@ -206,7 +206,7 @@ class _Log:
 
 
 def _fit_channel(name, y, dt, units, methods, *, components, seed, quick, progress, log, claims,
-                 truth=None, data_type="rate", deviations=()):
+                 truth=None, data_type="rate", deviations=(), outliers="report"):
     """AVAR and every requested method for one channel -> ChannelReport. `claims`: the list of
     :func:`_parse_claims`; those that do not fit the channel's units are noted, not checked."""
     import numpy as np
@@ -214,13 +214,33 @@ def _fit_channel(name, y, dt, units, methods, *, components, seed, quick, progre
     import noisefit as nf
     from noisefit.report import ChannelReport
 
+    tables, notes = [], []
+    found = None
+    if data_type == "rate" and outliers in ("report", "mask"):
+        from noisefit.outliers import detect_outliers, mask_outliers
+
+        try:
+            found = detect_outliers(y, dt)
+        except ValueError as err:
+            notes.append(f"outlier detection not run: {err}")
+        if found is not None:
+            text = "outliers: " + found.summary()
+            if found.count:
+                shown = ", ".join(f"{t:.6g}" for t in found.times[:8])
+                text += f"; times (s) {shown}{' ...' if found.count > 8 else ''}"
+                if outliers == "mask":
+                    y = mask_outliers(y, found)
+                    text += (f"; MASKED: {found.count} samples set to NaN gaps (--outliers mask), "
+                             "windows holding one are skipped by allan_variance")
+                else:
+                    text += "; kept in the data (--outliers mask masks them as NaN gaps)"
+            notes.append(text)
     log(f"{name}: Allan variance of {y.shape[0]} samples")
     if data_type == "rate":
         av = nf.allan_variance(y, dt, units=units)
     else:  # load gave s or fractional frequency
         av = nf.allan_variance(y, dt, data_type=data_type)
         units = av.units
-    tables, notes = [], []
     if deviations:
         from noisefit.deviations import deviation
 
@@ -232,16 +252,18 @@ def _fit_channel(name, y, dt, units, methods, *, components, seed, quick, progre
             for k in deviations:
                 tables.append(deviation(y, dt, kind=k, data_type=kind_of, taus="octave"))
     results = []
+    auto = str(components).strip().lower() == "auto"
+    five = "QNBKR" if auto else components
     post_kw = dict(seed=seed, progress=progress, components=components)
     if quick:
         post_kw["max_steps"] = 3000
     for m in methods:
         if m == "slope":
             log(f"{name}: slope reading")
-            results.append(nf.slope_fit(av, components=components))
+            results.append(nf.slope_fit(av, components=five))
         elif m == "lsq":
             log(f"{name}: least squares")
-            results.append(nf.lsq_fit(av, components=components))
+            results.append(nf.lsq_fit(av, components=five))
         elif m == "avar":
             log(f"{name}: AVAR posterior: optimisation and JIT compilation first (tens of seconds on "
                 "first use), then sampling")
@@ -249,7 +271,7 @@ def _fit_channel(name, y, dt, units, methods, *, components, seed, quick, progre
         elif m == "kalman":
             log(f"{name}: Kalman posterior: optimisation and JIT compilation first (tens of seconds "
                 "on first use), then sampling")
-            results.append(nf.kalman_posterior(y, dt, units=units, **post_kw))
+            results.append(nf.kalman_posterior(y, dt, units=units, **{**post_kw, "components": five}))
     checks = []
     if claims:
         if units is None:
@@ -268,8 +290,31 @@ def _fit_channel(name, y, dt, units, methods, *, components, seed, quick, progre
         if applicable:
             for r in results:  # one claim a call: claims on one quantity must not collide
                 checks.append(pd.concat([check_datasheet(r, **{key: claim}) for key, claim in applicable]))
+    notes.extend(_model_notes(results))
     return ChannelReport(name=name, av=av, results=tuple(results), truth=truth, checks=tuple(checks),
-                         notes=tuple(notes), deviations=tuple(tables))
+                         notes=tuple(notes), deviations=tuple(tables),
+                         outliers=None if found is None else (found, outliers == "mask"))
+
+
+def _model_notes(results) -> list[str]:
+    """One line per result: the model it fitted (and why, for "auto") and the taus where its
+    predictive check flags misfit; printed and shown in the report."""
+    from noisefit.avar_model import is_model_fit
+    from noisefit.results import misfit_taus
+
+    out = []
+    for r in results:
+        fit = getattr(r, "fit", None)
+        if is_model_fit(fit):
+            why = "; ".join(f"{s.model}: {s.reason}" for s in fit.selection if s.accepted)
+            out.append(f"{r.method}: model {fit.model}" + (f" (chosen: {why})" if why else ""))
+        if getattr(r, "predictive", None) is None:
+            continue
+        bad = misfit_taus(r)
+        n = len(r.predictive.check())
+        out.append(f"{r.method}: predictive check " + ("passes at every tau" if bad.size == 0 else
+                   f"MISFIT at {bad.size} of {n} taus: " + ", ".join(f"{t:.4g}" for t in bad) + " s"))
+    return out
 
 
 def _unusable(y) -> str | None:
@@ -437,7 +482,8 @@ def _cmd_analyze(args) -> int:
                 channels.append(_fit_channel(name, y[:, i], rec.dt, rec.column_units[i], methods,
                                              components=args.components, seed=args.seed, quick=args.quick,
                                              progress=args.progress, log=log, claims=claims,
-                                             data_type=rec.data_type, deviations=args.deviation_kinds))
+                                             data_type=rec.data_type, deviations=args.deviation_kinds,
+                                             outliers=args.outliers))
                 continue
             except ValueError as err:  # the documented error of a series that cannot be fitted
                 if type(err).__name__ == "LinAlgError" and err.__class__.__module__.startswith("numpy"):
@@ -637,7 +683,14 @@ def _build_parser() -> argparse.ArgumentParser:
                    "read them as NaN gaps")
     a.add_argument("--method", default="slope,lsq,avar", help="comma-separated subset of "
                    "slope,lsq,avar,kalman (default slope,lsq,avar)")
-    a.add_argument("--components", default="QNBKR", help="noise terms to fit (default QNBKR)")
+    a.add_argument("--components", default="auto",
+                   help="noise terms to fit: letters of QNBKR, or 'auto' (default: eq. (14), then "
+                        "the filter, sinusoid and Gauss-Markov terms the data need, for the AVAR "
+                        "posterior; slope, lsq and kalman fit QNBKR)")
+    a.add_argument("--outliers", choices=("report", "mask", "off"), default="report",
+                   help="spike detector (noisefit.outliers): 'report' counts and times in the "
+                        "summary (default), 'mask' also sets them to NaN gaps before the AVAR, "
+                        "'off' skips it. Data are never changed without 'mask'.")
     a.add_argument("--claim", action="append", metavar="CLAIM",
                    help="a datasheet claim, e.g. 'arw<=2 deg/sqrt(h)'; repeat for several (claims on "
                    "one quantity in different units are all kept)")

@@ -37,7 +37,7 @@ from noisefit.validation import check_level
 __all__ = ["Claim", "parse_claim", "check_datasheet", "datasheet_factor", "kalibr_yaml",
            "write_kalibr_yaml", "results_dict", "write_results_json", "VERDICTS"]
 
-VERDICTS = ("consistent", "inconsistent", "undecided", "not identified")
+VERDICTS = ("consistent", "inconsistent", "undecided", "not assessable", "not identified")
 
 _OPS = {"<=": operator.le, "<": operator.lt, ">=": operator.ge, ">": operator.gt}
 _OP_ALIASES = {"≤": "<=", "=<": "<=", "≥": ">=", "=>": ">="}
@@ -135,7 +135,12 @@ def check_datasheet(result, *, level: float = 0.95, bias_convention: str = "adev
         DataFrame indexed by quantity with columns claim, method, estimate (posterior median or
         point value), lo, hi, unit (the claim's unit), p_holds (posterior only, else NaN),
         verdict, level (the decision level for a posterior; the interval's level, where the
-        estimate states it, for a classic estimate), note.
+        estimate states it, for a classic estimate), note, reason. The verdict is ``"not
+        assessable"`` (``reason`` names the taus) when the result's predictive check flags
+        misfit (p < 0.01) at a tau that informs the claimed parameter (where its term carries
+        at least 30% of its largest share of the model AVAR and 10% of the AVAR,
+        :func:`noisefit.avar_model.informing_taus`): the model does not explain the curve where
+        the quantity is decided, so neither consistent nor inconsistent can be trusted.
     """
     import pandas as pd
 
@@ -182,7 +187,15 @@ def check_datasheet(result, *, level: float = 0.95, bias_convention: str = "adev
             row["level"] = float(result.level)
             value = getattr(result.params, name)
             ivl = (getattr(result, "intervals", None) or {}).get(name)
-            if value is None:
+            if value is None and upper.get(name) and ivl is not None:
+                # a bound without a point value (slope_fit's tangent bound): (0, hi)
+                lo, hi = 0.0, float(ivl[1]) * factor
+                row.update(lo=lo, hi=hi)
+                both = holds(lo, claim.value), holds(hi, claim.value)
+                row["verdict"] = ("consistent" if all(both) else "inconsistent" if not any(both)
+                                  else "undecided")
+                notes.append(f"{method} bounds {name} from above only: verdict from (0, bound)")
+            elif value is None:
                 row["verdict"] = "not identified"
                 notes.append(f"{method} did not identify {name}")
             else:
@@ -197,6 +210,15 @@ def check_datasheet(result, *, level: float = 0.95, bias_convention: str = "adev
                     row["verdict"] = ("consistent" if all(both) else "inconsistent" if not any(both)
                                       else "undecided")
                     notes.append("verdict from the estimate's interval")
+        row["reason"] = ""
+        if row["verdict"] in ("consistent", "inconsistent", "undecided"):
+            from noisefit.avar_model import assessability
+
+            ok, why, _ = assessability(result, name)
+            if not ok:
+                row["reason"] = why
+                notes.append(f"not assessable instead of {row['verdict']}: {why}")
+                row["verdict"] = "not assessable"
         row["note"] = "; ".join(notes)
         rows.append(row)
     return pd.DataFrame(rows).set_index("quantity")
@@ -390,6 +412,22 @@ def results_dict(result, *, bias_convention: str = "adev_floor", interval: float
     if result.predictive is not None:
         chk = result.predictive.check()
         out["misfit_taus"] = [float(t) for t in chk["tau"][chk["misfit"].astype(bool)]]
+    fit = getattr(result, "fit", None)
+    from noisefit.avar_model import is_model_fit
+
+    if is_model_fit(fit):
+        out["model"] = {"label": fit.model, "chosen_terms": list(fit.chosen),
+                        "terms": _jsonable(list(fit.terms)), "criterion": fit.criterion,
+                        "selection": _jsonable([s._asdict() for s in fit.selection])}
+        extra = [n for n in getattr(result, "names", ()) if n not in NAMES]
+        iv = result.interval() if extra else {}
+        out["extra_params"] = {n: {"median": float(np.median(result.samples[n])),
+                                   "interval": [float(v) for v in iv[n]]} for n in extra}
+    else:
+        out["model"] = {"label": "".join(getattr(getattr(result, "diagnostics", None),
+                                                 "components", "") or
+                                         getattr(result, "names", ()) or NAMES),
+                        "chosen_terms": [], "criterion": "given (eq. (14))"}
     return out
 
 
@@ -402,7 +440,8 @@ def _stability_dict(d, level: float = 0.683) -> dict:
 
 
 def write_results_json(path, channels, *, truth=None, meta: Mapping | None = None,
-                       bias_convention: str = "adev_floor", stability=None) -> Path:
+                       bias_convention: str = "adev_floor", stability=None, claims=None,
+                       outliers=None) -> Path:
     """Write every result to a JSON file.
 
     Args:
@@ -412,6 +451,11 @@ def write_results_json(path, channels, *, truth=None, meta: Mapping | None = Non
         stability: ``{channel name: [Deviation, ...]}``: Stable32 tables written under the
             channel's ``"stability"`` as ``{kind, units, level, columns: {AF, tau, N, alpha,
             min_sigma, sigma, max_sigma, edf}}``.
+        claims: ``{channel name: [check_datasheet tables]}``: written under the channel's
+            ``"claims"``, one entry per claim and method: quantity, claim, method, estimate,
+            p_holds (None for classic fits), verdict and reason (why "not assessable").
+        outliers: ``{channel name: Outliers}`` (noisefit.outliers), written as ``"outliers"``
+            (counts, threshold, first times; and whether they were masked, ``"masked"``).
     """
     from noisefit import __version__
 
@@ -428,6 +472,18 @@ def write_results_json(path, channels, *, truth=None, meta: Mapping | None = Non
                  "results": [results_dict(r, bias_convention=bias_convention) for r in results]}
         if stability and stability.get(name):
             entry["stability"] = [_stability_dict(d) for d in stability[name]]
+        if claims and claims.get(name):
+            entry["claims"] = [
+                {"quantity": q, "claim": str(r["claim"]), "method": str(r["method"]),
+                 "estimate": _jsonable(r["estimate"]), "p_holds": _jsonable(r["p_holds"]),
+                 "verdict": str(r["verdict"]), "reason": str(r.get("reason", "") or "")}
+                for frame in claims[name] for q, r in frame.iterrows()]
+        if outliers and outliers.get(name) is not None:
+            o = outliers[name]
+            entry["outliers"] = {"count": o[0].count, "beyond_10_sigma": o[0].beyond(10.0),
+                                 "threshold": o[0].threshold, "expected_false": o[0].expected_false,
+                                 "first_times_s": [float(t) for t in o[0].times[:50]],
+                                 "masked": bool(o[1])}
         doc["channels"].append(entry)
     path = Path(path)
     atomic_write_text(path, json.dumps(doc, indent=2, allow_nan=False))

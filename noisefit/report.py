@@ -52,6 +52,8 @@ class ChannelReport:
         notes: free text lines shown under the section title.
         deviations: :class:`noisefit.deviations.Deviation` curves shown as Stable32 tables
             (tau, N, alpha, sigma, min, max at 68.3%) and written into results.json.
+        outliers: ``(Outliers, masked)`` from :func:`noisefit.outliers.detect_outliers` and
+            whether the flagged samples were masked (NaN gaps), or None.
     """
 
     name: str
@@ -61,6 +63,7 @@ class ChannelReport:
     checks: tuple = ()
     notes: tuple = ()
     deviations: tuple = ()
+    outliers: object = None
 
     @property
     def units(self) -> str | None:
@@ -68,6 +71,8 @@ class ChannelReport:
 
 
 def _cell(value, interval, upper: bool, factor: float) -> str:
+    if upper and interval is not None:  # a bound, with or without a point value
+        return f"< {float(interval[1]) * factor:.3g}"
     if value is None or (isinstance(value, float) and math.isnan(value)):
         return "not identified"
     v = float(value) * factor
@@ -323,7 +328,13 @@ def _short(v) -> str:
     """A table cell for a diagnostic value: numbers to 4 digits, long arrays by shape."""
     if isinstance(v, (str, Mapping)) or v is None:
         return str(v)
-    arr = np.asarray(v)
+    if isinstance(v, tuple) and v and isinstance(v[0], tuple) and hasattr(v[0], "_asdict"):
+        return "; ".join(" ".join(f"{x:.4g}" if isinstance(x, float) else str(x) for x in s)
+                         for s in v)       # e.g. the steps of the model choice
+    try:
+        arr = np.asarray(v)
+    except ValueError:                     # ragged sequences
+        return str(v)
     if arr.dtype.kind in "biuf":
         return ", ".join(f"{x:.4g}" for x in np.ravel(arr)) if arr.size <= 20 else f"array {arr.shape}"
     return str(v)
@@ -465,7 +476,9 @@ def write_report(out_dir, channels: Sequence[ChannelReport], *, title: str = "no
     stability = {ch.name: list(ch.deviations) for ch in channels if ch.deviations}
     write_results_json(out / "results.json", {ch.name: list(ch.results) for ch in channels},
                        truth={ch.name: ch.truth for ch in channels}, meta=meta,
-                       stability=stability or None)
+                       stability=stability or None,
+                       claims={ch.name: list(ch.checks) for ch in channels if ch.checks} or None,
+                       outliers={ch.name: getattr(ch, "outliers", None) for ch in channels})
     body.append('<p class="note">Files: results.json (every result), the PNG figures beside this page'
                 + (", imu.yaml" if gyro or accel else "") + ".</p>")
     page = (f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>{html.escape(title)}</title>"

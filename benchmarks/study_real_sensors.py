@@ -1,0 +1,143 @@
+"""Simulations with known truth beyond eq. (14) (issue 11): does components="auto" choose the
+terms the data need, cover N, B, K, and keep its verdicts honest?
+
+Scenarios (100 Hz, n samples each; the five-term base is a MEMS-like gyro):
+
+* ``eq14``: the five terms only (how often is an extra term chosen?);
+* ``ma``: a moving-average filter of 4-16 taps on the white noise, alone (N only) and mixed;
+* ``sin``: a sinusoid of 0.1-5 s period carrying 5-50% of the AVAR at its peak;
+* ``gm``: a Gauss-Markov term with Tc 1-100 s;
+* ``lsb``: output quantized to an LSB of 0.3-1 sample sd;
+* ``outl``: a few hundred outliers of 10-50 sigma (masked by the detector first, as
+  ``noisefit analyze --outliers mask`` does).
+
+Per dataset: the 90% interval of N, B, K (where reported, i.e. in the model and not an upper
+limit) covers the truth?; claims ``arw <= c`` with c = truth x (0.5, 0.7, 1.4, 2.0): a
+confident verdict (consistent/inconsistent at p >= 0.95) that the truth contradicts?; the
+eq. (14) fit's predictive check flags misfit where a feature is present?; which terms auto
+chose. Prints one table (the README's) and writes benchmarks/results/study_real_sensors.json.
+
+Run: ``python benchmarks/study_real_sensors.py [--reps 3] [--n 60000]`` (one core, about
+30 minutes at the defaults).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+import noisefit as nf
+from noisefit import avar_model as am
+from noisefit import theory
+from noisefit.outliers import detect_outliers, mask_outliers
+
+DT = 0.01
+BASE = nf.NoiseParams(Q=2e-4, N=0.01, B=2e-3, K=2e-4, R=0.0)
+
+
+def scenario(kind: str, mixed: bool, rng, n: int):
+    """(truth NoiseParams, extra terms, simulate kwargs, feature present)."""
+    p = BASE if mixed else nf.NoiseParams(N=BASE.N)
+    extra, kw = (), {}
+    if kind == "ma":
+        extra = (theory.MovingAverage(int(rng.integers(4, 17))),)
+    elif kind == "sin":
+        period = float(np.exp(rng.uniform(np.log(0.1), np.log(5.0))))
+        f0 = 1.0 / period
+        tau_pk = 0.371 / f0
+        share = rng.uniform(0.05, 0.5)
+        base_av = float(theory.avar(p, [round(tau_pk / DT) * DT or DT], dt=DT)[0])
+        # A^2 * 0.525 = share/(1-share) * base at the peak
+        A = float(np.sqrt(share / (1 - share) * base_av / am.SIN_PEAK))
+        extra = (theory.Sinusoid(A, f0),)
+    elif kind == "gm":
+        Tc = float(np.exp(rng.uniform(np.log(1.0), np.log(100.0))))
+        base_av = float(theory.avar(p, [round(1.89 * Tc / DT) * DT], dt=DT)[0])
+        sigma = float(np.sqrt(base_av / am.GM_PEAK))     # GM about half the AVAR at its peak
+        extra = (theory.GaussMarkov(sigma, Tc),)
+    elif kind == "lsb":
+        kw["lsb"] = float(rng.uniform(0.3, 1.0)) * p.N / np.sqrt(DT)
+    elif kind == "outl":
+        kw["outliers"] = (int(rng.integers(100, 400)), (10.0, 50.0))
+    return p, extra, kw, kind != "eq14"
+
+
+def run_one(kind, mixed, seed, n, steps):
+    rng = np.random.default_rng(seed)
+    p, extra, kw, present = scenario(kind, mixed, rng, n)
+    y = nf.simulate(p, n, DT, seed=seed, extra=extra, **kw)
+    if kind == "outl":
+        y = mask_outliers(y, detect_outliers(y, DT))
+    av = nf.allan_variance(y, DT, units="deg/s")
+    base = am.fit_max(av, am.AvarModel.make("QNBKR" if mixed else "QN", (), DT))
+    post = nf.avar_posterior(av, components="auto", seed=seed, max_steps=steps)
+    iv = post.interval(0.9)
+    cover = {}
+    for name in "NBK":
+        truth = getattr(p, name)
+        if truth == 0 or post.upper_limits.get(name) or iv.get(name) is None:
+            continue
+        cover[name] = bool(iv[name][0] <= truth <= iv[name][1])
+    claims = []
+    arw = p.N * 60.0
+    for f in (0.5, 0.7, 1.4, 2.0):
+        chk = nf.check_datasheet(post, arw=f"<= {arw * f:.6g} deg/sqrt(h)")
+        v = chk["verdict"].iloc[0]
+        wrong = (v == "consistent" and f < 1) or (v == "inconsistent" and f > 1)
+        claims.append({"factor": f, "verdict": v, "wrong": bool(wrong)})
+    return {"kind": kind, "mixed": mixed, "seed": seed, "present": present,
+            "base_misfit": len(base.misfit_taus) > 0, "chosen": list(post.fit.chosen),
+            "truth_extra": [t.as_dict() for t in extra], "cover": cover, "claims": claims,
+            "final_misfit": int(post.predictive.check()["misfit"].sum())}
+
+
+def table(rows):
+    out = ["| scenario | datasets | cover N | cover B | cover K | wrong confident verdicts | "
+           "misfit flag (eq. 14 fit) | extra term chosen | chosen terms |",
+           "|---|---|---|---|---|---|---|---|---|"]
+    keys = sorted({(r["kind"], r["mixed"]) for r in rows})
+    for kind, mixed in keys:
+        rs = [r for r in rows if r["kind"] == kind and r["mixed"] == mixed]
+
+        def cov(name):
+            v = [r["cover"][name] for r in rs if name in r["cover"]]
+            return f"{np.mean(v):.2f} ({len(v)})" if v else "-"
+
+        cl = [c for r in rs for c in r["claims"]]
+        wrong = f"{sum(c['wrong'] for c in cl)}/{len(cl)}"
+        flag = f"{sum(r['base_misfit'] for r in rs)}/{len(rs)}"
+        chose = f"{sum(bool(r['chosen']) for r in rs)}/{len(rs)}"
+        terms = ", ".join(sorted({"+".join(r["chosen"]) or "none" for r in rs}))
+        out.append(f"| {kind}{' + five' if mixed else ''} | {len(rs)} | {cov('N')} | {cov('B')} | "
+                   f"{cov('K')} | {wrong} | {flag} | {chose} | {terms} |")
+    return "\n".join(out)
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--reps", type=int, default=3)
+    ap.add_argument("--n", type=int, default=60_000)
+    ap.add_argument("--steps", type=int, default=2000)
+    ap.add_argument("--kinds", default="eq14,ma,sin,gm,lsb,outl")
+    args = ap.parse_args()
+    rows = []
+    t0 = time.perf_counter()
+    for ik, kind in enumerate(args.kinds.split(",")):
+        for mixed in ((True,) if kind == "eq14" else (False, True)):
+            for r in range(args.reps):
+                seed = 1000 * (ik + 1) + 10 * r + int(mixed)
+                rows.append(run_one(kind, mixed, seed, args.n, args.steps))
+                print(f"[{time.perf_counter() - t0:6.0f} s] {kind} mixed={mixed} rep {r}: "
+                      f"chosen {rows[-1]['chosen']} cover {rows[-1]['cover']}", flush=True)
+    print(table(rows))
+    out = Path(__file__).parent / "results" / "study_real_sensors.json"
+    out.parent.mkdir(exist_ok=True)
+    out.write_text(json.dumps({"args": vars(args), "rows": rows}, indent=1))
+
+
+if __name__ == "__main__":
+    main()
