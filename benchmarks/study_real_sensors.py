@@ -103,7 +103,7 @@ def table(rows):
     for kind, mixed in keys:
         rs = [r for r in rows if r["kind"] == kind and r["mixed"] == mixed]
 
-        def cov(name):
+        def cov(name, rs=rs):
             v = [r["cover"][name] for r in rs if name in r["cover"]]
             return f"{np.mean(v):.2f} ({len(v)})" if v else "-"
 
