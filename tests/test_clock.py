@@ -15,9 +15,12 @@ import scipy.signal
 
 import noisefit as nf
 from noisefit import clock
+from noisefit.avar_posterior import avar_posterior
 from noisefit.deviations import deviation
 from noisefit.params import NoiseParams
 
+# the function: nf.avar_posterior is the submodule once anything imports
+# noisefit.avar_posterior (test_plot.py does), so the tests import it by name
 H = {"h2": 3e-20, "h0": 2e-21, "h-1": 4e-25, "h-2": 5e-30, "D": 1e-16}
 
 
@@ -180,7 +183,7 @@ def test_results_in_h_coefficients():
     assert list(frame.index) == list(clock.H_NAMES)
     assert frame.loc["h0", "value"] == pytest.approx(2 * est.params.N ** 2)
     assert frame.loc["h-2", "unit"] == "s^-1" and frame.loc["h1", "imu_parameter"] == "not in model"
-    post = nf.avar_posterior(av, components="NK", seed=0, walkers=16, steps=500)
+    post = avar_posterior(av, components="NK", seed=0, walkers=16, steps=500)
     hf = post.to_frame(h=True)
     for k, v in truth_h.items():
         lo, hi = hf.loc[k, "lo"], hf.loc[k, "hi"]

@@ -13,8 +13,12 @@ import pytest
 
 import noisefit as nf
 from noisefit import avar_likelihood as al
+from noisefit.avar_posterior import avar_posterior
 from noisefit.io import read_curve
 from noisefit.params import NAMES
+
+# the function: nf.avar_posterior is the submodule once anything imports
+# noisefit.avar_posterior (test_plot.py does), so the tests import it by name
 
 
 def _theta(p):
@@ -122,7 +126,7 @@ def test_read_ros_curve_and_posterior(tmp_path):
         read_curve(path, "ros", rate=rate, n_samples=n, column=["accel_x", "gyro_x"])
     # the posterior on the non-overlapping curve (was refused before issue 15)
     av = read_curve(path, "ros", rate=rate, n_samples=n, column="gyro_x", taus="octave")
-    post = nf.avar_posterior(av, components="NK", seed=1, walkers=16, steps=600)
+    post = avar_posterior(av, components="NK", seed=1, walkers=16, steps=600)
     iv = post.interval(0.99)
     assert iv["N"][0] < truth.N < iv["N"][1]
     assert iv["K"][0] < truth.K < iv["K"][1]
