@@ -8,6 +8,7 @@ import pytest
 import noisefit as nf
 from noisefit import avar_model as am
 from noisefit import theory
+from noisefit.avar_posterior import avar_posterior
 
 DT = 0.01
 
@@ -74,16 +75,16 @@ def test_posterior_with_extra_terms_and_auto():
     truth = nf.NoiseParams(N=0.03, B=0.002)
     y = nf.simulate(truth, 100_000, DT, seed=11, extra=(theory.MovingAverage(8),))
     av = nf.allan_variance(y, DT, units="deg/s")
-    post = nf.avar_posterior(av, components="QNB", extra=(theory.LowPass(0.5),), seed=1,
+    post = avar_posterior(av, components="QNB", extra=(theory.LowPass(0.5),), seed=1,
                              max_steps=2000)
     assert "LowPass.a" in post.names and "LowPass.a" in post.summary().index
     assert post.fit.model == "QNB + LowPass"
-    post = nf.avar_posterior(av, components="QNB", extra=(theory.MovingAverage(8),), seed=1,
+    post = avar_posterior(av, components="QNB", extra=(theory.MovingAverage(8),), seed=1,
                              max_steps=2000)
     assert post.fit.model == "QNB + MovingAverage(L=8)"
     lo, hi = post.interval()["N"]
     assert lo < 0.03 < hi
-    auto = nf.avar_posterior(av, components="auto", seed=1, max_steps=2000)
+    auto = avar_posterior(av, components="auto", seed=1, max_steps=2000)
     assert auto.fit.chosen[:1] in (("MovingAverage",), ("LowPass",))
     assert auto.fit.terms[0] == {"term": "MovingAverage", "L": 8}
     assert auto.fit.selection[0].model == "QNBKR"
