@@ -40,7 +40,7 @@ import _grades  # noqa: E402
 from _resumable import run_datasets  # noqa: E402
 
 import noisefit as nf  # noqa: E402
-from noisefit.avar_posterior import avar_posterior  # noqa: E402
+from noisefit.avar_path import avar_posterior  # noqa: E402
 from noisefit.classic import lsq_params  # noqa: E402
 from noisefit.params import NAMES  # noqa: E402
 from noisefit.posterior import UPPER_LIMIT_RULES, upper_limits_from_avar  # noqa: E402
@@ -117,7 +117,7 @@ def analyse(dataset: int, seed: int) -> list[dict]:
         t0 = time.perf_counter()
         kw = {}
         if FOCUS["knee_factor"] != 1.0:  # a prior experiment: the default prior, knee moved
-            from noisefit.avar_posterior import default_tau_range
+            from noisefit.avar_path import default_tau_range
             from noisefit.priors import LogUniformPrior, default_prior
 
             lo, hi = default_tau_range(av)

@@ -66,7 +66,7 @@ def main(argv=None):
     bound_n = 1 / math.sqrt(2 * n)
     print(f"white + RRW: N = {N:g}, K = {K:.4g} (tau_c = {args.tau_c:g} s), n = {n}, dt = {dt} s, "
           f"T = {T:g} s; {args.n} replicates")
-    from noisefit.avar_posterior import avar_posterior
+    from noisefit.avar_path import avar_posterior
     names = ("N", "K")
     x_true = np.log10([N, K])
     bounds = np.stack([x_true - 2, x_true + 2], axis=1)

@@ -15,7 +15,7 @@ module:
     model             params, quantities, units, theory, simulate
     likelihoods       avar_likelihood, statespace
     fits              classic (slope_fit, lsq_fit); priors, sampler, posterior,
-                      avar_posterior, kalman (the Bayesian paths); results, predictive
+                      avar_path, avar_model, kalman (the Bayesian paths); results, predictive
     front door        comparison, datasheet, plot, report, io, cli
 """
 
@@ -42,7 +42,7 @@ _EXPORTS = {
     "lsq_fit": "noisefit.classic",
     "Posterior": "noisefit.posterior",
     "LogUniformPrior": "noisefit.priors",
-    "avar_posterior": "noisefit.avar_posterior",
+    "avar_posterior": "noisefit.avar_path",
     "kalman_loglik": "noisefit.statespace",
     "kalman_posterior": "noisefit.kalman",
     "load": "noisefit.io",
@@ -52,7 +52,8 @@ _EXPORTS = {
 }
 _SUBMODULES = ("theory", "plot", "units", "params", "quantities", "statespace", "io", "datasheet",
                "report", "results", "priors", "sampler", "posterior", "predictive", "validation",
-               "classic", "avar", "kalman", "comparison", "simulation", "clock", "deviations")
+               "classic", "avar", "kalman", "comparison", "simulation", "clock", "deviations",
+               "avar_path", "avar_model", "outliers", "fleet", "population")
 
 __all__ = sorted([*_EXPORTS, *_SUBMODULES, "__version__"])
 

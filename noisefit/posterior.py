@@ -2,7 +2,7 @@
 upper limits that both Bayesian paths apply.
 
 :func:`sample_posterior` runs the driver (:func:`noisefit.sampler.sample`) and wraps its
-draws; the path wrappers (:mod:`noisefit.avar_posterior`, :mod:`noisefit.kalman`) add what
+draws; the path wrappers (:mod:`noisefit.avar_path`, :mod:`noisefit.kalman`) add what
 they know: the fit's own diagnostics, the predictive check, the upper limits.
 """
 

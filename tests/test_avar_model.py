@@ -8,7 +8,7 @@ import pytest
 import noisefit as nf
 from noisefit import avar_model as am
 from noisefit import theory
-from noisefit.avar_posterior import avar_posterior
+from noisefit.avar_path import avar_posterior
 
 DT = 0.01
 

@@ -15,12 +15,10 @@ import scipy.signal
 
 import noisefit as nf
 from noisefit import clock
-from noisefit.avar_posterior import avar_posterior
+from noisefit.avar_path import avar_posterior
 from noisefit.deviations import deviation
 from noisefit.params import NoiseParams
 
-# the function: nf.avar_posterior is the submodule once anything imports
-# noisefit.avar_posterior (test_plot.py does), so the tests import it by name
 H = {"h2": 3e-20, "h0": 2e-21, "h-1": 4e-25, "h-2": 5e-30, "D": 1e-16}
 
 

@@ -13,7 +13,7 @@ import pytest
 
 import noisefit as nf
 from noisefit import avar_likelihood as al
-from noisefit.avar_posterior import avar_posterior
+from noisefit.avar_path import avar_posterior
 from noisefit.io import read_curve
 from noisefit.params import NAMES
 

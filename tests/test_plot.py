@@ -8,7 +8,7 @@ import pytest
 
 from noisefit import plot
 from noisefit.avar import allan_variance
-from noisefit.avar_posterior import avar_posterior
+from noisefit.avar_path import avar_posterior
 from noisefit.classic import lsq_fit, slope_fit
 from noisefit.params import NoiseParams
 from noisefit.simulation import simulate
