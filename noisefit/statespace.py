@@ -1110,6 +1110,7 @@ def build_loglik(y, dt: float, *, components="QNBKR", method: str = "auto",
     comps = parse_components(components)
     dt = check_dt(dt)
     y = check_series(y, "y")
+    _check_scale(y)
     n = y.shape[0]
     if method not in ("auto", "exact", "fast"):
         raise ValueError(f"method={method!r}: use 'auto', 'exact' or 'fast'")
@@ -1259,3 +1260,22 @@ def _check_params(params, components: Iterable[str]) -> NoiseParams:
         vals[name] = v
     # one dtype for every call (strong float64): Python floats and arrays share a trace
     return NoiseParams(**{k: jnp.asarray(v, dtype=jnp.float64) for k, v in vals.items()})
+
+
+# the filter squares the data and the parameters: beyond these scales float64 overflows or
+# underflows in the innovations' variances, and the likelihood would come out -inf
+_SCALE_RANGE = (1e-100, 1e100)
+
+
+def _check_scale(y: np.ndarray) -> None:
+    """Refuse data whose sample-to-sample scale leaves the range where the filter's squares
+    stay inside float64, with the fix (other units), instead of returning -inf."""
+    d = np.diff(y[np.isfinite(y)])
+    scale = float(np.max(np.abs(d))) if d.size else 0.0
+    if d.size and scale == 0.0:
+        raise ValueError("y is constant (a stuck sensor?): its noise cannot be estimated")
+    if d.size and not (_SCALE_RANGE[0] <= scale <= _SCALE_RANGE[1]):
+        raise ValueError(f"y changes by up to {scale:.3g} from sample to sample: the Kalman "
+                         "likelihood squares the data and its parameters, which leaves float64 "
+                         f"outside {_SCALE_RANGE[0]:g} .. {_SCALE_RANGE[1]:g}; express y in other "
+                         "units (e.g. deg/h instead of deg/s) and scale the parameters alike")

@@ -320,3 +320,15 @@ def test_validation_messages():
         ss.kalman_loglik({"N": 0.01}, y, DT)
     with pytest.raises(TypeError, match="concrete"):
         jax.jit(lambda yy: ss.kalman_loglik(P_TRUE, yy, DT))(jnp.asarray(y))
+
+
+def test_scale_outside_float64_range_is_named():
+    # the filter squares data and parameters: 1e200-scaled data would give -inf silently
+    y = nf.simulate(NoiseParams(N=0.01, K=1e-4), 2000, DT, seed=3)
+    for s in (1e200, 1e-200):
+        with pytest.raises(ValueError, match="other units"):
+            ss.kalman_loglik(NoiseParams(N=0.01 * s, K=1e-4 * s), y * s, DT, components="NK")
+    with pytest.raises(ValueError, match="constant"):
+        ss.build_loglik(np.full(100, 3.0), DT, components="N")
+    with pytest.raises(TypeError, match="complex"):
+        ss.build_loglik(y + 1j, DT, components="NK")
