@@ -948,8 +948,9 @@ def assessability(result, name: str) -> tuple[bool, str, tuple]:
         return True, "", ()
     try:
         chk = pred.check()
-    except Exception as err:  # noqa: BLE001  (a check that cannot run must not hide a verdict)
-        return True, f"predictive check failed to run ({err})", ()
+    except (ValueError, np.linalg.LinAlgError) as err:
+        # a check that cannot run cannot vouch for the model: no confident verdict on it
+        return False, f"the predictive check could not run ({err})", ()
     bad = np.asarray(chk["tau"][chk["misfit"].astype(bool)], dtype=float)
     if bad.size == 0:
         return True, "", ()

@@ -54,3 +54,11 @@ def count_compiles():
             logger.removeHandler(handler)
 
     return counter
+
+
+def pytest_collection_modifyitems(config, items):
+    """The notebooks (executed by nbmake) are studies of minutes: they run with the slow tests
+    (``pytest -m slow``, which CI runs after the fast subset)."""
+    for item in items:
+        if str(item.fspath).endswith(".ipynb"):
+            item.add_marker(pytest.mark.slow)

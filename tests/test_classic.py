@@ -94,7 +94,9 @@ def test_slope_fit_no_flat_region_means_b_not_identified():
     for name in "NK":
         lo, hi = est.intervals[name]
         assert lo <= getattr(truth, name) <= hi, name
-    assert "not identified" in str(est)
+    # printed as the bound it is, with the reason that there is no number
+    b_line = next(line for line in str(est).splitlines() if line.strip().startswith("B "))
+    assert b_line.split()[1] == "<" and float(b_line.split()[2]) == pytest.approx(est.intervals["B"][1], rel=1e-3)
 
 
 def test_slope_fit_tangent_bound_by_hand():
