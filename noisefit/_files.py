@@ -78,10 +78,9 @@ def atomic_open(path, mode: str = "wb", *, encoding: str | None = None):
             fh.flush()
             os.fsync(fh.fileno())
         os.replace(tmp, dest)  # replaces a symlink itself, never its target
-    except BaseException:
+    finally:  # after an interruption the temporary file is removed; after the rename it is gone
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
-        raise
 
 
 def atomic_write_bytes(path, data: bytes) -> Replaced:

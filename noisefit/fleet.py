@@ -362,10 +362,27 @@ def run_task(task: Task) -> dict:
         row.update(_summary(post))
         draws = draws_of(post)
         row.update(status="ok", error="")
-    except Exception as err:  # a failed channel is recorded and does not stop the rest
+    except TASK_ERRORS as err:  # a failed channel is recorded and does not stop the rest
         row.update(status="failed", error=f"{type(err).__name__}: {' '.join(str(err).split())}"[:500])
     row["seconds"] = time.perf_counter() - t0
     return {"row": row, "draws": draws}
+
+
+#: what a task can raise and be recorded as failed with (bad data, a failed fit, a file that
+#: cannot be read, a JAX/XLA runtime error); anything else is a bug and stops the run
+TASK_ERRORS = (ValueError, TypeError, OSError, ArithmeticError, np.linalg.LinAlgError,
+               MemoryError, RuntimeError)
+
+
+def _lost_task_errors() -> tuple:
+    """What a future raises when its task, not the task's code, was lost: the worker was
+    killed (dask's KilledWorker), the connection or the pool broke, the task was cancelled."""
+    lost = (cf.CancelledError, OSError, RuntimeError)
+    try:
+        from distributed import KilledWorker
+    except ImportError:  # pragma: no cover - a dependency; a plain Executor then
+        return lost
+    return (*lost, KilledWorker)
 
 
 # --------------------------------------------------------------------------------------------
@@ -377,10 +394,8 @@ class SerialExecutor(cf.Executor):
 
     def submit(self, fn, /, *args, **kwargs):
         fut: cf.Future = cf.Future()
-        try:
-            fut.set_result(fn(*args, **kwargs))
-        except BaseException as err:  # noqa: B036 - handed to the future's owner
-            fut.set_exception(err)
+        # run_task records its own failures; anything else raised here is a bug and propagates
+        fut.set_result(fn(*args, **kwargs))
         return fut
 
 
@@ -541,7 +556,7 @@ def analyze_many(sources, *, methods: Sequence[str] | str = ("avar",), column=No
                         t = futures.pop(fut)
                         try:
                             out = fut.result()
-                        except Exception as err:  # the worker died, the pool broke, a result was lost
+                        except _lost_task_errors() as err:  # the worker died, the pool broke
                             if attempts[t.key] <= max_retries:
                                 attempts[t.key] += 1
                                 futures[ex.submit(run_task, t)] = t

@@ -223,9 +223,12 @@ def test_lsq_edf_recovers_truth(av_five):
     assert est.diagnostics.iterations < 50  # the reweighting at the model converged
     lo, hi = est.intervals["N"]
     assert lo < est.params.N < hi
-    # a term at the NNLS bound is reported one-sided, (0, hi), and only such a term
-    assert est.upper_limits == {n: est.params.as_dict()[n] == 0.0 and n in est.diagnostics.components
-                                for n in NAMES}
+    # a one-sided term is one the NNLS put at its bound, with interval (0, hi), hi > 0; any
+    # other term has a positive value inside its interval
+    for n in est.diagnostics.components:
+        lo, hi = est.intervals[n]
+        v = getattr(est.params, n)
+        assert hi > 0 and (lo == v == 0.0 if est.upper_limits[n] else lo <= v <= hi and v > 0), n
 
 
 def test_lsq_bootstrap_reproducible():

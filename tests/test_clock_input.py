@@ -91,7 +91,7 @@ def test_read_stable32_reads_every_shared_table(s32):
 
 
 def test_matches_allantools_on_random_phase_and_freq():
-    allantools = pytest.importorskip("allantools")
+    import allantools
     rng = np.random.default_rng(3)
     tau0 = 0.5
     y = 1e-11 * rng.standard_normal(4000) + 3e-9            # white FM with an offset

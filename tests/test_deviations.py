@@ -10,12 +10,11 @@ from __future__ import annotations
 import itertools
 from pathlib import Path
 
+import allantools  # noqa: E402  (the oracle, a test extra: missing means the test fails)
 import numpy as np
 import pytest
 
 import noisefit.deviations as D
-
-allantools = pytest.importorskip("allantools", reason="allantools is a test extra (the oracle)")
 
 KINDS = D.KINDS
 AT_FUNCS = {"adev": "oadev", "mdev": "mdev", "tdev": "tdev", "hdev": "ohdev", "totdev": "totdev"}

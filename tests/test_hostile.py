@@ -17,9 +17,6 @@ import tempfile
 import warnings
 
 import numpy as np
-import pytest
-
-hypothesis = pytest.importorskip("hypothesis", reason="the property tests need hypothesis (test extra)")
 from hypothesis import HealthCheck, given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
