@@ -155,6 +155,43 @@ def corner(posterior, *points, labels=None, names=None, bins: int = 30, fig=None
     """
     import matplotlib.pyplot as plt
 
+    names, logs = _log_draws(posterior, names)
+    marks = _marks(points, labels)
+    d = len(names)
+    if fig is None:
+        fig = plt.figure(figsize=(2.3 * d + 0.6, 2.3 * d + 0.6))
+    axes = fig.subplots(d, d, squeeze=False)
+    units = getattr(posterior, "units", None)
+    upper = getattr(posterior, "upper_limits", None) or {}
+    colors = plt.rcParams["axes.prop_cycle"].by_key().get("color", ["C0"])
+    for i, ni in enumerate(names):
+        for j, nj in enumerate(names):
+            ax = axes[i, j]
+            if j > i:
+                ax.set_axis_off()
+                continue
+            _draw_panel(ax, logs[ni], logs[nj], ni, nj, i == j, marks, colors, bins)
+            if i == d - 1:
+                ax.set_xlabel(_axis_label(nj, units, upper))
+            else:
+                ax.set_xticklabels([])
+            if j == 0 and i > 0:
+                ax.set_ylabel(_axis_label(ni, units, upper))
+    for j in range(d):  # one x range per column
+        _share_limits([axes[i, j] for i in range(j, d)], "x")
+    for i in range(1, d):  # one y range per row, off the diagonal
+        _share_limits([axes[i, j] for j in range(i)], "y")
+    if marks:
+        _points_legend(fig)
+    title = getattr(posterior, "method", None)
+    if title:
+        fig.suptitle(str(title))
+    return fig
+
+
+def _log_draws(posterior, names) -> tuple[list[str], dict]:
+    """The parameters to show (`names`, or every one with positive draws in Q N B K R order)
+    and ``{name: log10 of its positive draws}``."""
     samples = getattr(posterior, "samples", None)
     if not isinstance(samples, dict):
         raise TypeError(f"plot.corner: posterior must have .samples (dict name -> draws), not "
@@ -177,6 +214,11 @@ def corner(posterior, *points, labels=None, names=None, bins: int = 30, fig=None
             raise ValueError(f"plot.corner: parameter {n} has no positive draws; leave it out "
                              "with names=")
         logs[n] = np.log10(s)
+    return names, logs
+
+
+def _marks(points, labels) -> list[tuple[str, dict]]:
+    """``(label, {name: log10 value})`` of each point, labelled by `labels` when given."""
     marks = [_point_values(pt, k) for k, pt in enumerate(points)]
     if labels is not None:
         labels = [str(lbl) for lbl in labels]
@@ -184,53 +226,35 @@ def corner(posterior, *points, labels=None, names=None, bins: int = 30, fig=None
             raise ValueError(f"plot.corner: labels has {len(labels)} entries for {len(points)} "
                              "points; give one label per point")
         marks = [(lbl, vals) for lbl, (_, vals) in zip(labels, marks)]
-    d = len(names)
-    if fig is None:
-        fig = plt.figure(figsize=(2.3 * d + 0.6, 2.3 * d + 0.6))
-    axes = fig.subplots(d, d, squeeze=False)
-    units = getattr(posterior, "units", None)
-    upper = getattr(posterior, "upper_limits", None) or {}
-    colors = plt.rcParams["axes.prop_cycle"].by_key().get("color", ["C0"])
-    for i, ni in enumerate(names):
-        for j, nj in enumerate(names):
-            ax = axes[i, j]
-            if j > i:
-                ax.set_axis_off()
-                continue
-            if i == j:
-                ax.hist(logs[ni], bins=bins, color="0.4", histtype="stepfilled", alpha=0.6)
-                ax.set_yticks([])
-            else:
-                m = min(logs[ni].size, logs[nj].size)
-                ax.hist2d(logs[nj][:m], logs[ni][:m], bins=bins, cmap="Greys")
-            for k, (label, vals) in enumerate(marks):
-                color = colors[(k + 1) % len(colors)]
-                xj = vals.get(nj)
-                yi = vals.get(ni)
-                if i == j and xj is not None:
-                    ax.axvline(xj, color=color, lw=1.5, label=label)
-                elif i != j and xj is not None and yi is not None:
-                    ax.plot([xj], [yi], marker="s", ms=6, color=color, ls="none", label=label)
-            if i == d - 1:
-                ax.set_xlabel(_axis_label(nj, units, upper))
-            else:
-                ax.set_xticklabels([])
-            if j == 0 and i > 0:
-                ax.set_ylabel(_axis_label(ni, units, upper))
-    for j in range(d):  # one x range per column
-        _share_limits([axes[i, j] for i in range(j, d)], "x")
-    for i in range(1, d):  # one y range per row, off the diagonal
-        _share_limits([axes[i, j] for j in range(i)], "y")
-    if marks:  # one legend entry per point, whichever panels it appears in
-        seen = {}
-        for ax in fig.axes:
-            for h, lbl in zip(*ax.get_legend_handles_labels()):
-                seen.setdefault(lbl, h)
-        fig.legend(list(seen.values()), list(seen), loc="upper right", fontsize="small")
-    title = getattr(posterior, "method", None)
-    if title:
-        fig.suptitle(str(title))
-    return fig
+    return marks
+
+
+def _draw_panel(ax, yi_logs, xj_logs, ni: str, nj: str, diagonal: bool, marks, colors, bins: int) -> None:
+    """One panel at or below the diagonal: the histogram of log10 `ni` (diagonal) or the 2-D
+    histogram of (`nj`, `ni`), and each point as a line (diagonal) or a square."""
+    if diagonal:
+        ax.hist(yi_logs, bins=bins, color="0.4", histtype="stepfilled", alpha=0.6)
+        ax.set_yticks([])
+    else:
+        m = min(yi_logs.size, xj_logs.size)
+        ax.hist2d(xj_logs[:m], yi_logs[:m], bins=bins, cmap="Greys")
+    for k, (label, vals) in enumerate(marks):
+        color = colors[(k + 1) % len(colors)]
+        xj = vals.get(nj)
+        yi = vals.get(ni)
+        if diagonal and xj is not None:
+            ax.axvline(xj, color=color, lw=1.5, label=label)
+        elif not diagonal and xj is not None and yi is not None:
+            ax.plot([xj], [yi], marker="s", ms=6, color=color, ls="none", label=label)
+
+
+def _points_legend(fig) -> None:
+    """One legend entry per point, whichever panels it appears in."""
+    seen = {}
+    for ax in fig.axes:
+        for h, lbl in zip(*ax.get_legend_handles_labels()):
+            seen.setdefault(lbl, h)
+    fig.legend(list(seen.values()), list(seen), loc="upper right", fontsize="small")
 
 
 def _share_limits(axes, which) -> None:

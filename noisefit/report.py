@@ -7,7 +7,8 @@ the comparison table in datasheet units (ARW deg/sqrt(h), bias instability as th
 the same in rate units, the datasheet verdicts, the corner plot of each posterior and the
 sampler diagnostics.
 
-The text tables are also used by the command line (:func:`datasheet_table`).
+The text tables are also used by the command line (:func:`datasheet_table`). The figures
+are drawn in :mod:`noisefit.report_figures`.
 """
 
 from __future__ import annotations
@@ -15,7 +16,6 @@ from __future__ import annotations
 import base64
 import dataclasses
 import html
-import io as _io
 import math
 import re
 from collections.abc import Mapping, Sequence
@@ -24,10 +24,11 @@ from pathlib import Path
 import numpy as np
 
 from noisefit import units as _units
-from noisefit._files import atomic_write_bytes, atomic_write_text
+from noisefit._files import atomic_write_text
 from noisefit.datasheet import kalibr_yaml, write_results_json
 from noisefit.params import LONG_NAMES, NAMES
 from noisefit.quantities import BI_FACTOR, datasheet_factor, default_unit, has_datasheet, quantities_for
+from noisefit.report_figures import adev_figure, close_figure, corner_figure, deviations_figure, save_png
 from noisefit.results import is_posterior, misfit_taus
 
 __all__ = ["ChannelReport", "datasheet_table", "has_datasheet_units", "rate_table", "write_report"]
@@ -139,120 +140,6 @@ def rate_table(results: Sequence, *, truth=None, units: str | None = None):
                                               bool((r.upper_limits or {}).get(name)), 1.0)
         rows.append(row)
     return pd.DataFrame(rows).set_index("parameter")
-
-
-# ----------------------------------------------------------------------------------------------
-# figures
-
-def _figure(width=7.5, height=5.0):
-    from matplotlib.figure import Figure
-
-    return Figure(figsize=(width, height), dpi=100, layout="constrained")
-
-
-def _save(fig, path: Path) -> bytes:
-    buf = _io.BytesIO()
-    fig.savefig(buf, format="png")
-    data = buf.getvalue()
-    atomic_write_bytes(path, data)
-    return data
-
-
-def _as_figure(obj):
-    """The Figure behind whatever a plotting function returned (Figure, Axes, array, tuple)."""
-    from matplotlib.figure import Figure
-
-    if isinstance(obj, Figure):
-        return obj
-    if isinstance(obj, tuple) and obj and isinstance(obj[0], Figure):
-        return obj[0]
-    if hasattr(obj, "figure"):
-        return obj.figure
-    arr = np.asarray(obj, dtype=object).ravel()
-    if arr.size and hasattr(arr[0], "figure"):
-        return arr[0].figure
-    raise TypeError(f"cannot find the figure of {type(obj).__name__}")
-
-
-def _close(fig) -> None:
-    import matplotlib.pyplot as plt
-
-    if plt.fignum_exists(getattr(fig, "number", -1)):
-        plt.close(fig)
-
-
-def _adev_figure(ch: ChannelReport, results, *, components: bool, title: str):
-    from noisefit import plot
-
-    fig = _figure(9.5, 5.5)
-    ax = fig.subplots()
-    plot.adev(ch.av, *results, ax=ax, components=components)
-    if ch.truth is not None:
-        from noisefit import theory
-
-        tau = np.asarray(ch.av.tau)
-        ax.plot(tau, np.sqrt(np.asarray(theory.avar(ch.truth.filled(), tau, dt=ch.av.dt))), "k:", lw=1.5,
-                label="truth")
-    if components:  # the small terms would stretch the axis over many decades
-        adev = np.asarray(ch.av.adev, dtype=float)
-        ax.set_ylim(bottom=float(np.nanmin(adev[adev > 0])) / 30)
-    ax.legend(fontsize="x-small", loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
-    ax.set_title(title)
-    return fig
-
-
-def _deviations_figure(ch: ChannelReport, result):
-    """Sigma-tau plot: every deviation of the channel with its 68.3% interval (TDEV, in s, on
-    its own axis) and, for ADEV and MDEV, the exact curves of the main result's model."""
-    from noisefit import clock, theory
-
-    frac = [d for d in ch.deviations if d.kind != "tdev"]
-    tdev = [d for d in ch.deviations if d.kind == "tdev"]
-    fig = _figure(9.5 if tdev else 7.5, 4.8)
-    axes = fig.subplots(1, 2 if tdev else 1, squeeze=False)[0]
-    for ax, group in zip(axes, (frac, tdev) if tdev else (frac,)):
-        for d in group:
-            lo, hi = d.ci()
-            line = ax.errorbar(d.tau, d.dev, yerr=[d.dev - lo, hi - d.dev], fmt="o-", ms=3,
-                               lw=1, capsize=2, label=d.kind)
-            params = getattr(result, "params", None)
-            if params is not None and d.kind in ("adev", "mdev"):
-                p = params.filled() if hasattr(params, "filled") else params
-                if d.kind == "adev":
-                    model = np.sqrt(np.asarray(theory.avar(p, d.tau, dt=d.tau0)))
-                else:
-                    model = clock.mdev(p, d.tau, dt=d.tau0)
-                ax.plot(d.tau, model, "--", color=line[0].get_color(), lw=1,
-                        label=f"{d.kind} model ({result.method})")
-        ax.set_xscale("log")
-        ax.set_yscale("log")
-        ax.set_xlabel("tau [s]")
-        ax.grid(True, which="both", alpha=0.3)
-        ax.legend(fontsize="x-small")
-    unit = "fractional frequency" if ch.units in (None, "1") else ch.units
-    axes[0].set_ylabel(f"sigma(tau) [{unit}]")
-    if tdev:
-        axes[1].set_ylabel("TDEV [s]" if ch.units in (None, "1") else f"TDEV [{ch.units} s]")
-    fig.suptitle(f"{ch.name}: stability (68.3% intervals)")
-    return fig
-
-
-class _Truth:
-    """The truth as a point for plot.corner (labelled "truth")."""
-
-    method = "truth"
-
-    def __init__(self, params):
-        self.params = params
-
-
-def _corner_figure(post, ch: ChannelReport):
-    from noisefit import plot
-
-    points = [r for r in ch.results if r is not post and not is_posterior(r)]
-    if ch.truth is not None:
-        points = [_Truth(ch.truth), *points]
-    return _as_figure(plot.corner(post, *points))
 
 
 # ----------------------------------------------------------------------------------------------
@@ -396,10 +283,30 @@ def write_report(out_dir, channels: Sequence[ChannelReport], *, title: str = "no
     `quantile` is the posterior quantile written into ``imu.yaml`` (0.5 = median). `meta`
     (command line, data file, seed, ...) is shown at the top and stored in ``results.json``.
     """
-    import pandas as pd
-
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    body = _header_html(title, intro, meta)
+    gyro, accel = [], []
+    for ch in channels:
+        body.extend(_channel_html(ch, out))
+        if has_datasheet_units(ch.units) and ch.results:
+            best = _results_for_export(ch.results)
+            if best is not None:
+                (gyro if _units.rate_kind(ch.units) == "angular" else accel).append(best)
+    if gyro or accel:
+        body.extend(_kalibr_html(out, gyro, accel, quantile=quantile, rate=1.0 / channels[0].av.dt))
+    _write_json(out, channels, meta)
+    body.append('<p class="note">Files: results.json (every result), the PNG figures beside this page'
+                + (", imu.yaml" if gyro or accel else "") + ".</p>")
+    page = (f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>{html.escape(title)}</title>"
+            f"<style>{_CSS}</style></head><body>{''.join(body)}</body></html>")
+    path = out / "report.html"
+    atomic_write_text(path, page)
+    return path
+
+
+def _header_html(title: str, intro: str, meta: Mapping | None) -> list[str]:
+    """The page's title, intro, `meta` table and the note on eq. (14) and the intervals."""
     body = [f"<h1>{html.escape(title)}</h1>"]
     if intro:
         body.append(f"<p>{html.escape(intro)}</p>")
@@ -411,78 +318,101 @@ def write_report(out_dir, channels: Sequence[ChannelReport], *, title: str = "no
                 f"(2 ln2/pi) B&sup2; + K&sup2; tau/3 + R&sup2; tau&sup2;/2. "
                 f"Datasheet bias instability is the ADEV floor {BI_FACTOR:.4f}&nbsp;B. Intervals: 90% "
                 "central posterior intervals; classic fits at their stated level.</p>")
-    gyro, accel = [], []
-    for ch in channels:
-        slug = _slug(ch.name)
-        body.append(f"<h2>{html.escape(ch.name)}</h2>")
-        av = ch.av
-        body.append(f'<p class="note">{av.n_samples} samples, dt = {av.dt:g} s '
-                    f"({av.n_samples * av.dt / 3600:.3g} h), units {html.escape(str(ch.units))}.</p>")
-        for note in ch.notes:
-            body.append(f'<p class="note">{html.escape(note)}</p>')
-        fig = _adev_figure(ch, ch.results, components=False, title=f"{ch.name}: Allan deviation and fits")
-        body.append(_img(_save(fig, out / f"adev_{slug}.png"), f"adev_{slug}.png", "Allan deviation"))
-        main = _results_for_export(ch.results) or (ch.results[-1] if ch.results else None)
-        if main is not None:
-            fig = _adev_figure(ch, [main], components=True,
-                               title=f"{ch.name}: the terms of eq. (14), {main.method}")
-            name = f"adev_{slug}_components.png"
-            body.append(_img(_save(fig, out / name), name, "Allan deviation by component"))
-        if ch.deviations:
-            fig = _deviations_figure(ch, main)
-            name = f"adev_{slug}_deviations.png"
-            body.append(_img(_save(fig, out / name), name, "sigma-tau plot of the deviations"))
-            _close(fig)
-        for d in ch.deviations:
-            body.append(f"<h3>{html.escape(d.kind.upper())}: Stable32 table</h3>")
-            body.append(f'<p class="note">{html.escape(_DEV_TITLES.get(d.kind, d.kind))}, '
-                        f"{d.n_phase} phase points, tau0 = {d.tau0:g} s; sigma in "
-                        f"{'s' if d.units == 's' else 'fractional frequency'}; alpha the power-law "
-                        "noise type (lag-1 ACF / B1); min and max the 68.3% chi-square interval "
-                        "(Greenhall edf).</p>")
-            body.append(_html_table(stability_frame(d)))
-        if ch.results:
-            if has_datasheet_units(ch.units):
-                body.append("<h3>Comparison in datasheet units</h3>")
-                body.append(_html_table(datasheet_table(ch.results, truth=ch.truth, units=ch.units)))
-            body.append("<h3>Comparison in rate units</h3>")
-            body.append(_html_table(rate_table(ch.results, truth=ch.truth, units=ch.units)))
-            if ch.units == "1":
-                body.append(h_section(ch.results))
-        if ch.checks:
-            body.append("<h3>Datasheet claims</h3>")
-            body.append(_html_table(pd.concat(list(ch.checks)), verdicts=True))
-        for r in ch.results:
-            if not is_posterior(r):
-                continue
-            method = str(r.method)
-            body.append(f"<h3>{html.escape(method)}: posterior</h3>")
-            fig = _corner_figure(r, ch)
-            name = f"corner_{slug}_{_slug(method)}.png"
-            body.append(_img(_save(fig, out / name), name, f"corner plot {method}"))
-            _close(fig)
-            body.append("<h4>Sampler diagnostics</h4>")
-            body.append(_diagnostics_html(r))
-        if has_datasheet_units(ch.units) and ch.results:
-            best = _results_for_export(ch.results)
-            if best is not None:
-                (gyro if _units.rate_kind(ch.units) == "angular" else accel).append(best)
-    if gyro or accel:
-        rate = 1.0 / channels[0].av.dt
-        text = kalibr_yaml(gyro or None, accel or None, quantile=quantile, update_rate=rate)
-        atomic_write_text(out / "imu.yaml", text)
-        body.append("<h2>imu.yaml (Kalibr)</h2>")
-        body.append(f"<pre>{html.escape(text)}</pre>")
+    return body
+
+
+def _channel_html(ch: ChannelReport, out: Path) -> list[str]:
+    """One channel's section: notes, figures (written into `out`), Stable32 tables, the
+    comparison tables, the claims and each posterior's corner plot and diagnostics."""
+    slug = _slug(ch.name)
+    av = ch.av
+    body = [f"<h2>{html.escape(ch.name)}</h2>",
+            f'<p class="note">{av.n_samples} samples, dt = {av.dt:g} s '
+            f"({av.n_samples * av.dt / 3600:.3g} h), units {html.escape(str(ch.units))}.</p>"]
+    for note in ch.notes:
+        body.append(f'<p class="note">{html.escape(note)}</p>')
+    body.extend(_adev_html(ch, out, slug))
+    for d in ch.deviations:
+        body.append(f"<h3>{html.escape(d.kind.upper())}: Stable32 table</h3>")
+        body.append(f'<p class="note">{html.escape(_DEV_TITLES.get(d.kind, d.kind))}, '
+                    f"{d.n_phase} phase points, tau0 = {d.tau0:g} s; sigma in "
+                    f"{'s' if d.units == 's' else 'fractional frequency'}; alpha the power-law "
+                    "noise type (lag-1 ACF / B1); min and max the 68.3% chi-square interval "
+                    "(Greenhall edf).</p>")
+        body.append(_html_table(stability_frame(d)))
+    body.extend(_comparison_html(ch))
+    body.extend(_posteriors_html(ch, out, slug))
+    return body
+
+
+def _adev_html(ch: ChannelReport, out: Path, slug: str) -> list[str]:
+    """The Allan deviation with every result, its terms under the exported result, and the
+    sigma-tau plot of the deviations, each written as a PNG into `out`."""
+    fig = adev_figure(ch, ch.results, components=False, title=f"{ch.name}: Allan deviation and fits")
+    body = [_img(save_png(fig, out / f"adev_{slug}.png"), f"adev_{slug}.png", "Allan deviation")]
+    main = _results_for_export(ch.results) or (ch.results[-1] if ch.results else None)
+    if main is not None:
+        fig = adev_figure(ch, [main], components=True,
+                           title=f"{ch.name}: the terms of eq. (14), {main.method}")
+        name = f"adev_{slug}_components.png"
+        body.append(_img(save_png(fig, out / name), name, "Allan deviation by component"))
+    if ch.deviations:
+        fig = deviations_figure(ch, main)
+        name = f"adev_{slug}_deviations.png"
+        body.append(_img(save_png(fig, out / name), name, "sigma-tau plot of the deviations"))
+        close_figure(fig)
+    return body
+
+
+def _comparison_html(ch: ChannelReport) -> list[str]:
+    """The results side by side (datasheet and rate units, h-coefficients for clock data) and
+    the datasheet claims."""
+    import pandas as pd
+
+    body = []
+    if ch.results:
+        if has_datasheet_units(ch.units):
+            body.append("<h3>Comparison in datasheet units</h3>")
+            body.append(_html_table(datasheet_table(ch.results, truth=ch.truth, units=ch.units)))
+        body.append("<h3>Comparison in rate units</h3>")
+        body.append(_html_table(rate_table(ch.results, truth=ch.truth, units=ch.units)))
+        if ch.units == "1":
+            body.append(h_section(ch.results))
+    if ch.checks:
+        body.append("<h3>Datasheet claims</h3>")
+        body.append(_html_table(pd.concat(list(ch.checks)), verdicts=True))
+    return body
+
+
+def _posteriors_html(ch: ChannelReport, out: Path, slug: str) -> list[str]:
+    """Each posterior's corner plot (a PNG in `out`) and sampler diagnostics."""
+    body = []
+    for r in ch.results:
+        if not is_posterior(r):
+            continue
+        method = str(r.method)
+        body.append(f"<h3>{html.escape(method)}: posterior</h3>")
+        fig = corner_figure(r, ch)
+        name = f"corner_{slug}_{_slug(method)}.png"
+        body.append(_img(save_png(fig, out / name), name, f"corner plot {method}"))
+        close_figure(fig)
+        body.append("<h4>Sampler diagnostics</h4>")
+        body.append(_diagnostics_html(r))
+    return body
+
+
+def _kalibr_html(out: Path, gyro: list, accel: list, *, quantile: float, rate: float) -> list[str]:
+    """Write ``imu.yaml`` (Kalibr, at the posterior `quantile`) and show it on the page."""
+    text = kalibr_yaml(gyro or None, accel or None, quantile=quantile, update_rate=rate)
+    atomic_write_text(out / "imu.yaml", text)
+    return ["<h2>imu.yaml (Kalibr)</h2>", f"<pre>{html.escape(text)}</pre>"]
+
+
+def _write_json(out: Path, channels: Sequence[ChannelReport], meta: Mapping | None) -> None:
+    """``results.json``: every result, truth, Stable32 tables, claims and outliers by channel."""
     stability = {ch.name: list(ch.deviations) for ch in channels if ch.deviations}
     write_results_json(out / "results.json", {ch.name: list(ch.results) for ch in channels},
                        truth={ch.name: ch.truth for ch in channels}, meta=meta,
                        stability=stability or None,
                        claims={ch.name: list(ch.checks) for ch in channels if ch.checks} or None,
                        outliers={ch.name: getattr(ch, "outliers", None) for ch in channels})
-    body.append('<p class="note">Files: results.json (every result), the PNG figures beside this page'
-                + (", imu.yaml" if gyro or accel else "") + ".</p>")
-    page = (f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>{html.escape(title)}</title>"
-            f"<style>{_CSS}</style></head><body>{''.join(body)}</body></html>")
-    path = out / "report.html"
-    atomic_write_text(path, page)
-    return path
