@@ -15,7 +15,6 @@ Datasheet quantities (keys of ``NoiseParams.to_datasheet``): ``quantization`` (Q
 
 from __future__ import annotations
 
-import dataclasses
 import datetime
 import json
 import math
@@ -29,7 +28,8 @@ import numpy as np
 
 from noisefit import units as _units
 from noisefit._files import atomic_write_text
-from noisefit.params import NAMES, NoiseParams
+from noisefit.json_safe import jsonable
+from noisefit.params import NAMES
 from noisefit.quantities import BI_FACTOR, datasheet_factor, default_unit, has_datasheet
 from noisefit.results import is_posterior
 from noisefit.validation import check_level
@@ -146,6 +146,16 @@ def check_datasheet(result, *, level: float = 0.95, bias_convention: str = "adev
 
     if not claims:
         raise ValueError("no claims given: e.g. check_datasheet(post, arw='<= 0.15 deg/sqrt(h)')")
+    level, interval = _check_levels(result, level, interval_level, interval)
+    rate_unit = _units_of(result, units)
+    rows = [_claim_row(result, quantity, raw, rate_unit, level, interval, bias_convention)
+            for quantity, raw in claims.items()]
+    return pd.DataFrame(rows).set_index("quantity")
+
+
+def _check_levels(result, level, interval_level, interval) -> tuple[float, float]:
+    """(decision level in (0.5, 1), level of the posterior's shown interval; default the
+    result's own), with ``interval`` the old name of ``interval_level``."""
     level = check_level(level)
     if not level > 0.5:
         raise ValueError(f"level={level!r} must be in (0.5, 1), e.g. 0.95")
@@ -153,75 +163,99 @@ def check_datasheet(result, *, level: float = 0.95, bias_convention: str = "adev
         raise TypeError("give interval_level only (interval is its old name)")
     interval = interval_level if interval_level is not None else interval
     interval = check_level(result.level if interval is None else interval, "interval_level")
-    rate_unit = _units_of(result, units)
-    posterior = is_posterior(result)
-    method = result.method
-    fitted = getattr(result, "names", None)
-    upper = result.upper_limits or {}
-    rows = []
-    for quantity, raw in claims.items():
-        claim = parse_claim(quantity, raw, rate_unit)
-        name, factor = datasheet_factor(quantity, rate_unit, claim.unit, bias_convention=bias_convention)
-        holds = _OPS[claim.op]
-        notes = []
-        if name == "B":
-            read = "the ADEV floor 0.664 B" if bias_convention == "adev_floor" else "the coefficient B"
-            notes.append(f"bias instability read as {read}")
-        if upper.get(name):
-            notes.append("the data give only an upper limit")
-        row = dict(quantity=quantity, claim=f"{claim.op} {claim.value:g} {claim.unit}", method=method,
-                   estimate=np.nan, lo=np.nan, hi=np.nan, unit=claim.unit, p_holds=np.nan,
-                   verdict="undecided", level=level)
-        if posterior:
-            draws = np.asarray(result.samples[name], dtype=float) * factor
-            if fitted is not None and name not in fitted:
-                notes.append(f"{name} is not in the model (fixed at 0)")
-            p = float(np.mean(holds(draws, claim.value)))
-            a = (1 - interval) / 2
-            row.update(estimate=float(np.median(draws)), lo=float(np.quantile(draws, a)),
-                       hi=float(np.quantile(draws, 1 - a)), p_holds=p)
-            row["verdict"] = ("consistent" if p >= level else "inconsistent" if p <= 1 - level
-                              else "undecided")
-            notes.append(f"{interval:.0%} interval; p from {draws.size} draws")
-        else:
-            row["level"] = float(result.level)
-            value = getattr(result.params, name)
-            ivl = (getattr(result, "intervals", None) or {}).get(name)
-            if value is None and upper.get(name) and ivl is not None:
-                # a bound without a point value (slope_fit's tangent bound): (0, hi)
-                lo, hi = 0.0, float(ivl[1]) * factor
-                row.update(lo=lo, hi=hi)
-                both = holds(lo, claim.value), holds(hi, claim.value)
-                row["verdict"] = ("consistent" if all(both) else "inconsistent" if not any(both)
-                                  else "undecided")
-                notes.append(f"{method} bounds {name} from above only: verdict from (0, bound)")
-            elif value is None:
-                row["verdict"] = "not identified"
-                notes.append(f"{method} did not identify {name}")
-            else:
-                row["estimate"] = float(value) * factor
-                if ivl is None:
-                    side = "satisfies" if holds(row["estimate"], claim.value) else "violates"
-                    notes.append(f"no interval: the point value {side} the claim")
-                else:
-                    lo, hi = float(ivl[0]) * factor, float(ivl[1]) * factor
-                    row.update(lo=lo, hi=hi)
-                    both = holds(lo, claim.value), holds(hi, claim.value)
-                    row["verdict"] = ("consistent" if all(both) else "inconsistent" if not any(both)
-                                      else "undecided")
-                    notes.append("verdict from the estimate's interval")
-        row["reason"] = ""
-        if row["verdict"] in ("consistent", "inconsistent", "undecided"):
-            from noisefit.avar_model import assessability
+    return level, interval
 
-            ok, why, _ = assessability(result, name)
-            if not ok:
-                row["reason"] = why
-                notes.append(f"not assessable instead of {row['verdict']}: {why}")
-                row["verdict"] = "not assessable"
-        row["note"] = "; ".join(notes)
-        rows.append(row)
-    return pd.DataFrame(rows).set_index("quantity")
+
+def _claim_row(result, quantity, raw, rate_unit, level, interval, bias_convention) -> dict:
+    """One row of :func:`check_datasheet`: the claim, the result's value and interval in the
+    claim's unit (datasheet factor of the quantity), the verdict, the reason and the notes."""
+    claim = parse_claim(quantity, raw, rate_unit)
+    name, factor = datasheet_factor(quantity, rate_unit, claim.unit, bias_convention=bias_convention)
+    holds = _OPS[claim.op]
+    upper = result.upper_limits or {}
+    notes = []
+    if name == "B":
+        read = "the ADEV floor 0.664 B" if bias_convention == "adev_floor" else "the coefficient B"
+        notes.append(f"bias instability read as {read}")
+    if upper.get(name):
+        notes.append("the data give only an upper limit")
+    row = dict(quantity=quantity, claim=f"{claim.op} {claim.value:g} {claim.unit}",
+               method=result.method, estimate=np.nan, lo=np.nan, hi=np.nan, unit=claim.unit,
+               p_holds=np.nan, verdict="undecided", level=level)
+    if is_posterior(result):
+        reading, more = _posterior_reading(result, name, factor, holds, claim.value, level,
+                                           interval)
+    else:
+        reading, more = _estimate_reading(result, name, factor, holds, claim.value, upper)
+    row.update(reading)
+    notes += more
+    why = _not_assessable(result, name, row["verdict"])
+    row["reason"] = "" if why is None else why
+    if why is not None:
+        notes.append(f"not assessable instead of {row['verdict']}: {why}")
+        row["verdict"] = "not assessable"
+    row["note"] = "; ".join(notes)
+    return row
+
+
+def _posterior_reading(result, name, factor, holds, value, level, interval):
+    """(row updates, notes) for a posterior: median and central `interval` of the draws in the
+    claim's unit, ``p_holds = P(claim holds | data)`` and its verdict at `level`."""
+    notes = []
+    draws = np.asarray(result.samples[name], dtype=float) * factor
+    fitted = getattr(result, "names", None)
+    if fitted is not None and name not in fitted:
+        notes.append(f"{name} is not in the model (fixed at 0)")
+    p = float(np.mean(holds(draws, value)))
+    a = (1 - interval) / 2
+    out = dict(estimate=float(np.median(draws)), lo=float(np.quantile(draws, a)),
+               hi=float(np.quantile(draws, 1 - a)), p_holds=p,
+               verdict="consistent" if p >= level else "inconsistent" if p <= 1 - level
+               else "undecided")
+    notes.append(f"{interval:.0%} interval; p from {draws.size} draws")
+    return out, notes
+
+
+def _estimate_reading(result, name, factor, holds, value, upper):
+    """(row updates, notes) for a classic estimate: its point value and interval in the
+    claim's unit and the verdict of the interval (a bound without a value: ``(0, bound)``)."""
+    method = result.method
+    out: dict[str, Any] = {"level": float(result.level)}
+    v = getattr(result.params, name)
+    ivl = (getattr(result, "intervals", None) or {}).get(name)
+    if v is None and upper.get(name) and ivl is not None:
+        # a bound without a point value (slope_fit's tangent bound): (0, hi)
+        lo, hi = 0.0, float(ivl[1]) * factor
+        out.update(lo=lo, hi=hi, verdict=_interval_verdict(holds, lo, hi, value))
+        return out, [f"{method} bounds {name} from above only: verdict from (0, bound)"]
+    if v is None:
+        out["verdict"] = "not identified"
+        return out, [f"{method} did not identify {name}"]
+    out["estimate"] = float(v) * factor
+    if ivl is None:
+        side = "satisfies" if holds(out["estimate"], value) else "violates"
+        return out, [f"no interval: the point value {side} the claim"]
+    lo, hi = float(ivl[0]) * factor, float(ivl[1]) * factor
+    out.update(lo=lo, hi=hi, verdict=_interval_verdict(holds, lo, hi, value))
+    return out, ["verdict from the estimate's interval"]
+
+
+def _interval_verdict(holds, lo: float, hi: float, value: float) -> str:
+    """All of ``[lo, hi]`` on the claim's side: consistent; none of it: inconsistent; else
+    undecided."""
+    both = holds(lo, value), holds(hi, value)
+    return "consistent" if all(both) else "inconsistent" if not any(both) else "undecided"
+
+
+def _not_assessable(result, name: str, verdict: str) -> str | None:
+    """Why a verdict on `name` cannot be trusted (the predictive check flags misfit at a tau
+    that informs it, :func:`noisefit.avar_model.assessability`), or None."""
+    if verdict not in ("consistent", "inconsistent", "undecided"):
+        return None
+    from noisefit.avar_model import assessability
+
+    ok, why, _ = assessability(result, name)
+    return None if ok else why
 
 
 # ----------------------------------------------------------------------------------------------
@@ -334,39 +368,6 @@ def write_kalibr_yaml(path, gyro=None, accel=None, **kwargs) -> Path:
 # ----------------------------------------------------------------------------------------------
 # JSON
 
-def _jsonable(obj: Any, depth: int = 0):
-    """A JSON-safe copy of `obj` (NaN/inf -> None, arrays -> lists, big arrays summarised)."""
-    if depth > 8:
-        return repr(obj)
-    if obj is None or isinstance(obj, (bool, str)):
-        return obj
-    if isinstance(obj, (int, np.integer)):
-        return int(obj)
-    if isinstance(obj, (float, np.floating)):
-        return float(obj) if math.isfinite(obj) else None
-    if isinstance(obj, np.bool_):
-        return bool(obj)
-    if isinstance(obj, NoiseParams):
-        return {k: _jsonable(v, depth + 1) for k, v in obj.as_dict().items()}
-    if isinstance(obj, tuple) and hasattr(obj, "_asdict"):  # a NamedTuple: keep its names
-        return {k: _jsonable(v, depth + 1) for k, v in obj._asdict().items()}
-    if hasattr(obj, "to_dict") and hasattr(obj, "columns"):  # DataFrame
-        return _jsonable(obj.reset_index().to_dict(orient="records"), depth + 1)
-    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
-        return {f.name: _jsonable(getattr(obj, f.name), depth + 1) for f in dataclasses.fields(obj)}
-    if isinstance(obj, Mapping):
-        return {str(k): _jsonable(v, depth + 1) for k, v in obj.items()}
-    if hasattr(obj, "__array__") or isinstance(obj, (list, tuple)):
-        arr = np.asarray(obj) if not isinstance(obj, (list, tuple)) else None
-        if arr is not None and arr.dtype.kind in "biuf":
-            if arr.size > 5000:
-                return {"shape": list(arr.shape), "mean": _jsonable(float(np.mean(arr))),
-                        "note": "array too large for results.json"}
-            return _jsonable(arr.tolist(), depth + 1)
-        return [_jsonable(v, depth + 1) for v in (obj if arr is None else arr.tolist())]
-    return repr(obj)
-
-
 def results_dict(result, *, bias_convention: str = "adev_floor", interval: float = 0.9) -> dict:
     """One result as a JSON-safe dict: method, units, params and intervals in rate units, the
     parameter units, upper limits, datasheet values (with intervals) and diagnostics."""
@@ -377,11 +378,11 @@ def results_dict(result, *, bias_convention: str = "adev_floor", interval: float
         "method": result.method,
         "type": type(result).__name__,
         "units": u,
-        "params": _jsonable(params),
+        "params": jsonable(params),
         "param_units": {n: (_units.param_unit(n, u) if u else None) for n in NAMES},
         "intervals": {n: (None if intervals.get(n) is None else [float(x) for x in intervals[n]])
                       for n in NAMES},
-        "upper_limits": _jsonable(dict(result.upper_limits or {})),
+        "upper_limits": jsonable(dict(result.upper_limits or {})),
         "level": float(result.level),
         "bias_convention": bias_convention,
     }
@@ -390,7 +391,7 @@ def results_dict(result, *, bias_convention: str = "adev_floor", interval: float
     if u == "1":  # clock data: fractional frequency, the power-law coefficients beside
         from noisefit.clock import h_frame
 
-        out["h_coefficients"] = _jsonable(h_frame(result).reset_index().to_dict(orient="records"))
+        out["h_coefficients"] = jsonable(h_frame(result).reset_index().to_dict(orient="records"))
     elif has_datasheet(u):
         sheet = {}
         posterior = is_posterior(result)
@@ -405,10 +406,10 @@ def results_dict(result, *, bias_convention: str = "adev_floor", interval: float
             if posterior:
                 entry["median"] = float(np.median(np.asarray(result.samples[name]))) * factor
             sheet[quantity] = entry
-        out["datasheet"] = _jsonable(sheet)
+        out["datasheet"] = jsonable(sheet)
     for attr in ("diagnostics", "fit"):
         if getattr(result, attr, None) is not None:
-            out[attr] = _jsonable(getattr(result, attr))
+            out[attr] = jsonable(getattr(result, attr))
     if result.predictive is not None:
         chk = result.predictive.check()
         out["misfit_taus"] = [float(t) for t in chk["tau"][chk["misfit"].astype(bool)]]
@@ -417,8 +418,8 @@ def results_dict(result, *, bias_convention: str = "adev_floor", interval: float
 
     if is_model_fit(fit):
         out["model"] = {"label": fit.model, "chosen_terms": list(fit.chosen),
-                        "terms": _jsonable(list(fit.terms)), "criterion": fit.criterion,
-                        "selection": _jsonable([s._asdict() for s in fit.selection])}
+                        "terms": jsonable(list(fit.terms)), "criterion": fit.criterion,
+                        "selection": jsonable([s._asdict() for s in fit.selection])}
         extra = [n for n in getattr(result, "names", ()) if n not in NAMES]
         iv = result.interval() if extra else {}
         out["extra_params"] = {n: {"median": float(np.median(result.samples[n])),
@@ -465,17 +466,17 @@ def write_results_json(path, channels, *, truth=None, meta: Mapping | None = Non
            "created": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
            "bias_instability_note": f"datasheet bias_instability = {BI_FACTOR:.4f} B (ADEV floor)"
            if bias_convention == "adev_floor" else "datasheet bias_instability = B (coefficient)",
-           "meta": _jsonable(dict(meta or {})), "channels": []}
+           "meta": jsonable(dict(meta or {})), "channels": []}
     for name, results in channels.items():
         t = truth.get(name) if isinstance(truth, Mapping) else truth
-        entry = {"name": str(name), "truth": None if t is None else _jsonable(t),
+        entry = {"name": str(name), "truth": None if t is None else jsonable(t),
                  "results": [results_dict(r, bias_convention=bias_convention) for r in results]}
         if stability and stability.get(name):
             entry["stability"] = [_stability_dict(d) for d in stability[name]]
         if claims and claims.get(name):
             entry["claims"] = [
                 {"quantity": q, "claim": str(r["claim"]), "method": str(r["method"]),
-                 "estimate": _jsonable(r["estimate"]), "p_holds": _jsonable(r["p_holds"]),
+                 "estimate": jsonable(r["estimate"]), "p_holds": jsonable(r["p_holds"]),
                  "verdict": str(r["verdict"]), "reason": str(r.get("reason", "") or "")}
                 for frame in claims[name] for q, r in frame.iterrows()]
         if outliers and outliers.get(name) is not None:

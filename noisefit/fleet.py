@@ -42,229 +42,38 @@ configuration (methods, components, options, seed) and retries failed ones
 (``retry_failed=True``). A killed worker loses only the task it was running: dask reschedules it
 on another worker; a task that raises is recorded as ``failed`` with its reason and the rest
 go on.
+
+The sources and their tasks (keys, seeds, configurations, reading a task's data) are in
+:mod:`noisefit.fleet_tasks`, the store in :mod:`noisefit.fleet_store`; this module runs them.
 """
 
 from __future__ import annotations
 
 import concurrent.futures as cf
 import contextlib
-import dataclasses
-import glob as _glob
-import hashlib
 import os
 import re
 import time
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from noisefit.fleet_store import FleetResult, _Store, load_store  # noqa: F401  (re-exported)
+from noisefit.fleet_store import FleetResult, ResultStore, load_store  # noqa: F401  (re-exported)
+from noisefit.fleet_tasks import (  # noqa: F401  (public names kept at their old path)
+    METHODS,
+    Simulated,
+    Task,
+    make_tasks,
+    task_config,
+    task_data,
+    task_seed,
+)
 from noisefit.params import NAMES
 
 __all__ = ["analyze_many", "executor_for", "FleetResult", "Simulated", "SerialExecutor", "task_seed", "Task",
            "load_store"]
-
-METHODS = ("avar", "kalman")
-_FILE_SUFFIXES = (".csv", ".csv.gz", ".tsv", ".tsv.gz", ".txt", ".txt.gz", ".npz", ".npy",
-                  ".parquet", ".bag", ".db3", ".mcap")
-
-
-# --------------------------------------------------------------------------------------------
-# Sources and tasks
-# --------------------------------------------------------------------------------------------
-
-@dataclasses.dataclass(frozen=True)
-class Simulated:
-    """A simulated recording made inside the task: ``noisefit.simulate(params, n, dt, seed=seed)``.
-
-    ``params`` a NoiseParams in rate `units` (default deg/s); `n` samples at interval `dt` s.
-    Only these few numbers travel to the worker, not the samples; the data seed is part of the
-    source (the task's sampler seed is derived separately, see :func:`task_seed`).
-    """
-
-    params: Any
-    n: int
-    dt: float
-    seed: int
-    units: str = "deg/s"
-
-    def load(self):
-        from noisefit.simulation import simulate
-
-        return simulate(self.params, int(self.n), float(self.dt), seed=int(self.seed)), float(self.dt)
-
-
-@dataclasses.dataclass(frozen=True)
-class Task:
-    """One unit of work: a channel of a source, analysed by one method.
-
-    key : ``"unit/channel/method"``, unique in a run; names the store files and seeds the task.
-    source : a file path (str), an array (n,) or (n, c), a :class:`Simulated`, or a callable
-        returning ``(y, dt)``.
-    column : column name or index within the source (None: the only one).
-    """
-
-    key: str
-    unit: str
-    channel: str
-    method: str
-    source: Any
-    column: Any
-    dt: float | None
-    units: str | None
-    components: str
-    options: tuple
-    seed: int
-    load_options: tuple = ()
-
-
-def task_seed(seed: int, key: str) -> int:
-    """Seed of one task from the run's `seed` and the task `key` (independent of order/worker).
-
-    ``SeedSequence([seed, *sha256(key) as 8 uint32 words]).generate_state(2, uint32)`` as one
-    non-negative 63-bit int.
-    """
-    words = np.frombuffer(hashlib.sha256(key.encode()).digest(), dtype="<u4").tolist()
-    state = np.random.SeedSequence([int(seed) & 0xFFFFFFFF, *words]).generate_state(2, np.uint32)
-    return int((int(state[0]) << 31) ^ int(state[1]))
-
-
-def _is_file_like(s) -> bool:
-    return isinstance(s, (str, os.PathLike))
-
-
-def _expand_path(s) -> list[Path]:
-    text = os.fspath(s)
-    if any(ch in text for ch in "*?["):
-        found = sorted(Path(p) for p in _glob.glob(text, recursive=True))
-        found = [p for p in found if p.is_file() or p.suffix in (".bag",)]
-        if not found:
-            raise FileNotFoundError(f"no files match {text!r}")
-        return found
-    p = Path(text)
-    if p.is_dir():
-        found = sorted(q for q in p.iterdir() if q.is_file() and q.name.endswith(_FILE_SUFFIXES))
-        if not found:
-            raise FileNotFoundError(f"{text}: no recordings ({', '.join(_FILE_SUFFIXES)}) in this folder")
-        return found
-    if not p.exists():
-        raise FileNotFoundError(f"{text}: no such file, folder or glob match")
-    return [p]
-
-
-def _unit_names(paths: list[Path]) -> list[str]:
-    """File stems, made unique by the parent folder where two share a stem."""
-    stems = [p.name.split(".")[0] for p in paths]
-    if len(set(stems)) == len(stems):
-        return stems
-    return [f"{p.parent.name}_{s}" for p, s in zip(paths, stems)]
-
-
-def _normalise_sources(sources, dt) -> list[tuple[str, Any]]:
-    """[(unit name, source)], where source is a Path, an ndarray, a Simulated or a callable."""
-    if isinstance(sources, Mapping):
-        items = [(str(k), v) for k, v in sources.items()]
-    elif _is_file_like(sources) or isinstance(sources, (np.ndarray, Simulated)) or callable(sources):
-        items = [(None, sources)]
-    elif isinstance(sources, Iterable):
-        items = [(None, s) for s in sources]
-    else:
-        raise TypeError(f"sources must be files, a glob, arrays, or a dict name -> source, not "
-                        f"{type(sources).__name__}")
-    if not items:
-        raise ValueError("sources is empty: give files, a folder, a glob or arrays")
-    out: list[tuple[str, Any]] = []
-    for i, (name, s) in enumerate(items):
-        if _is_file_like(s):
-            paths = _expand_path(s)
-            names = [name] if (name is not None and len(paths) == 1) else _unit_names(paths)
-            out += [(n if name is None or len(paths) == 1 else f"{name}_{n}", p)
-                    for n, p in zip(names, paths)]
-        elif isinstance(s, Simulated) or callable(s):
-            out.append((name or f"sim{i:04d}", s))
-        else:
-            if isinstance(s, tuple) and len(s) == 2:  # (y, dt)
-                s, s_dt = s
-                s = (np.asarray(s, dtype=float), float(s_dt))
-            elif hasattr(s, "y") and hasattr(s, "dt"):  # a Recording
-                s = (np.asarray(s.y, dtype=float), float(s.dt))
-            else:
-                arr = np.asarray(s, dtype=float)
-                if arr.ndim not in (1, 2) or arr.shape[0] < 2:
-                    raise ValueError(f"source {i}: an array must have shape (n,) or (n, c), not {arr.shape}")
-                if dt is None:
-                    raise ValueError(f"source {i} is an array: pass dt= (sampling interval in s) "
-                                     "or give (y, dt) pairs")
-                s = (arr, float(dt))
-            out.append((name or f"array{i:04d}", s))
-    names = [n for n, _ in out]
-    if len(set(names)) != len(names):
-        dup = sorted({n for n in names if names.count(n) > 1})
-        raise ValueError(f"unit names {dup} are not unique: give sources as a dict name -> source")
-    return out
-
-
-def _source_channels(src, column, load_options=()) -> list[tuple[str, Any]]:
-    """[(channel name, column selector)] of one source, read from the file header where needed."""
-    if column is not None:
-        cols = [column] if isinstance(column, (str, int)) else list(column)
-        return [(str(c), c) for c in cols]
-    if isinstance(src, Path):
-        rec = _load_file(str(src), None, load_options)
-        return [(c, c) for c in rec.columns] if np.ndim(rec.y) == 2 else [(rec.columns[0], None)]
-    if isinstance(src, tuple):
-        y = src[0]
-        return [("y", None)] if y.ndim == 1 else [(f"y_{j}", j) for j in range(y.shape[1])]
-    return [("y", None)]
-
-
-_FILE_CACHE: dict = {}
-
-
-def _load_file(path: str, column, load_options: tuple):
-    """noisefit.load with a one-file cache per process (the channels of one file are consecutive
-    tasks, so a worker reads a multi-column file once, not once per channel)."""
-    from noisefit.io import load
-
-    key = (path, os.path.getmtime(path), load_options)
-    if _FILE_CACHE.get("key") != key:
-        _FILE_CACHE.clear()
-        _FILE_CACHE["key"] = key
-        _FILE_CACHE["rec"] = load(path, **dict(load_options))
-    rec = _FILE_CACHE["rec"]
-    if column is None:
-        return rec
-    return rec.channel(column)
-
-
-def _task_data(task: Task) -> tuple[np.ndarray, float, str | None]:
-    src = task.source
-    units = task.units
-    if isinstance(src, Simulated):
-        y, dt = src.load()
-        units = units or src.units
-    elif isinstance(src, (str, Path)):
-        rec = _load_file(str(src), task.column, task.load_options)
-        y, dt = np.asarray(rec.y, dtype=float), float(rec.dt)
-        units = units or rec.units
-    elif isinstance(src, tuple):
-        y, dt = src
-    else:
-        out = src()
-        y, dt = out[0], float(out[1])
-        units = units or getattr(out, "units", None)
-    y = np.asarray(y, dtype=float)
-    if task.column is not None and not isinstance(src, (str, Path)):
-        if y.ndim != 2:
-            raise ValueError(f"column {task.column!r} given but the source has one channel")
-        y = y[:, int(task.column)]
-    if y.ndim == 2 and y.shape[1] == 1:
-        y = y[:, 0]
-    if y.ndim != 1:
-        raise ValueError(f"source has {y.shape[1]} channels: name the one to analyse (column=...)")
-    return y, float(task.dt or dt), units
 
 
 # --------------------------------------------------------------------------------------------
@@ -356,7 +165,7 @@ def run_task(task: Task) -> dict:
     draws = None
     try:
         with _one_numba_thread():
-            y, dt, units = _task_data(task)
+            y, dt, units = task_data(task)
             row.update(n_samples=int(y.size), dt=dt, units=units or "")
             post = _posterior(task, y, dt, units)
         row.update(_summary(post))
@@ -443,46 +252,6 @@ def executor_for(executor=None, scheduler=None, n_workers=None):
 # analyze_many
 # --------------------------------------------------------------------------------------------
 
-def _canon_options(options) -> tuple:
-    return tuple(sorted((str(k), v) for k, v in dict(options or {}).items()))
-
-
-def make_tasks(sources, *, methods=("avar",), column=None, dt=None, units=None, components="QNBKR",
-               seed=0, method_options=None, load_options=None) -> list[Task]:
-    """The task list :func:`analyze_many` runs (one per unit x channel x method)."""
-    if isinstance(methods, str):
-        methods = [m.strip() for m in methods.split(",") if m.strip()]
-    bad = [m for m in methods if m not in METHODS]
-    if bad or not methods:
-        raise ValueError(f"methods={methods!r}: use a subset of {METHODS}")
-    from noisefit.params import parse_components
-
-    comps = "".join(parse_components(components))
-    method_options = dict(method_options or {})
-    extra = sorted(set(method_options) - set(METHODS))
-    if extra:
-        raise ValueError(f"method_options has keys {extra}; use {METHODS}")
-    lopts = _canon_options(load_options)
-    tasks = []
-    for unit, src in _normalise_sources(sources, dt):
-        for ch, col in _source_channels(src, column, lopts):
-            for m in methods:
-                key = f"{unit}/{ch}/{m}"
-                tasks.append(Task(key=key, unit=unit, channel=ch, method=m, source=src, column=col,
-                                  dt=dt if not isinstance(src, tuple) else None, units=units,
-                                  components=comps, options=_canon_options(method_options.get(m)),
-                                  seed=task_seed(seed, key), load_options=lopts))
-    keys = [t.key for t in tasks]
-    if len(set(keys)) != len(keys):
-        raise ValueError("two tasks share a key (unit/channel/method): give unique unit names")
-    return tasks
-
-
-def _config(task: Task) -> str:
-    return hashlib.sha1(repr((task.method, task.components, task.options, task.seed, task.dt,
-                              task.units, task.load_options)).encode()).hexdigest()
-
-
 def analyze_many(sources, *, methods: Sequence[str] | str = ("avar",), column=None, dt: float | None = None,
                  units: str | None = None, components: str = "QNBKR", executor=None,
                  scheduler: str | None = None, n_workers: int | None = None, store=None, seed: int = 0,
@@ -530,50 +299,16 @@ def analyze_many(sources, *, methods: Sequence[str] | str = ("avar",), column=No
     tasks = make_tasks(sources, methods=methods, column=column, dt=dt, units=units,
                        components=components, seed=seed, method_options=method_options,
                        load_options=load_options)
-    st = _Store(store) if store is not None else None
-    rows: dict[str, dict] = {}
+    st = ResultStore(store) if store is not None else None
+    rows, todo = _resume(tasks, st, retry_failed)
     draws: dict[str, dict] = {}
-    todo = []
-    for t in tasks:
-        rec = st.done(t.key, _config(t)) if st is not None else None
-        if rec is not None and (rec.get("status") == "ok" or not retry_failed) \
-                and (rec.get("status") != "ok" or st.draws_path(t.key).exists()):
-            rec.pop("config", None)
-            rows[t.key] = {**rec, "skipped": True}
-        else:
-            todo.append(t)
     bar = tqdm(total=len(tasks), initial=len(tasks) - len(todo), desc="fleet", unit="task",
                disable=not progress)
     how = "nothing to run"
     try:
         if todo:
             with executor_for(executor, scheduler, n_workers) as (ex, how):
-                futures = {ex.submit(run_task, t): t for t in todo}
-                attempts = dict.fromkeys((t.key for t in todo), 1)
-                while futures:
-                    done, _ = cf.wait(list(futures), return_when=cf.FIRST_COMPLETED)
-                    for fut in done:
-                        t = futures.pop(fut)
-                        try:
-                            out = fut.result()
-                        except _lost_task_errors() as err:  # the worker died, the pool broke
-                            if attempts[t.key] <= max_retries:
-                                attempts[t.key] += 1
-                                futures[ex.submit(run_task, t)] = t
-                                continue
-                            out = {"row": dict(key=t.key, unit=t.unit, channel=t.channel, method=t.method,
-                                               seed=t.seed, status="failed",
-                                               error=f"{type(err).__name__}: {err}"[:500]),
-                                   "draws": None}
-                        row = {**out["row"], "skipped": False}
-                        if st is not None:
-                            st.write(out["row"], out["draws"], _config(t))
-                        elif out["draws"] is not None:
-                            draws[t.key] = out["draws"]
-                        rows[t.key] = row
-                        if st is not None:
-                            st.write_table([rows[k] for k in rows])
-                        bar.update(1)
+                _run_all(ex, todo, st, rows, draws, bar, max_retries)
     finally:
         bar.close()
         if st is not None and rows:
@@ -582,3 +317,58 @@ def analyze_many(sources, *, methods: Sequence[str] | str = ("avar",), column=No
     timing = dict(wall_s=time.perf_counter() - t_start, tasks=len(tasks), tasks_run=len(todo),
                   tasks_skipped=len(tasks) - len(todo), executor=how)
     return FleetResult(table, Path(store) if store is not None else None, timing, draws)
+
+
+def _resume(tasks, st, retry_failed) -> tuple[dict[str, dict], list[Task]]:
+    """(rows reused from the store `st`, keyed by task key; the tasks still to run). A record is
+    reused where its config matches and it is ok with its draws on disk, or failed and
+    `retry_failed` is off."""
+    rows: dict[str, dict] = {}
+    todo = []
+    for t in tasks:
+        rec = st.done(t.key, task_config(t)) if st is not None else None
+        if rec is not None and (rec.get("status") == "ok" or not retry_failed) \
+                and (rec.get("status") != "ok" or st.draws_path(t.key).exists()):
+            rec.pop("config", None)
+            rows[t.key] = {**rec, "skipped": True}
+        else:
+            todo.append(t)
+    return rows, todo
+
+
+def _run_all(ex, todo, st, rows, draws, bar, max_retries) -> None:
+    """Submit every task of `todo` to the executor `ex` and record each as it finishes; a task
+    whose future raises a lost-task error (the worker died, the pool broke) is submitted again
+    up to `max_retries` times, then recorded as failed."""
+    futures = {ex.submit(run_task, t): t for t in todo}
+    attempts = dict.fromkeys((t.key for t in todo), 1)
+    while futures:
+        done, _ = cf.wait(list(futures), return_when=cf.FIRST_COMPLETED)
+        for fut in done:
+            t = futures.pop(fut)
+            try:
+                out = fut.result()
+            except _lost_task_errors() as err:  # the worker died, the pool broke
+                if attempts[t.key] <= max_retries:
+                    attempts[t.key] += 1
+                    futures[ex.submit(run_task, t)] = t
+                    continue
+                out = {"row": dict(key=t.key, unit=t.unit, channel=t.channel, method=t.method,
+                                   seed=t.seed, status="failed",
+                                   error=f"{type(err).__name__}: {err}"[:500]),
+                       "draws": None}
+            _record(t, out, st, rows, draws)
+            bar.update(1)
+
+
+def _record(t: Task, out: dict, st, rows: dict, draws: dict) -> None:
+    """Keep a finished task's result: its row in `rows` (with ``skipped=False``) and its draws
+    in the store `st` (record, draws file, the summary table) or, without one, in `draws`."""
+    row = {**out["row"], "skipped": False}
+    if st is not None:
+        st.write(out["row"], out["draws"], task_config(t))
+    elif out["draws"] is not None:
+        draws[t.key] = out["draws"]
+    rows[t.key] = row
+    if st is not None:
+        st.write_table([rows[k] for k in rows])

@@ -12,7 +12,6 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
-import math
 import re
 import time
 from pathlib import Path
@@ -21,8 +20,9 @@ from typing import Any
 import numpy as np
 
 from noisefit._files import atomic_open, atomic_write_text
+from noisefit.json_safe import jsonable
 
-__all__ = ["FleetResult", "load_store"]
+__all__ = ["FleetResult", "ResultStore", "load_store"]
 
 _PARQUET_EVERY_S = 2.0
 
@@ -36,18 +36,11 @@ def _safe(key: str) -> str:
     return f"{base}-{hashlib.sha1(key.encode()).hexdigest()[:8]}"
 
 
-def _jsonable(v):
-    if isinstance(v, (np.floating, float)):
-        v = float(v)
-        return v if math.isfinite(v) else None
-    if isinstance(v, (np.integer,)):
-        return int(v)
-    if isinstance(v, np.bool_):
-        return bool(v)
-    return v
+class ResultStore:
+    """The results folder `root` of a fleet run (created if missing): per task key a JSON
+    record (the row and its config) and an ``.npz`` of draws, and the summary table; every
+    file written atomically (module docstring)."""
 
-
-class _Store:
     def __init__(self, root):
         self.root = Path(root)
         (self.root / "records").mkdir(parents=True, exist_ok=True)
@@ -55,12 +48,16 @@ class _Store:
         self._last_parquet = 0.0
 
     def record_path(self, key):
+        """Path of task `key`'s JSON record."""
         return self.root / "records" / f"{_safe(key)}.json"
 
     def draws_path(self, key):
+        """Path of task `key`'s ``.npz`` of draws."""
         return self.root / "draws" / f"{_safe(key)}.npz"
 
     def done(self, key, config) -> dict | None:
+        """Task `key`'s stored record if it was written with this `config`, else None (also
+        for a missing or unreadable record)."""
         p = self.record_path(key)
         if not p.exists():
             return None
@@ -73,14 +70,16 @@ class _Store:
         return rec
 
     def write(self, row, draws, config):
+        """Store a finished task: its draws (if any), then its JSON-safe row with `config`."""
         if draws is not None:
             with atomic_open(self.draws_path(row["key"]), "wb") as f:
                 np.savez(f, **draws)
-        rec = {k: _jsonable(v) for k, v in row.items()}
+        rec = {k: jsonable(v) for k, v in row.items()}
         rec["config"] = config
         atomic_write_text(self.record_path(row["key"]), json.dumps(rec, indent=1))
 
     def write_table(self, rows, force=False):
+        """Rewrite ``summary.parquet`` from `rows`, at most every 2 s unless `force`."""
         if not force and time.monotonic() - self._last_parquet < _PARQUET_EVERY_S:
             return
         import pandas as pd
@@ -90,6 +89,7 @@ class _Store:
         self._last_parquet = time.monotonic()
 
     def load_draws(self, key) -> dict:
+        """Task `key`'s draws, name -> array (see :func:`noisefit.fleet.draws_of`)."""
         with np.load(self.draws_path(key)) as z:
             return {k: z[k] for k in z.files}
 
@@ -126,7 +126,7 @@ class FleetResult:
             return self._draws[key]
         if self.store is None:
             raise KeyError(f"no draws for {key!r}")
-        return _Store(self.store).load_draws(key)
+        return ResultStore(self.store).load_draws(key)
 
     def compile_cost(self):
         """Per worker process: seconds of its first task, median of its later tasks, and their
@@ -148,7 +148,7 @@ def load_store(store) -> FleetResult:
     """A FleetResult from a results folder written by :func:`analyze_many` (no computing)."""
     import pandas as pd
 
-    st = _Store(store)
+    st = ResultStore(store)
     recs = []
     for p in sorted((st.root / "records").glob("*.json")):
         rec = json.loads(p.read_text())

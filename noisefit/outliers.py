@@ -211,6 +211,26 @@ def detect_outliers(y, dt: float, *, threshold: float = 6.0, block: int | None =
     -------
     Outliers
     """
+    arr, dt, t, max_run, passes_max, block = _check_args(y, dt, threshold, block, max_run,
+                                                         max_passes)
+    n = arr.size
+    sigma = _robust_sigma(np.diff(arr), "y")
+    rho = _adjacent_rho(np.diff(arr), sigma)
+    flagged, scores, passes, work = _sample_test(arr, sigma, t, max_run, passes_max)
+    idx = np.flatnonzero(flagged)
+    block, b_starts, b_scores, b_sigma, b_expected = _block_test(work, block, t)
+    return Outliers(indices=idx.astype(np.int64), times=idx * dt, scores=scores[idx],
+                    threshold=t, sigma=float(sigma), n_samples=n, dt=dt, passes=passes,
+                    rho=rho, expected_false=_expected_false(n, t, rho), block=block,
+                    block_starts=b_starts,
+                    block_scores=b_scores, block_sigma=float(b_sigma),
+                    expected_false_blocks=b_expected)
+
+
+def _check_args(y, dt, threshold, block, max_run, max_passes):
+    """detect_outliers' arguments checked in order: (samples, dt in s, threshold in robust
+    sigmas, max_run, max_passes, block or None); ValueError for fewer than 3 samples or
+    only NaN."""
     arr = check_series(y, "y", allow_nan=True)
     dt = check_dt(dt)
     t = _check_threshold(threshold)
@@ -223,9 +243,14 @@ def detect_outliers(y, dt: float, *, threshold: float = 6.0, block: int | None =
         raise ValueError(f"y has {n} samples; the spike test needs at least 3")
     if np.all(np.isnan(arr)):
         raise ValueError("y holds only NaN samples: nothing to test")
+    return arr, dt, t, max_run, passes_max, block
 
-    sigma = _robust_sigma(np.diff(arr), "y")
-    rho = _adjacent_rho(np.diff(arr), sigma)
+
+def _sample_test(arr, sigma, t, max_run, passes_max):
+    """The sample test (module docstring): (flagged mask, signed scores in robust sigmas,
+    passes that flagged something new, the working copy with the flagged samples replaced by
+    the linear interpolation of their neighbours)."""
+    n = arr.size
     work = arr.copy()
     flagged = np.zeros(n, dtype=bool)
     scores = np.zeros(n)
@@ -249,36 +274,37 @@ def detect_outliers(y, dt: float, *, threshold: float = 6.0, block: int | None =
         scores[new] = z[new]
         flagged |= new
         work = _interpolate(arr, flagged)
-    idx = np.flatnonzero(flagged)
+    return flagged, scores, passes, work
 
+
+def _block_test(work, block, t):
+    """The block test (module docstring) on the means of consecutive `block` samples of
+    `work`: (block, or None where it did not run (fewer than 3 blocks), first sample of each
+    flagged block, their signed scores, the robust sigma of the block means (u), the expected
+    number of clean blocks over the threshold)."""
     b_starts = np.zeros(0, dtype=np.int64)
     b_scores = np.zeros(0)
     b_sigma = math.nan
     b_expected = 0.0
-    if block is not None and n // block >= 3:
-        nb = n // block
-        blocks = work[: nb * block].reshape(nb, block)
-        with np.errstate(invalid="ignore"):
-            ok = np.isfinite(blocks).sum(axis=1)
-            means = np.where(ok > 0, np.nansum(blocks, axis=1) / np.maximum(ok, 1), np.nan)
-        d = np.diff(means)
-        if np.sum(np.isfinite(d)) >= 2:
-            b_sigma = _robust_sigma(d, "the block means", allow_zero=True)
-        if b_sigma > 0:
-            two, one = _spike_scores(means, (1, 1))
-            zb = np.where(two != 0, two, one) / b_sigma
-            hit = np.flatnonzero(np.abs(zb) > t)
-            b_starts = (hit * block).astype(np.int64)
-            b_scores = zb[hit]
-        b_expected = _expected_false(nb, t, 0.5)
-    elif block is not None:
-        block = None
-    return Outliers(indices=idx.astype(np.int64), times=idx * dt, scores=scores[idx],
-                    threshold=t, sigma=float(sigma), n_samples=n, dt=dt, passes=passes,
-                    rho=rho, expected_false=_expected_false(n, t, rho), block=block,
-                    block_starts=b_starts,
-                    block_scores=b_scores, block_sigma=float(b_sigma),
-                    expected_false_blocks=b_expected)
+    n = work.size
+    if block is None or n // block < 3:
+        return None, b_starts, b_scores, b_sigma, b_expected
+    nb = n // block
+    blocks = work[: nb * block].reshape(nb, block)
+    with np.errstate(invalid="ignore"):
+        ok = np.isfinite(blocks).sum(axis=1)
+        means = np.where(ok > 0, np.nansum(blocks, axis=1) / np.maximum(ok, 1), np.nan)
+    d = np.diff(means)
+    if np.sum(np.isfinite(d)) >= 2:
+        b_sigma = _robust_sigma(d, "the block means", allow_zero=True)
+    if b_sigma > 0:
+        two, one = _spike_scores(means, (1, 1))
+        zb = np.where(two != 0, two, one) / b_sigma
+        hit = np.flatnonzero(np.abs(zb) > t)
+        b_starts = (hit * block).astype(np.int64)
+        b_scores = zb[hit]
+    b_expected = _expected_false(nb, t, 0.5)
+    return block, b_starts, b_scores, b_sigma, b_expected
 
 
 def mask_outliers(y, outliers: Outliers, *, blocks: bool = False) -> np.ndarray:

@@ -143,22 +143,35 @@ def simulate(params: NoiseParams, n: int, dt: float, *, seed=None, channels: int
         elif t.KIND == "Sinusoid" and t.A > 0:
             y += _sinusoid_means(n, c, float(t.A), float(t.f0), dt, children[5 + i])
     if spikes is not None and spikes[0] > 0:
-        from noisefit import theory
-
-        count, lo, hi = spikes
-        sigma1 = float(np.sqrt(theory.avar(params.filled(), np.array([dt]), dt=dt, extra=terms)[0]))
-        if not sigma1 > 0:
-            raise ValueError("outliers are sized in units of the model ADEV at tau = dt, which "
-                             "is 0 here: give the model some noise (e.g. N > 0)")
-        rng = children[4]
-        for j in range(c):
-            idx = rng.choice(n, size=count, replace=False)
-            size = rng.uniform(lo, hi, count) if hi > lo else np.full(count, lo)
-            sign = np.where(rng.random(count) < 0.5, -1.0, 1.0)
-            y[j, idx] += sign * size * sigma1
+        _add_spikes(y, spikes, _model_sigma1(params, dt, terms), children[4])
     if lsb is not None:
         y = np.round(y / lsb) * lsb
     return y[0] if channels is None else np.ascontiguousarray(y.T)
+
+
+def _model_sigma1(params: NoiseParams, dt: float, terms: tuple) -> float:
+    """The model ADEV at tau = dt, ``sqrt(theory.avar(params, dt, dt=dt, extra=terms))`` [u]:
+    the unit of the spike sizes; ValueError where it is 0."""
+    from noisefit import theory
+
+    sigma1 = float(np.sqrt(theory.avar(params.filled(), np.array([dt]), dt=dt, extra=terms)[0]))
+    if not sigma1 > 0:
+        raise ValueError("outliers are sized in units of the model ADEV at tau = dt, which "
+                         "is 0 here: give the model some noise (e.g. N > 0)")
+    return sigma1
+
+
+def _add_spikes(y: np.ndarray, spikes: tuple, sigma1: float, rng: np.random.Generator) -> None:
+    """Add spikes to `y` (c, n) in place [u]: per channel `count` distinct samples drawn
+    uniformly, each of random sign and of magnitude `lo` (or uniform in ``(lo, hi)``) times
+    `sigma1` (in place: `y` may be large)."""
+    count, lo, hi = spikes
+    c, n = y.shape
+    for j in range(c):
+        idx = rng.choice(n, size=count, replace=False)
+        size = rng.uniform(lo, hi, count) if hi > lo else np.full(count, lo)
+        sign = np.where(rng.random(count) < 0.5, -1.0, 1.0)
+        y[j, idx] += sign * size * sigma1
 
 
 def _apply_filter(term, white: np.ndarray, sd: float, rng: np.random.Generator) -> np.ndarray:

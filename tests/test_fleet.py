@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import noisefit as nf
-from noisefit import fleet
+from noisefit import fleet, fleet_store
 
 # short chains: these tests are about execution, not about the posteriors
 OPTS = {"avar": {"walkers": 12, "steps": 150}}
@@ -99,7 +99,7 @@ def test_prepopulated_store_interrupted_run(tmp_path):
     res = fleet.analyze_many(lot, components="NBK", executor="serial", method_options=OPTS, store=store)
     assert res.timing["tasks_run"] == 1
     assert list(res.table["skipped"]) == [True, False]
-    rec = json.loads(fleet._Store(store).record_path("u1/y/avar").read_text())
+    rec = json.loads(fleet_store.ResultStore(store).record_path("u1/y/avar").read_text())
     assert rec["status"] == "ok"
 
 
