@@ -66,6 +66,16 @@ def scenario(kind: str, mixed: bool, rng, n: int):
     return p, extra, kw, kind != "eq14"
 
 
+def truth_n(N: float, lsb: float) -> float:
+    """The white-noise coefficient of a rate output rounded to `lsb` (u): N_eff^2 = N^2 +
+    dt lsb^2 / 12. For an LSB up to about the sample sd the rounding error is uniform, white
+    and uncorrelated with the signal (Widrow & Kollar, Quantization Noise, 2008, ch. 4-5), so
+    it is angle random walk in the output, not IEEE 952's quantization Q (which rounds the
+    integrated angle). tests/test_extra_terms.py::test_lsb_quantization checks this by Monte
+    Carlo."""
+    return float(np.sqrt(N**2 + DT * lsb**2 / 12.0))
+
+
 def run_one(kind, mixed, seed, n, steps):
     rng = np.random.default_rng(seed)
     p, extra, kw, present = scenario(kind, mixed, rng, n)
@@ -77,6 +87,8 @@ def run_one(kind, mixed, seed, n, steps):
     post = nf.avar_posterior(av, components="auto", seed=seed, max_steps=steps)
     iv = post.interval(0.9)
     cover = {}
+    if "lsb" in kw:  # the rounding error of a rate output is white rate noise (see truth_n)
+        p = p.replace(N=truth_n(p.N, kw["lsb"]))
     for name in "NBK":
         truth = getattr(p, name)
         if truth == 0 or post.upper_limits.get(name) or iv.get(name) is None:
@@ -123,6 +135,8 @@ def main():
     ap.add_argument("--n", type=int, default=60_000)
     ap.add_argument("--steps", type=int, default=2000)
     ap.add_argument("--kinds", default="eq14,ma,sin,gm,lsb,outl")
+    ap.add_argument("--out", default="study_real_sensors.json",
+                    help="file name under benchmarks/results")
     args = ap.parse_args()
     rows = []
     t0 = time.perf_counter()
@@ -134,7 +148,7 @@ def main():
                 print(f"[{time.perf_counter() - t0:6.0f} s] {kind} mixed={mixed} rep {r}: "
                       f"chosen {rows[-1]['chosen']} cover {rows[-1]['cover']}", flush=True)
     print(table(rows))
-    out = Path(__file__).parent / "results" / "study_real_sensors.json"
+    out = Path(__file__).parent / "results" / args.out
     out.parent.mkdir(exist_ok=True)
     out.write_text(json.dumps({"args": vars(args), "rows": rows}, indent=1))
 

@@ -67,6 +67,7 @@ from noisefit.avar_kernels import (
 )
 from noisefit.avar_missing import Gaps, gapped_edf, gapped_grid, gapped_sums, runs_of
 from noisefit.avar_noise_id import (  # noqa: F401  (public name kept at its old path)
+    edf_alpha,
     gapped_identify_alpha,
     group_trend,
     id_factors,
@@ -118,7 +119,9 @@ def allan_variance(y, dt: float, *, taus="octave", overlapping: bool = True, alp
         Overlapping estimator (default; NIST SP 1065 eq. (11)) or non-overlapping (eq. (7)).
     alpha : None, int or array
         Power-law noise type per tau for the edf (see module docstring). None identifies it
-        from the data by the lag-1 autocorrelation (`noise_alpha`).
+        from the data by the lag-1 autocorrelation (`noise_alpha`), and caps it where fewer
+        than 100 averaged points remain (`edf_alpha`: a misread type there makes the edf
+        several times too large).
     units : str or None
         Rate units of ``y``, carried along for reports. With ``data_type="phase"`` the phase
         unit (s (default), ms, us, ns, ps, fs); with ``"freq"`` the frequency unit ("1"
@@ -150,7 +153,7 @@ def allan_variance(y, dt: float, *, taus="octave", overlapping: bool = True, alp
     m, gaps = _factors_and_gaps(s, taus, dt, overlapping)
     alphas = None if alpha is None else _given_alpha(alpha, m, s)
     avar, terms, ident = _channel_avars(s, m, gaps, overlapping, identify=alphas is None)
-    alpha_arr = (ident[:, 0] if s.one_d else ident) if alphas is None else alphas
+    alpha_arr = edf_alpha(ident[:, 0] if s.one_d else ident, m, n) if alphas is None else alphas
     edf = _edf_all(alpha_arr[:, None] if s.one_d else alpha_arr, m, n, overlapping, gaps)
     if s.one_d:
         avar, edf, terms = avar[:, 0], edf[:, 0], terms[:, 0]

@@ -28,6 +28,7 @@ __all__ = ["noise_alpha", "id_factors", "group_trend", "identify_alpha", "gapped
 
 _MIN_ID_POINTS = 30  # Riley & Greenhall 2004: the lag-1 ACF needs about 30 averaged points
 _MIN_ID_PAIRS = 10  # with gaps: present lag-1 pairs needed at each difference order
+RELIABLE_ID_POINTS = 100  # below this many averaged points the edf's alpha is capped (edf_alpha)
 
 
 def noise_alpha(y, m) -> np.ndarray:
@@ -52,6 +53,31 @@ def noise_alpha(y, m) -> np.ndarray:
         valid_counts(s.cols[0], 0, cnt)
         return gapped_identify_alpha(x, cnt, m)
     return identify_alpha(x, m, id_factors(n, m), sx)
+
+
+def edf_alpha(alpha: np.ndarray, m: np.ndarray, n: int) -> np.ndarray:
+    """The noise type for the edf at each tau: the identified `alpha` (n_tau,) or (n_tau, c),
+    except where fewer than RELIABLE_ID_POINTS = 100 averaged points (n // m) remain, where
+    it is at most the alpha of the last tau with that many (0 if none has).
+
+    Why: with 30-100 points the lag-1 ACF misreads the type often, and a reading one step too
+    high (towards white PM) multiplies Greenhall's edf several-fold (white rate noise, n =
+    65,536, m = 2,048: 14 of 60 records read alpha = 1, edf 440 against 47), which makes the
+    intervals and every chi-square test at the long taus overconfident: a least-squares fit
+    of pure white noise was rejected in 20% of records and flagged misfit at a long tau in
+    28%, against 0% and 5% with this rule (40 records each). A lower alpha gives a smaller,
+    conservative edf; on eq. (14) curves the type only falls with tau (Q, N, B, K, R: alpha
+    2, 0, -1, -2), so the cap holds the true type there.
+    """
+    a = np.array(alpha, dtype=np.int64, copy=True)
+    k = int(n) // np.asarray(m, dtype=np.int64)
+    few = k < RELIABLE_ID_POINTS
+    if not few.any():
+        return a
+    ok = np.flatnonzero(~few)
+    cap = a[ok[-1]] if ok.size else np.zeros(a.shape[1:], dtype=np.int64)
+    a[few] = np.minimum(a[few], cap)
+    return a
 
 
 def id_factors(n: int, m: np.ndarray) -> np.ndarray:

@@ -20,11 +20,12 @@ from noisefit.predictive import AvarPredictive
 from noisefit.priors import LogUniformPrior, default_prior, unit_curves
 from noisefit.validation import check_one_channel, check_units
 
-__all__ = ["avar_posterior", "default_tau_range", "AvarFit"]
+__all__ = ["avar_posterior", "default_tau_range", "filter_deficit", "AvarFit"]
 
 FILTER_REF_M = 64     # the reference white line is fitted at m >= 64 (or the last 8 taus)
 FILTER_MIN_DEFICIT = 0.03  # a filtered start: AVAR this far (and 4 sigma) below at m = 1
 FILTER_RESIDUAL = 0.01     # tau_min: where the fitted deficit falls below 1%
+FILTERS = ("LowPass", "MovingAverage")  # the filter families tried at a filtered start
 
 
 class AvarFit(NamedTuple):
@@ -39,7 +40,11 @@ class AvarFit(NamedTuple):
 
 
 def default_tau_range(av) -> tuple[float, float]:
-    """Default (tau_min, tau_max) in s for :func:`avar_posterior` on the curve `av`.
+    """(tau_min, tau_max) in s that skip a filtered start of the curve `av`.
+
+    :func:`avar_posterior` models a filtered start rather than cutting it (issue 11: the
+    first taus identify N) and uses this range only where that model does not apply (a
+    non-overlapping curve, or one with gaps); it is public for studies that cut instead.
 
     Real sensors are not eq. (14) at the shortest taus: an internal low-pass (anti-alias,
     decimation) filter removes white noise there, so the AVAR falls below the white-noise
@@ -60,17 +65,31 @@ def default_tau_range(av) -> tuple[float, float]:
     longest taus exactly (gamma marginals), so none is dropped. Skipped taus still appear
     in :meth:`Posterior.predictive_check`.
     """
+    tau, _ = check_one_channel(av, "default_tau_range")
+    deficit = filter_deficit(av)
+    if deficit is None:
+        return float(tau[0]), float(tau[-1])
+    ok = np.flatnonzero(deficit <= FILTER_RESIDUAL)
+    first = int(ok[0]) if ok.size else tau.size - 1
+    first = min(first, tau.size - 3)
+    return float(tau[first]), float(tau[-1])
+
+
+def filter_deficit(av) -> np.ndarray | None:
+    """The fitted relative deficit of the AVAR below the white-noise line per tau of `av`
+    (``-b / (a tau)``, the detection of :func:`default_tau_range`), or None where the start
+    of the curve is not filtered."""
     from noisefit import theory
 
-    tau, avar = check_one_channel(av, "default_tau_range")
+    tau, avar = check_one_channel(av, "filter_deficit")
     m = np.asarray(av.m)
     n_tau = tau.size
     if n_tau < 10:
-        return float(tau[0]), float(tau[-1])
+        return None
     ref = min(FILTER_REF_M, int(m[n_tau - 8]))
     short = np.flatnonzero(m < ref)
     if short.size < 3:
-        return float(tau[0]), float(tau[-1])
+        return None
     from noisefit.classic import lsq_params
 
     est = lsq_params(av.select(tau_min=float(tau[short[-1] + 1])), "NBKR")
@@ -81,14 +100,11 @@ def default_tau_range(av) -> tuple[float, float]:
     A = np.stack([1.0 / ts, 1.0 / ts**2], axis=1) / sig[:, None]
     (a, b), *_ = np.linalg.lstsq(A, rest / sig, rcond=None)
     if not (a > 0 and b < 0):
-        return float(tau[0]), float(tau[-1])
+        return None
     deficit = -b / (a * tau)
     if deficit[0] < max(FILTER_MIN_DEFICIT, 4.0 * sig[0] / avar[short[0]]):
-        return float(tau[0]), float(tau[-1])
-    ok = np.flatnonzero(deficit <= FILTER_RESIDUAL)
-    first = int(ok[0]) if ok.size else n_tau - 1
-    first = min(first, n_tau - 3)
-    return float(tau[first]), float(tau[-1])
+        return None
+    return deficit
 
 
 def _start_point(av, names, prior) -> tuple[np.ndarray, str]:
@@ -145,8 +161,13 @@ def avar_posterior(av, *, components="QNBKR", prior: LogUniformPrior | None = No
         emcee ensemble size; a fixed number of steps or None (run until 50 autocorrelation
         times, at most `max_steps`); seed of the start and the moves; progress bar.
     tau_min, tau_max : float or None, s
-        The taus used by the likelihood. None: :func:`default_tau_range` (skips a filtered
-        start of the curve, keeps the long end). The skipped taus remain in
+        The taus used by the likelihood. None: every tau. Where the start of the curve is
+        filtered (:func:`filter_deficit`: the AVAR falls below the white-noise line at the
+        first taus, as a sensor's anti-alias or decimation filter makes it), eq. (14) plus
+        the filter term the data need (LowPass or MovingAverage, by BIC) is fitted instead,
+        so that the first taus still decide N; ``fit.chosen`` and ``fit.criterion`` say so.
+        Where that model does not apply (a non-overlapping curve, or one with gaps) such a
+        start is cut instead (:func:`default_tau_range`); the skipped taus remain in
         ``Posterior.av`` and are judged by :meth:`Posterior.predictive_check`.
     level : credible level of ``Posterior.intervals``.
     units : rate units of the data; None: ``av.units``.
@@ -157,16 +178,28 @@ def avar_posterior(av, *, components="QNBKR", prior: LogUniformPrior | None = No
     the AVAR estimates at each parameter value (:mod:`noisefit.avar_likelihood`), with
     parameters sampled as log10 values; ``fit`` is an :class:`AvarFit`.
     """
-    from noisefit.avar_likelihood import AvarLikelihood
-
+    kw = dict(prior=prior, walkers=walkers, steps=steps, seed=seed, progress=progress,
+              tau_min=tau_min, tau_max=tau_max, max_steps=max_steps, level=level)
     auto = isinstance(components, str) and components.strip().lower() == "auto"
     if auto or (extra is not None and len(tuple(extra)) > 0):
-        return _model_posterior(av, components="QNBKR" if auto else components, auto=auto,
-                                extra=() if auto else tuple(extra), prior=prior, walkers=walkers,
-                                steps=steps, seed=seed, progress=progress, tau_min=tau_min,
-                                tau_max=tau_max, max_steps=max_steps, level=level, units=units)
+        return _model_posterior(av, "QNBKR" if auto else components, extra=() if auto else extra,
+                                candidates="auto" if auto else None, units=units, **kw)
     names = parse_components(components)
     check_one_channel(av, "avar_posterior")
+    if tau_min is None and getattr(av, "overlapping", True) and not getattr(av, "missing", 0):
+        deficit = filter_deficit(av)
+        if deficit is not None:
+            return _model_posterior(av, components, extra=(), candidates=FILTERS, units=units,
+                                    why=f"a filtered start (AVAR {deficit[0]:.0%} below the "
+                                        "white-noise line at the first tau)", **kw)
+    return _five_term_posterior(av, names, units=units, **kw)
+
+
+def _five_term_posterior(av, names, *, prior, walkers, steps, seed, progress, tau_min, tau_max,
+                         max_steps, level, units) -> Posterior:
+    """avar_posterior of eq. (14) alone, on the gamma-copula likelihood of avar_likelihood."""
+    from noisefit.avar_likelihood import AvarLikelihood
+
     units = av.units if units is None else check_units(units)
     d_min, d_max = default_tau_range(av) if (tau_min is None or tau_max is None) else (None, None)
     t_lo = d_min if tau_min is None else float(tau_min)
@@ -196,9 +229,11 @@ def avar_posterior(av, *, components="QNBKR", prior: LogUniformPrior | None = No
     return _finish(post, av, fit, tau_range, lik_all)
 
 
-def _model_posterior(av, *, components, auto, extra, prior, walkers, steps, seed, progress,
-                     tau_min, tau_max, max_steps, level, units) -> Posterior:
-    """avar_posterior with terms beyond eq. (14) (given, or chosen with components="auto")."""
+def _model_posterior(av, components, *, extra, candidates, prior, walkers, steps, seed, progress,
+                     tau_min, tau_max, max_steps, level, units, why=None) -> Posterior:
+    """avar_posterior with terms beyond eq. (14): given (`extra`), or chosen by forward
+    selection over `candidates` (``components="auto"``, or the filter terms where `why` says
+    the start of the curve is filtered)."""
     from noisefit import avar_model as am
 
     check_one_channel(av, "avar_posterior")
@@ -211,23 +246,16 @@ def _model_posterior(av, *, components, auto, extra, prior, walkers, steps, seed
     t_lo = float(av.tau[0]) if tau_min is None else float(tau_min)
     t_hi = float(av.tau[-1]) if tau_max is None else float(tau_max)
     fit_av = av.select(tau_min=t_lo, tau_max=t_hi)
-    if auto:
-        mm, selection = am.choose_model(fit_av, components)
-        criterion = (f"auto: eq. (14), then forward selection of {', '.join(am.AUTO_CANDIDATES)} "
-                     f"by BIC (a fall >= {am.AUTO_DELTA_BIC:g} with per-tau misfit, or >= "
-                     f"{2 * am.AUTO_DELTA_BIC:g}) on the exact likelihood at its maximum")
+    if candidates is not None:
+        candidates = am.AUTO_CANDIDATES if candidates == "auto" else candidates
+        mm, selection = am.choose_model(fit_av, components, candidates,
+                                        max_terms=1 if why else 3)
+        criterion = (f"{why or 'auto'}: eq. (14), then forward selection of "
+                     f"{', '.join(candidates)} by BIC (a fall >= {am.AUTO_DELTA_BIC:g} with "
+                     f"per-tau misfit, or >= {2 * am.AUTO_DELTA_BIC:g}) on the exact likelihood "
+                     "at its maximum" + ("; the filter is modelled, no tau is cut" if why else ""))
     else:
-        model = am.AvarModel.make(components, extra, av.dt)
-        if fit_av.tau.size < len(model.names) + 1:
-            raise ValueError(f"tau_min/tau_max = {t_lo}, {t_hi} s leave {fit_av.tau.size} taus "
-                             f"for {len(model.names)} parameters; widen the range")
-        mprior = None
-        if prior is not None:
-            base = am.model_prior(fit_av, model)
-            mprior = LogUniformPrior({n: prior.bounds.get(n, base.bounds[n]) for n in model.names},
-                                     {n: prior.knee[n] for n in model.names if n in prior.knee})
-        mm = am.fit_max(fit_av, model, mprior, fixed_l=True)
-        selection, criterion = (), "given"
+        mm, selection, criterion = _given_model(fit_av, components, tuple(extra), prior), (), "given"
     post = am.fit_posterior(fit_av, mm, walkers=walkers, steps=steps, max_steps=max_steps,
                             seed=seed, progress=progress, units=units, level=level,
                             selection=selection, criterion=criterion)
@@ -239,6 +267,23 @@ def _model_posterior(av, *, components, auto, extra, prior, walkers, steps, seed
                                   tau_range=post.fit.tau_range)
         post = dataclasses.replace(post, predictive=pred, av=av)
     return post
+
+
+def _given_model(fit_av, components, extra, prior):
+    """The likelihood maximum of eq. (14) plus the given `extra` terms (their values are starts;
+    a MovingAverage length stays fixed), under `prior` where it names a parameter."""
+    from noisefit import avar_model as am
+
+    model = am.AvarModel.make(components, extra, fit_av.dt)
+    if fit_av.tau.size < len(model.names) + 1:
+        raise ValueError(f"tau_min/tau_max leave {fit_av.tau.size} taus for "
+                         f"{len(model.names)} parameters; widen the range")
+    mprior = None
+    if prior is not None:
+        base = am.model_prior(fit_av, model)
+        mprior = LogUniformPrior({n: prior.bounds.get(n, base.bounds[n]) for n in model.names},
+                                 {n: prior.knee[n] for n in model.names if n in prior.knee})
+    return am.fit_max(fit_av, model, mprior, fixed_l=True)
 
 
 def _finish(post: Posterior, av, fit, tau_range, likelihood=None) -> Posterior:

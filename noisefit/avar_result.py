@@ -35,7 +35,8 @@ class AllanVariance:
     dt : float, sample interval in s.
     edf : array shaped like ``avar``, equivalent degrees of freedom (Greenhall & Riley 2003;
         with gaps, pooled over the gap-free stretches: see :mod:`noisefit.avar`).
-    alpha : int array shaped like ``avar``, power-law noise type used for ``edf``
+    alpha : int array shaped like ``avar``, power-law noise type used for ``edf`` (identified
+        by the lag-1 ACF, capped at the long taus by :func:`noisefit.avar_noise_id.edf_alpha`)
         (2 white PM, 1 flicker PM, 0 white FM = N, -1 flicker FM = B, -2 random-walk FM = K).
     overlapping : bool, overlapping (True) or non-overlapping estimator.
     units : str or None, rate units of the data (e.g. ``"deg/s"``); AVAR is in units squared.

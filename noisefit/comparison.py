@@ -1,7 +1,8 @@
 """Side-by-side comparison of noise-parameter estimates, optionally against a known truth.
 
 Reads only the result protocol (:class:`noisefit.results.Result`): ``params``, ``intervals``
-at ``level``, ``upper_limits``, ``method`` and ``units``.
+at ``level``, ``upper_limits``, ``method``, ``units`` and ``predictive`` (whether the
+parameter is assessable).
 """
 
 from __future__ import annotations
@@ -44,6 +45,11 @@ def compare(*results, truth=None, datasheet: bool = False) -> pd.DataFrame:
     - ``upper_limit``: the term is reported only as an upper limit ``hi``;
     - ``identified``: the method gave a value;
     - ``unit``: the parameter's unit (e.g. ``(deg/s)*sqrt(s)``), or the datasheet unit;
+    - ``assessable``: False where the result's own predictive check fails at a tau that
+      informs the parameter (:func:`noisefit.avar_model.assessability`): the curve
+      contradicts the model there, so neither the value nor the interval is to be trusted;
+      ``reason`` then names those taus ("" otherwise). A result without a predictive check
+      is assessable;
     - with `truth`: ``truth``, ``ratio`` = value / truth (NaN if either is missing or truth is
       0) and ``covered`` = lo <= truth <= hi (for an upper limit: truth <= hi; where there is
       no interval, value == truth, so a term fixed at 0 covers a truth of 0 and nothing else).
@@ -95,14 +101,24 @@ def _row(name, r, method, units, truth_d, datasheet) -> dict:
         t = None if t is None else _num(t_s)
     else:
         unit = _units.param_unit(name, units) if units else "-"
+    ok, why = _assessable(r, name)
     row = {"parameter": name, "method": method, "value": value, "lo": lo, "hi": hi,
            "level": _num(r.level), "upper_limit": upper,
-           "identified": not math.isnan(value), "unit": unit}
+           "identified": not math.isnan(value), "unit": unit, "assessable": ok, "reason": why}
     if t is not None:
         row["truth"] = t
         row["ratio"] = value / t if t > 0 and not math.isnan(value) else math.nan
         row["covered"] = bool(covered)
     return row
+
+
+def _assessable(r, name) -> tuple[bool, str]:
+    if getattr(r, "predictive", None) is None:
+        return True, ""
+    from noisefit.avar_model import assessability
+
+    ok, why, _ = assessability(r, name)
+    return ok, ("" if ok else f"not assessable: {why}")
 
 
 def _num(v) -> float:

@@ -147,8 +147,11 @@ class Posterior:
         upper_limit, datasheet quantity / ds_median / ds_lo / ds_hi / ds_unit (bias
         instability as the ADEV floor 0.664 B), arviz's ess_bulk, ess_tail and r_hat (walkers
         treated as chains: an ensemble's walkers are not independent, so r_hat is indicative
-        only), the sampler's own ess and autocorrelation time, and a ``note``. With a predictive check,
-        a last row ``predictive_check`` names the taus the model does not explain.
+        only), the sampler's own ess and autocorrelation time, and a ``note``. With a
+        predictive check, a last row ``predictive_check`` names the taus the model does not
+        explain, and ``assessable`` is False for an eq. (14) parameter where that check fails
+        at a tau that informs it (:func:`noisefit.avar_model.assessability`); its note then
+        begins "not assessable:" and names those taus. Such an interval is not to be trusted.
         """
         import arviz as az
         import pandas as pd
@@ -180,6 +183,7 @@ class Posterior:
                             "autocorr_time": info.autocorr_time.get(n, np.nan)})
             row["note"] = f"upper limit ({level:g} one-sided)" if row["upper_limit"] else ""
             rows.append(row)
+        _mark_assessability(self, rows)
         chk = None
         if self.predictive is not None:
             chk = self.predictive.check()
@@ -263,7 +267,7 @@ def sample_posterior(log_likelihood: Callable[[np.ndarray], np.ndarray], names: 
 
 def upper_limits_from_avar(samples: dict, names: Sequence[str], av, tau_range=None,
                            draws: int = 1000, *, prior: LogUniformPrior | None = None,
-                           rule: str = "precision") -> dict[str, bool]:
+                           rule: str = "precision", extra_avar=None) -> dict[str, bool]:
     """Which sampled terms the AVAR curve `av` does not support (reported as ``(0, q)``).
 
     The rule is tied to the data's precision, not to a fixed share of the AVAR. With
@@ -290,7 +294,10 @@ def upper_limits_from_avar(samples: dict, names: Sequence[str], av, tau_range=No
 
     `samples`: name -> draws (rate units), all of NAMES; `names`: the sampled terms; `av`:
     the AllanVariance (one channel); `tau_range`: (tau_min, tau_max) s the fit used;
-    `draws`: at most this many draws for the share computations.
+    `draws`: at most this many draws for the share computations; `extra_avar`: the AVAR
+    (u^2) of the model's terms beyond eq. (14) at av's taus, (n_tau,) at a point value or
+    (n_draws, n_tau) per draw, counted in the model AVAR of the shares (without it, a term
+    such as a Gauss-Markov bump would leave its AVAR to the eq. (14) terms' shares).
     """
     if rule not in UPPER_LIMIT_RULES:
         raise ValueError(f"rule={rule!r}: use one of {UPPER_LIMIT_RULES}")
@@ -298,10 +305,12 @@ def upper_limits_from_avar(samples: dict, names: Sequence[str], av, tau_range=No
     tau = np.asarray(av.tau, dtype=float)
     avar = np.asarray(av.avar, dtype=float)
     edf = np.asarray(av.edf, dtype=float)
+    other = None if extra_avar is None else np.atleast_2d(np.asarray(extra_avar, dtype=float))
     if tau_range is not None:
         keep = (tau >= tau_range[0] * (1 - 1e-9)) & (tau <= tau_range[1] * (1 + 1e-9))
         if keep.any():
             tau, avar, edf = tau[keep], avar[keep], edf[keep]
+            other = None if other is None else other[:, keep]
     rel_sd = np.sqrt(2.0 / np.where(np.isfinite(edf) & (edf > 0), np.maximum(edf, 1.0), 1.0))
     units = unit_curves(tau, av.dt)
     out = {}
@@ -319,6 +328,8 @@ def upper_limits_from_avar(samples: dict, names: Sequence[str], av, tau_range=No
     comp = {n: np.asarray(samples[n], dtype=float)[idx, None] ** 2 * units[n][None, :]
             for n in NAMES}
     tot = sum(comp.values())
+    if other is not None:
+        tot = tot + (other if other.shape[0] == 1 else other[idx])
     for n in names:
         share = comp[n] / tot
         if rule == "precision":
@@ -327,3 +338,19 @@ def upper_limits_from_avar(samples: dict, names: Sequence[str], av, tau_range=No
             stat, limit = np.max(share, axis=1), UPPER_LIMIT_SHARE
         out[n] = bool(np.quantile(stat, UPPER_LIMIT_QUANTILE) < limit)
     return out
+
+
+def _mark_assessability(post, rows: list[dict]) -> None:
+    """Add ``assessable`` to the summary rows of the eq. (14) parameters and put the reason
+    first in their note where the predictive check fails at the taus that inform them."""
+    if post.predictive is None:
+        return
+    from noisefit.avar_model import assessability
+
+    for row in rows:
+        if row["parameter"] not in NAMES:
+            continue
+        ok, why, _ = assessability(post, row["parameter"])
+        row["assessable"] = ok
+        if not ok:
+            row["note"] = "; ".join(s for s in (f"not assessable: {why}", row["note"]) if s)

@@ -687,3 +687,25 @@ def test_dtypes():
                       (np.arange(3000).astype("datetime64[s]"), "timestamps")]:
         with pytest.raises(TypeError, match=word):
             allan_variance(bad, 1.0)
+
+
+def test_edf_at_long_taus_is_not_overconfident():
+    # Oracle: a Monte Carlo of 400 white-noise records (n = 65,536), whose AVAR spread at each
+    # tau gives the true edf = 2 mean^2 / var (se of that about 7.5% from 400 records). The
+    # lag-1 ACF reads the type with only 8-64 averaged points at m = 1024..8192 and misreads
+    # white noise as flicker PM in about 1 record in 4, which (uncapped) gave edf 440 against
+    # 47; with the cap of edf_alpha the reported edf stays within 1.5x (> 5 se) of the truth
+    # in at least 95% of the records at every tau.
+    from noisefit.params import NoiseParams
+    from noisefit.simulation import simulate
+
+    y = simulate(NoiseParams(N=1.0), 2**16, 1.0, seed=21, channels=400)
+    av = allan_variance(y, 1.0)
+    mc_edf = 2.0 * av.avar.mean(axis=1) ** 2 / av.avar.var(axis=1, ddof=1)
+    long = av.m >= 1024
+    ratio = av.edf[long] / mc_edf[long, None]
+    assert np.all(np.mean(ratio <= 1.5, axis=1) >= 0.95), np.mean(ratio <= 1.5, axis=1)
+    # where >= 100 points remain the identification is kept as it is
+    keep = av.n_samples // av.m >= 100
+    for j in range(5):
+        np.testing.assert_array_equal(av.alpha[keep, j], noise_alpha(y[:, j], av.m[keep]))

@@ -15,6 +15,7 @@ import pytest
 import noisefit as nf
 from noisefit import posterior as nfpost
 from noisefit import priors as nfpriors
+from noisefit.avar_path import default_tau_range
 from noisefit.params import NAMES
 from noisefit.sampler import ConvergenceWarning
 
@@ -346,23 +347,47 @@ def test_default_prior_brackets_the_lsq_fit():
         assert prior.knee[name] < getattr(fit, name) / 3
 
 
+@pytest.mark.slow
 def test_adis16405_gyro_x(shared_data):
     # Real recording (100 Hz, 1e6 samples): the internal filter makes the ADEV at m = 1
     # about 0.78 of the white-noise line. Oracle: that line, N^2/tau fitted over
-    # 0.5-4 s by weighted least squares (weights edf, the chi-square precision). The
-    # default tau_min must skip the filtered start so the posterior N agrees within 5%, and
-    # the predictive check must flag the skipped short taus as misfit ("low").
+    # 0.5-4 s by weighted least squares (weights edf, the chi-square precision). The default
+    # five-term call must keep the first taus and model the filter (issue 11: never cut a
+    # region that identifies a term), so that N agrees with the line within 5% and the
+    # predictive check passes at the short taus; the cut rule still detects the start.
     df = pd.read_csv(shared_data / "imu" / "adis16405_imu1.csv.gz", usecols=["gyro_x_dps"])
     av = nf.allan_variance(df["gyro_x_dps"].to_numpy(), DT, units="deg/s")
     sel = (av.tau >= 0.5) & (av.tau <= 4.0)
     n_line = np.sqrt(np.sum(av.avar[sel] * av.tau[sel] * av.edf[sel]) / np.sum(av.edf[sel]))
+    assert default_tau_range(av)[0] >= 0.16
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ConvergenceWarning)
         post = nf.avar_posterior(av, seed=0, max_steps=6000)
-    assert post.fit.tau_range[0] >= 0.16
+    assert post.fit.tau_range[0] == pytest.approx(av.tau[0])
+    assert set(post.fit.chosen) & {"LowPass", "MovingAverage"}
+    assert "filtered start" in post.fit.criterion
     assert abs(post.median().N / n_line - 1) < 0.05
     chk = post.predictive_check()
-    short = chk[chk["tau"] <= 0.04]
-    assert short["misfit"].all() and (short["direction"] == "low").all()
-    note = post.summary().loc["predictive_check", "note"]
-    assert "MISFIT at tau = 0.01" in note
+    assert not chk[chk["tau"] <= 0.04]["misfit"].any()
+    assert post.summary().loc["N", "assessable"]
+
+
+def test_summary_says_not_assessable_where_the_curve_contradicts_the_model():
+    # Truth by construction: white noise through an 8-tap moving average has an AVAR far
+    # below N^2/tau at m = 1..8. Fitting eq. (14) on every tau (tau_min given, so the filter
+    # is not modelled) must misfit there, and summary() must say N is not assessable, naming
+    # the first tau; giving the filter term (extra=) makes N assessable again.
+    from noisefit import theory
+
+    y = nf.simulate(nf.NoiseParams(N=1e-2), 2**15, DT, seed=4, extra=(theory.MovingAverage(8),))
+    av = nf.allan_variance(y, DT, units="deg/s")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        bad = nf.avar_posterior(av, components="N", tau_min=av.tau[0], steps=1500, seed=1)
+        good = nf.avar_posterior(av, components="N", extra=(theory.MovingAverage(8),),
+                                 steps=1500, seed=1)
+    row = bad.summary().loc["N"]
+    assert not row["assessable"]
+    assert row["note"].startswith("not assessable: the model fails its predictive check")
+    assert "tau = 0.01" in row["note"]
+    assert good.summary().loc["N", "assessable"]

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from noisefit.avar import allan_variance
-from noisefit.classic import Estimate, lsq_fit, slope_fit
+from noisefit.classic import Estimate, ModelRejectedWarning, lsq_fit, slope_fit
 from noisefit.comparison import compare
 from noisefit.params import BI_FACTOR, NAMES, NoiseParams
 from noisefit.simulation import simulate
@@ -106,3 +106,22 @@ def test_compare_bad_input():
         compare(a, truth=[1.0])
     with pytest.raises(ValueError, match="units"):
         compare(_estimate({"N": 1e-3}, {}, "c", units=None), datasheet=True)
+
+
+def test_compare_marks_a_parameter_the_curve_contradicts_not_assessable():
+    # Truth by construction: white noise through an 8-tap moving average (theory.MovingAverage)
+    # has an AVAR well below N^2/tau at m = 1..8, so an N-only least-squares fit over every
+    # tau misfits exactly where N is decided; the same fit on unfiltered white noise does not.
+    from noisefit import theory
+
+    dt, n = 0.01, 2**16
+    white = simulate(NoiseParams(N=1e-2), n, dt, seed=3)
+    filt = simulate(NoiseParams(N=1e-2), n, dt, seed=3, extra=(theory.MovingAverage(8),))
+    ok = compare(lsq_fit(allan_variance(white, dt, units="deg/s"), components="N"))
+    with pytest.warns(ModelRejectedWarning):
+        bad = compare(lsq_fit(allan_variance(filt, dt, units="deg/s"), components="N"))
+    assert ok.loc[("N", "lsq_fit[edf]"), "assessable"] and ok.loc[("N", "lsq_fit[edf]"), "reason"] == ""
+    row = bad.loc[("N", "lsq_fit[edf]")]
+    assert not row["assessable"]
+    assert row["reason"].startswith("not assessable: the model fails its predictive check")
+    assert "0.01" in row["reason"]  # the first tau, where the filter acts, is named
