@@ -29,7 +29,7 @@ from noisefit.datasheet import kalibr_yaml, write_results_json
 from noisefit.params import LONG_NAMES, NAMES
 from noisefit.quantities import BI_FACTOR, datasheet_factor, default_unit, has_datasheet, quantities_for
 from noisefit.report_figures import adev_figure, close_figure, corner_figure, deviations_figure, save_png
-from noisefit.results import is_posterior, misfit_taus
+from noisefit.results import format_value, is_posterior, misfit_taus
 
 __all__ = ["ChannelReport", "datasheet_table", "has_datasheet_units", "rate_table", "write_report"]
 
@@ -72,17 +72,10 @@ class ChannelReport:
 
 
 def _cell(value, interval, upper: bool, factor: float) -> str:
-    if upper and interval is not None:  # a bound, with or without a point value
-        return f"< {float(interval[1]) * factor:.3g}"
-    if value is None or (isinstance(value, float) and math.isnan(value)):
-        return "not identified"
-    v = float(value) * factor
-    if interval is None:
-        return f"{v:.4g}"
-    lo, hi = (float(x) * factor for x in interval)
-    if upper:
-        return f"< {hi:.3g}"
-    return f"{v:.4g} [{lo:.3g}, {hi:.3g}]"
+    """A table cell: the value to 4 digits, its interval or bound to 3, times `factor`."""
+    v = None if value is None else float(value) * factor
+    lo, hi = (None, None) if interval is None else (float(x) * factor for x in interval)
+    return format_value(v, lo, hi, None, upper, digits=4, bound_digits=3)
 
 
 def _label(result, i: int, taken: set) -> str:

@@ -129,16 +129,21 @@ def result_frame(result, datasheet: bool = False, *, h: bool = False):
     return pd.DataFrame(rows).set_index("parameter")
 
 
-def format_value(value, lo, hi, unit, upper: bool = False) -> str:
-    """``value [lo, hi] unit``, ``< hi unit`` for an upper limit, or "not identified"."""
+def format_value(value, lo, hi, unit=None, upper: bool = False, *, digits: int = 4,
+                 bound_digits: int | None = None) -> str:
+    """``value [lo, hi] unit``, ``< hi unit`` for an upper limit, or "not identified": the
+    value to `digits` significant digits, the interval ends and bounds to `bound_digits`
+    (default `digits`); no unit where `unit` is None or empty."""
+    bd = digits if bound_digits is None else bound_digits
+    tail = f" {unit}" if unit else ""
     if upper and hi is not None:  # a bound, with or without a point value
-        return f"< {hi:.4g} {unit}"
+        return f"< {hi:.{bd}g}{tail}"
     if value is None or (isinstance(value, float) and math.isnan(value)):
         return "not identified"
-    text = f"{value:.4g}"
+    text = f"{value:.{digits}g}"
     if lo is not None and hi is not None and not (isinstance(lo, float) and math.isnan(lo)):
-        text += f" [{lo:.4g}, {hi:.4g}]"
-    return f"{text} {unit}"
+        text += f" [{lo:.{bd}g}, {hi:.{bd}g}]"
+    return text + tail
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
