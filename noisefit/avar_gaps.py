@@ -2,13 +2,13 @@
 
 :func:`noisefit.allan_variance` on gapped data averages only the windows that hold no missing
 sample (``AllanVariance.n_terms`` of them per tau). The covariance of those estimates is the
-double sum of :mod:`noisefit.avar_likelihood` restricted to the surviving windows:
+double sum of :mod:`noisefit.avar_tensor` restricted to the surviving windows:
 
     Cov(avar_i, avar_j) = sum_lag w_ij(lag) [2 C_ij(lag)^2 + 4 mu_i mu_j C_ij(lag)] / (norm_i norm_j),
 
 ``norm_i = 2 m_i^2 M_i`` with ``M_i`` the number of valid windows at ``tau_i`` (``n_terms``), the
 per-lag covariances ``C^c_ij(lag)`` of the second differences unchanged (they depend on the
-lag only: :func:`noisefit.avar_likelihood.lag_covariance`), and the pair counts
+lag only: :func:`noisefit.avar_lagcov.lag_covariance`), and the pair counts
 
     w_ij(lag) = #{(k, l): window k valid at tau_i, window l valid at tau_j, l - k = lag}
 
@@ -20,7 +20,7 @@ samples).
 
 Every lag of the record with ``w > 0`` is summed exactly: N, K and Q only in their compact
 support ``[-2 m_j, 2 m_i]``; flicker's long tail (``C^B ~ -m_i^2 m_j^2 / (pi lag^2)``) at every
-lag, far out by the multipole series of avar_likelihood, so a gap far from a window still
+lag, far out by the multipole series of avar_lagcov, so a gap far from a window still
 counts as what it is. The cost is one inverse FFT and one flicker evaluation per lag for each
 pair of taus: about ``n_tau^2 / 2`` times O(n log n) (0.5 - 1 s per pair of taus at n = 10^6
 on one core), so flicker-free models and small records are cheap. With ``tail="scaled"``
@@ -44,14 +44,12 @@ import numba
 import numpy as np
 import scipy.fft
 
-from noisefit.avar_likelihood import flicker_gcov_exact, lag_covariance
+from noisefit.avar_lagcov import SECOND_DIFF, flicker_gcov_exact, lag_covariance
+from noisefit.avar_tensor import tensor_block
 from noisefit.params import NAMES
 
 __all__ = ["present_mask", "window_mask", "pair_counts", "covariance_tensor_gapped",
            "covariance_bruteforce_gapped"]
-
-_A = np.array([1.0, -2.0, 1.0])
-
 
 def present_mask(runs, n_samples: int) -> np.ndarray:
     """Boolean (n_samples,) mask, True where a sample is present, from the runs of present
@@ -201,15 +199,7 @@ def _tensor_entry(mi, mj, lags, w, dt, norm_i, norm_j, quadrature=True):
         S += (Cx * a) @ Cx.T
         S1 += Cx @ a
     idx5 = [NAMES.index(c) for c in "QNBK"]
-    iR = NAMES.index("R")
-    Tij = np.zeros((5, 5))
-    Tij[np.ix_(idx5, idx5)] = 2.0 * S / (norm_i * norm_j)
-    ramp = np.zeros(5)
-    ramp[idx5] = 2.0 * dt**2 * float(mi) ** 2 * float(mj) ** 2 * S1 / (norm_i * norm_j)
-    Tij[iR, :] += ramp
-    Tij[:, iR] += ramp
-    Tij[iR, iR] = 0.0
-    return Tij
+    return tensor_block(S, S1, idx5, 5, mi, mj, dt, norm_i, norm_j)
 
 
 def covariance_tensor_gapped(m, present, dt: float, *, overlapping: bool = True,
@@ -217,7 +207,7 @@ def covariance_tensor_gapped(m, present, dt: float, *, overlapping: bool = True,
     """Covariance tensor T (n_tau, n_tau, 5, 5) of the AVAR estimates of a gapped record.
 
     ``Cov(avar_i, avar_j) = sum_{c,d} theta_c^2 theta_d^2 T[i, j, c, d]`` as
-    :func:`noisefit.avar_likelihood.covariance_tensor` (same layout, NAMES order, units), for
+    :func:`noisefit.avar_tensor.covariance_tensor` (same layout, NAMES order, units), for
     the windows that survive the gaps: `present` is the (n,) boolean sample mask (True where
     present; :func:`present_mask` from ``AllanVariance.runs``), `m` the averaging factors,
     `dt` the sample interval in s, `overlapping` the estimator. Every m needs at least one
@@ -262,7 +252,7 @@ def covariance_bruteforce_gapped(m, present, dt: float, *, overlapping: bool = T
     dt = float(dt)
     ks = [np.flatnonzero(window_mask(p, int(k), overlapping=overlapping)) for k in m]
     norm = 2.0 * m.astype(float) ** 2 * np.array([x.size for x in ks])
-    aa = _A[:, None] * _A[None, :]
+    aa = SECOND_DIFF[:, None] * SECOND_DIFF[None, :]
     n_t = m.size
     T = np.zeros((n_t, n_t, 5, 5))
     for i in range(n_t):
@@ -281,10 +271,5 @@ def covariance_bruteforce_gapped(m, present, dt: float, *, overlapping: bool = T
             C = C.reshape(5, -1)
             S = C @ C.T
             S1 = C.sum(axis=1)
-            Tij = 2 * S / (norm[i] * norm[j])
-            ramp = 2.0 * dt**2 * mi**2 * mj**2 * S1 / (norm[i] * norm[j])
-            Tij[4, :] += ramp
-            Tij[:, 4] += ramp
-            Tij[4, 4] = 0.0
-            T[i, j] = Tij
+            T[i, j] = tensor_block(S, S1, list(range(5)), 5, mi, mj, dt, norm[i], norm[j])
     return T

@@ -38,7 +38,7 @@ expected MVAR of the sampled model (the same interval-mean rate samples as
 function: the inner sum of MVAR is ``S = sum_p w_p x_p`` with weights
 ``w = ones(m) * (1, -2, 1 at stride m)`` (length 3m + 1) on the phase, so
 ``E S^2 = sum_h G(h) r_w(h)`` with ``r_w`` the autocorrelation of w and G the generalised
-covariance of the phase of each term (:mod:`noisefit.avar_likelihood`), and
+covariance of the phase of each term (:mod:`noisefit.avar_lagcov`), and
 ``MVAR = E S^2 / (2 m^4)`` in rate-sum units (ramp: ``R^2 tau^2 / 2``, as AVAR). The
 asymptotic SP 1065 values are ``MVAR / AVAR = 1/m`` (white PM, exactly), 0.5 (white FM),
 0.674 (flicker FM), 0.825 (RW FM), 1 (drift).
@@ -55,6 +55,7 @@ import math
 
 import numpy as np
 
+from noisefit.avar_lagcov import averaging_factors, gcov
 from noisefit.params import NAMES, NoiseParams
 
 __all__ = ["H_NAMES", "H_UNITS", "H_TABLE", "h_to_params", "params_to_h", "h_frame", "mvar",
@@ -187,8 +188,6 @@ def _weights_autocorr(m: int) -> np.ndarray:
 
 def _unit_mvar(m: int, dt: float) -> np.ndarray:
     """MVAR per unit squared parameter (NAMES order) at tau = m dt, u^2."""
-    from noisefit.avar_likelihood import _gcov
-
     r = _weights_autocorr(m)
     h = np.arange(r.size, dtype=float)
     mult = np.where(h == 0, 1.0, 2.0) * r          # sum over +-h
@@ -196,26 +195,29 @@ def _unit_mvar(m: int, dt: float) -> np.ndarray:
     out = np.zeros(5)
     out[NAMES.index("Q")] = r[0] / dt**2 / norm
     for c in ("N", "K"):
-        g = _gcov(c, h.astype(np.longdouble), dt)
+        g = gcov(c, h.astype(np.longdouble), dt)
         out[NAMES.index(c)] = float(np.sum(mult.astype(np.longdouble) * g)) / norm
-    out[NAMES.index("B")] = float(np.sum(mult * _gcov("B", h, dt))) / norm
+    out[NAMES.index("B")] = float(np.sum(mult * gcov("B", h, dt))) / norm
     out[NAMES.index("R")] = (m * dt) ** 2 / 2.0
     return out
+
+
+def _component_curves(unit, params, tau, dt) -> dict:
+    """dict NAMES -> (n_tau,) array: ``param^2 * unit(m, dt)[name]`` at ``tau = m dt`` (s),
+    for `params` a NoiseParams or a mapping of NAMES; `unit(m, dt)` gives the (5,) curve per
+    unit squared parameter (u^2) at one averaging factor m."""
+    tau = np.atleast_1d(np.asarray(tau, dtype=float))
+    dt = float(dt)
+    m = averaging_factors(tau, dt, rtol=1e-9)
+    p = params.filled() if hasattr(params, "filled") else NoiseParams(**params).filled()
+    U = np.stack([unit(int(mi), dt) for mi in m])   # (n_tau, 5)
+    return {n: float(getattr(p, n)) ** 2 * U[:, i] for i, n in enumerate(NAMES)}
 
 
 def component_mvar(params, tau, *, dt: float) -> dict:
     """Each term of `mvar`: dict NAMES -> (n_tau,) array, u^2 (fractional frequency squared
     for clock data)."""
-    tau = np.atleast_1d(np.asarray(tau, dtype=float))
-    dt = float(dt)
-    if not (math.isfinite(dt) and dt > 0):
-        raise ValueError(f"dt = {dt!r} must be a positive number of seconds")
-    m = np.rint(tau / dt).astype(np.int64)
-    if np.any(m < 1) or np.any(np.abs(m * dt - tau) > 1e-9 * tau):
-        raise ValueError("tau must be positive integer multiples of dt")
-    p = params.filled() if hasattr(params, "filled") else NoiseParams(**params).filled()
-    U = np.stack([_unit_mvar(int(mi), dt) for mi in m])   # (n_tau, 5)
-    return {n: float(getattr(p, n)) ** 2 * U[:, i] for i, n in enumerate(NAMES)}
+    return _component_curves(_unit_mvar, params, tau, dt)
 
 
 def mvar(params, tau, *, dt: float) -> np.ndarray:
@@ -232,8 +234,6 @@ def mdev(params, tau, *, dt: float) -> np.ndarray:
 
 def _unit_hvar(m: int, dt: float) -> np.ndarray:
     """HVAR per unit squared parameter (NAMES order) at tau = m dt, u^2."""
-    from noisefit.avar_likelihood import _gcov
-
     w = np.zeros(3 * m + 1)
     w[[0, m, 2 * m, 3 * m]] = (-1.0, 3.0, -3.0, 1.0)
     lags = np.array([0, m, 2 * m, 3 * m], dtype=float)
@@ -244,24 +244,15 @@ def _unit_hvar(m: int, dt: float) -> np.ndarray:
     out = np.zeros(5)
     out[NAMES.index("Q")] = float(np.sum(coef**2)) / dt**2 / norm
     for c in ("N", "K"):
-        g = _gcov(c, h.astype(np.longdouble), dt)
+        g = gcov(c, h.astype(np.longdouble), dt)
         out[NAMES.index(c)] = float(np.sum(cc.astype(np.longdouble) * g)) / norm
-    out[NAMES.index("B")] = float(np.sum(cc * _gcov("B", h, dt))) / norm
+    out[NAMES.index("B")] = float(np.sum(cc * gcov("B", h, dt))) / norm
     return out  # R: 0
 
 
 def component_hvar(params, tau, *, dt: float) -> dict:
     """Each term of `hvar`: dict NAMES -> (n_tau,) array, u^2 (R's is 0)."""
-    tau = np.atleast_1d(np.asarray(tau, dtype=float))
-    dt = float(dt)
-    if not (math.isfinite(dt) and dt > 0):
-        raise ValueError(f"dt = {dt!r} must be a positive number of seconds")
-    m = np.rint(tau / dt).astype(np.int64)
-    if np.any(m < 1) or np.any(np.abs(m * dt - tau) > 1e-9 * tau):
-        raise ValueError("tau must be positive integer multiples of dt")
-    p = params.filled() if hasattr(params, "filled") else NoiseParams(**params).filled()
-    U = np.stack([_unit_hvar(int(mi), dt) for mi in m])
-    return {n: float(getattr(p, n)) ** 2 * U[:, i] for i, n in enumerate(NAMES)}
+    return _component_curves(_unit_hvar, params, tau, dt)
 
 
 def hvar(params, tau, *, dt: float) -> np.ndarray:

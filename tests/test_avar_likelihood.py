@@ -11,6 +11,7 @@ import scipy.special
 import scipy.stats
 
 import noisefit as nf
+from noisefit import avar_lagcov, gamma_copula
 from noisefit import avar_likelihood as al
 from noisefit.params import NAMES
 
@@ -44,7 +45,7 @@ def test_tensor_diagonal_mean_matches_theory():
     m = 2 ** np.arange(0, 14)
     for c in ("N", "B", "K"):
         lag = np.zeros(1)
-        vals = np.array([al._c_smooth(lag, int(k), int(k), dt)[al.C_IDX[c], 0] / (2.0 * k * k)
+        vals = np.array([avar_lagcov._c_smooth(lag, int(k), int(k), dt)[al.C_IDX[c], 0] / (2.0 * k * k)
                          for k in m])
         unit = al.unit_curves(m * dt, dt)[:, NAMES.index(c)]
         np.testing.assert_allclose(vals, unit, rtol=1e-9)
@@ -83,13 +84,13 @@ def test_gamma_scores_match_scipy():
     k = np.repeat([0.5, 1.0, 3.0, 12.0, 49.0], 7)
     q = np.tile([1e-8, 1e-3, 0.1, 0.5, 0.9, 1 - 1e-3, 1 - 1e-8], 5)
     x = scipy.stats.gamma.ppf(q, k)
-    p, qq = (np.asarray(v) for v in al._gamma_pq(jnp.asarray(k), jnp.asarray(x)))
+    p, qq = (np.asarray(v) for v in gamma_copula._gamma_pq(jnp.asarray(k), jnp.asarray(x)))
     np.testing.assert_allclose(p, scipy.special.gammainc(k, x), rtol=1e-12)
     np.testing.assert_allclose(qq, scipy.special.gammaincc(k, x), rtol=1e-12)
     for shape in (51.0, 300.0, 1e4, 1e6):
         xs = scipy.stats.gamma.ppf([1e-6, 0.01, 0.3, 0.5, 0.8, 0.999], shape)
         ref = scipy.stats.norm.ppf(scipy.stats.gamma.cdf(xs, shape))
-        z = np.asarray(al._zscore_rstar(jnp.full(xs.shape, shape), jnp.asarray(xs)))
+        z = np.asarray(gamma_copula._zscore_rstar(jnp.full(xs.shape, shape), jnp.asarray(xs)))
         np.testing.assert_allclose(z, ref, atol=3e-5)
 
 

@@ -14,6 +14,7 @@ import pytest
 import noisefit as nf
 from noisefit import avar_likelihood as al
 from noisefit.avar_path import avar_posterior
+from noisefit.avar_tensor_nonoverlapping import pairs_nonoverlapping
 from noisefit.io import read_curve
 from noisefit.params import NAMES
 
@@ -35,7 +36,7 @@ def test_pair_counts_match_enumeration():
         L = np.arange(lag.min() - 3, lag.max() + 4)
         want = np.zeros(L.size, dtype=np.int64)
         want[np.searchsorted(L, lag)] = cnt
-        np.testing.assert_array_equal(al._pairs_nonoverlapping(L, mi, mj, Mi, Mj), want)
+        np.testing.assert_array_equal(pairs_nonoverlapping(L, mi, mj, Mi, Mj), want)
 
 
 def test_nonoverlapping_tensor_matches_bruteforce_sum():

@@ -1,0 +1,221 @@
+"""Priors, starting values and the likelihood maximum of an AVAR model with extra terms.
+
+Priors (log-uniform in each parameter, on the box; :func:`model_prior`):
+
+* the five: :func:`noisefit.priors.default_prior` (bounds and knee from the curve);
+* ``GaussMarkov.sigma`` and ``Sinusoid.A``: ``[0.01 sqrt(min avar), 10 sqrt(max avar)]`` [u]
+  (a GM's AVAR peaks at 0.381 sigma^2, a sinusoid's at 0.525 A^2);
+* ``GaussMarkov.Tc``: ``[dt, T/2]`` s (T the record length);
+* ``Sinusoid.f0``: ``[4/T, 0.5/dt]`` Hz (a period longer than a quarter of the record is a
+  drift; above Nyquist the interval means alias);
+* ``LowPass.a``: ``[1e-3, 0.995]``.
+
+The start takes the shapes (Tc, f0, a, L) from a grid and the amplitudes from a weighted
+non-negative least-squares fit of the mean curve (weights ``1 / (avar sqrt(2/edf))``);
+:func:`fit_max` then finds the log posterior mode (L-BFGS-B with the JAX gradient of
+:class:`noisefit.avar_model_likelihood.ModelLikelihood`), rebuilds the likelihood's tensor at
+the shapes found there (the plug-in shapes) and maximises once more, and records the
+Bayesian information criterion ``BIC = -2 log L_max + k ln(n_tau)`` and the taus where the
+predictive check at the maximum flags misfit (p < MISFIT_P).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import NamedTuple
+
+import numpy as np
+import scipy.optimize
+
+from noisefit import theory
+from noisefit.avar_model_likelihood import ModelLikelihood
+from noisefit.avar_model_terms import MA_MAX_L, AvarModel
+from noisefit.priors import LogUniformPrior, default_prior
+from noisefit.theory_extra import moving_average_unit
+
+__all__ = ["model_prior", "ModelMax", "fit_max"]
+
+
+def model_prior(av, model: AvarModel, base: LogUniformPrior | None = None) -> LogUniformPrior:
+    """The default prior of a model (module docstring)."""
+    base = default_prior(av, model.components) if base is None else base.subset(model.components)
+    avar = np.asarray(av.avar, dtype=float)
+    T = av.n_samples * av.dt
+    amp = (0.01 * math.sqrt(avar.min()), 10.0 * math.sqrt(avar.max()))
+    bounds, knee = dict(base.bounds), dict(base.knee)
+    for key, t in zip(model.keys, model.extra):
+        if isinstance(t, theory.GaussMarkov):
+            bounds[f"{key}.sigma"] = amp
+            bounds[f"{key}.Tc"] = (av.dt, T / 2)
+        elif isinstance(t, theory.Sinusoid):
+            bounds[f"{key}.A"] = amp
+            bounds[f"{key}.f0"] = (4.0 / T, 0.5 / av.dt)
+        elif isinstance(t, theory.LowPass):
+            bounds[f"{key}.a"] = (1e-3, 0.995)
+    return LogUniformPrior({n: bounds[n] for n in model.names}, knee)
+
+
+def _lp_unit_np(a, m, dt):
+    """AVAR per N^2 of LowPass(a)-filtered white noise at m (NumPy; the AR(1) formula)."""
+    m = np.asarray(m, dtype=float)
+    return (m * (1 - a * a) - 3 * a + 4 * a ** (m + 1) - a ** (2 * m + 1)) / (
+        m * m * dt * (1 - a * a))
+
+
+def _design(av, model, shapes):
+    """Unit mean curves (n_tau, d_amp) of each amplitude at fixed shapes."""
+    tau = np.asarray(av.tau, float)
+    m = np.rint(tau / av.dt).astype(np.int64)
+    comp = {"Q": 3.0 / tau**2, "N": 1.0 / tau, "B": theory.flicker_unit(m), "K": tau / 3.0,
+            "R": tau**2 / 2.0}
+    for t in shapes:
+        if isinstance(t, theory.LowPass):
+            comp["N"] = _lp_unit_np(float(t.a), m, av.dt)
+        elif isinstance(t, theory.MovingAverage):
+            comp["N"] = moving_average_unit(m, t.L) / av.dt
+    cols = [np.asarray(comp[n], float) for n in model.components]
+    for t in shapes:
+        if isinstance(t, theory.GaussMarkov):
+            r = tau / float(t.Tc)
+            cols.append(np.where(r < 1e-3, r / 3.0, (2 * r - 3 + 4 * np.exp(-r) - np.exp(-2 * r))
+                                 / np.maximum(r, 1e-300) ** 2))
+        elif isinstance(t, theory.Sinusoid):
+            x = math.pi * float(t.f0) * tau
+            cols.append(np.sin(x) ** 4 / x**2)
+    return np.stack(cols, axis=1)
+
+
+def _shape_grids(av, model: AvarModel, prior: LogUniformPrior, fixed_l: bool) -> list:
+    """One list of candidate shape terms per extra term of `model` (Tc, f0 from the taus
+    inside the prior box; LowPass a on a fixed grid; MovingAverage L = 2..16 unless given)."""
+    tau = np.asarray(av.tau, float)
+    grids = []
+    for key, t in zip(model.keys, model.extra):
+        if isinstance(t, theory.GaussMarkov):
+            lo, hi = prior.bounds[f"{key}.Tc"]
+            g = np.unique(np.clip(np.concatenate([tau / 1.89, tau / 4, tau]), lo * 1.01, hi * 0.99))
+            grids.append([theory.GaussMarkov(1.0, float(v)) for v in g])
+        elif isinstance(t, theory.Sinusoid):
+            lo, hi = prior.bounds[f"{key}.f0"]
+            base = np.concatenate([0.371 / tau, 0.371 / tau * 2 ** 0.5, 0.5 / av.dt * np.array(
+                [0.5, 0.7, 0.9, 0.99])])
+            g = np.unique(np.clip(base, lo * 1.01, hi * 0.99))
+            grids.append([theory.Sinusoid(1.0, float(v)) for v in g])
+        elif isinstance(t, theory.LowPass):
+            grids.append([theory.LowPass(v) for v in (0.01, 0.1, 0.25, 0.4, 0.55, 0.7, 0.8, 0.9,
+                                                       0.95, 0.98)])
+        elif isinstance(t, theory.MovingAverage) and t.L == 2 and not fixed_l:
+            grids.append([theory.MovingAverage(L) for L in range(2, MA_MAX_L + 1)])
+        else:
+            grids.append([t])
+    return grids
+
+
+def _start_values(model: AvarModel, shapes, coef) -> dict:
+    """Linear start values (name -> value) from the NNLS amplitudes `coef` (squared, in
+    :func:`_design`'s column order) at the shape terms `shapes`."""
+    vals = {}
+    k = 0
+    for n in model.components:
+        vals[n] = math.sqrt(coef[k]) if coef[k] > 0 else 0.0
+        k += 1
+    for key, t in zip(model.keys, shapes):
+        if isinstance(t, theory.GaussMarkov):
+            vals[f"{key}.sigma"] = math.sqrt(max(coef[k], 0.0))
+            vals[f"{key}.Tc"] = float(t.Tc)
+            k += 1
+        elif isinstance(t, theory.Sinusoid):
+            vals[f"{key}.A"] = math.sqrt(max(coef[k], 0.0))
+            vals[f"{key}.f0"] = float(t.f0)
+            k += 1
+        elif isinstance(t, theory.LowPass):
+            vals[f"{key}.a"] = float(t.a)
+    return vals
+
+
+def _grid_start(av, model: AvarModel, prior: LogUniformPrior, fixed_l: bool = False):
+    """Shapes (Tc, f0, a) from a grid, amplitudes from a weighted NNLS of the mean curve
+    (weights 1 / (avar sqrt(2/edf))), keeping the best weighted residual. Returns
+    (log10 start in names order, shape terms, residual)."""
+    avar = np.asarray(av.avar, float)
+    edf = np.asarray(av.edf, float)
+    sig = avar * np.sqrt(2.0 / np.where(np.isfinite(edf) & (edf > 0), edf, 1.0))
+    best = (np.inf, None, None)
+    combos = [[]]
+    for g in _shape_grids(av, model, prior, fixed_l):   # grid product: a few hundred at most
+        combos = [c + [t] for c in combos for t in g]
+    for shapes in combos:
+        X = _design(av, model, shapes)
+        coef, _ = scipy.optimize.nnls(X / sig[:, None], avar / sig)
+        res = float(np.sum(((X @ coef - avar) / sig) ** 2))
+        if res < best[0]:
+            best = (res, shapes, coef)
+    res, shapes, coef = best
+    vals = _start_values(model, shapes, coef)
+    lb = prior.log10_bounds
+    x0 = []
+    for r, n in enumerate(prior.names):
+        v = vals.get(n, 0.0)
+        x0.append(math.log10(v) if v > 0 else lb[r, 0] + 0.25 * (lb[r, 1] - lb[r, 0]))
+    return prior.clip(np.array(x0), margin=0.01), model.with_terms(shapes).terms_at(vals), res
+
+
+def _maximise(lik: ModelLikelihood, prior: LogUniformPrior, x0):
+    """log posterior mode inside the prior box from x0 (L-BFGS-B, JAX gradient)."""
+    lb = prior.log10_bounds
+
+    def f(x):
+        v, g = lik.value_and_grad(x)
+        lp = float(prior.logpdf(x))
+        if not (math.isfinite(v) and math.isfinite(lp)):
+            return 1e300, np.zeros_like(x)
+        h = 1e-6   # prior gradient by differences (knee shapes)
+        gp = np.array([(prior.logpdf(np.where(np.arange(x.size) == k, x + h, x)) - lp) / h
+                       if x[k] + h <= lb[k, 1] else 0.0 for k in range(x.size)])
+        return -(v + lp), -(g + gp)
+
+    x0 = prior.clip(np.asarray(x0, float), margin=1e-6)
+    res = scipy.optimize.minimize(f, x0, jac=True, method="L-BFGS-B",
+                                  bounds=[tuple(b) for b in lb], options={"maxiter": 500})
+    x = prior.clip(res.x, margin=1e-9)
+    return x, float(lik(x))
+
+
+class ModelMax(NamedTuple):
+    """A model at the maximum of its likelihood: ``model`` (plug-in shapes at the maximum),
+    ``likelihood`` (rebuilt there), ``prior``, ``x`` (log10, names order), ``loglik`` (at x),
+    ``bic``, ``misfit_taus`` (s, the predictive check at x), ``seconds``."""
+
+    model: AvarModel
+    likelihood: ModelLikelihood
+    prior: LogUniformPrior
+    x: np.ndarray
+    loglik: float
+    bic: float
+    misfit_taus: tuple
+    seconds: float
+
+
+def fit_max(av, model: AvarModel, prior: LogUniformPrior | None = None, x0=None, *,
+            fixed_l: bool = False) -> ModelMax:
+    """The model at the maximum of its exact likelihood (the plug-in shapes rebuilt once)."""
+    from noisefit.results import MISFIT_P
+
+    t0 = time.perf_counter()
+    prior = model_prior(av, model) if prior is None else prior
+    if x0 is None:
+        x0, shapes, _ = _grid_start(av, model, prior, fixed_l)
+        model = model.with_terms(shapes)
+    lik = ModelLikelihood.build(model, av.tau, av.n_samples, av.dt, av.avar)
+    x, ll = _maximise(lik, prior, x0)
+    vals = dict(zip(model.names, 10.0 ** x))
+    model = model.with_terms(model.terms_at(vals))
+    lik = ModelLikelihood.build(model, av.tau, av.n_samples, av.dt, av.avar)
+    x, ll = _maximise(lik, prior, x)
+    c = lik.marginal_cdf(10.0 ** x[None], av.avar)[0]
+    p = 2 * np.minimum(c, 1 - c)
+    bad = tuple(float(t) for t in np.asarray(av.tau)[p < MISFIT_P])
+    bic = -2.0 * ll + len(model.names) * math.log(len(av.tau))
+    return ModelMax(model, lik, prior, x, ll, bic, bad, time.perf_counter() - t0)
+

@@ -1,0 +1,237 @@
+"""The gamma-copula likelihood of an AVAR curve under a model with extra terms (JAX).
+
+Mean. The exact expected AVAR of every term at ``tau = m dt`` (:func:`noisefit.theory.avar`
+with ``dt`` and ``extra``), differentiable in every parameter.
+
+Covariance, Gaussian terms: the tensor of :func:`noisefit.avar_model_tensor.model_tensor`,
+whose columns are built once at a *plug-in* shape (the start, then rebuilt once at the
+maximum of the likelihood); between, the columns are scaled per tau by ``w_ci =
+mu_ci(theta) / mu_ci(plug-in)``, the ratio of the term's mean to the mean the tensor was built
+for (exact for the five, whose shape is fixed, and at the plug-in shape).
+
+Covariance, the sinusoid. A random-phase sinusoid is not Gaussian: given its phase it is a
+deterministic signal, and the AVAR estimate converges to its curve as the record grows (the
+Gaussian formula would give it O(1) relative scatter at any length). The likelihood treats it
+as a deterministic mean: (i) it adds its exact AVAR ``A^2 sin^4(pi f0 tau)/(pi f0 tau)^2`` to
+the mean; (ii) its cross term with the Gaussian noise, ``4 s^T A_i S A_j s``, is approximated
+by inflating the Gaussian covariance as if the sinusoid's share were white at that tau,
+``V_ij <- V_ij sqrt((1 + 2 r_i)(1 + 2 r_j))`` with ``r_i = mu_sin,i / mu_gauss,i`` (exact for
+white noise under a flat second-difference response; an approximation otherwise); (iii) its
+own phase scatter, ``Var = mu_sin,i^2 (sin(M_i w) / (M_i sin w))^2 / 2`` with ``w = 2 pi f0 dt``
+and M_i terms, is added on the diagonal. Calibration of this treatment is measured by
+simulation (benchmarks/study_real_sensors.py, tests/test_avar_model.py).
+
+The density is :func:`noisefit.gamma_copula.copula_loglik`. Every model shares one compiled
+function per number of taus: the model is placed in one generic layout of all terms.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from noisefit import gamma_copula, theory
+from noisefit.avar_model_tensor import model_tensor
+from noisefit.avar_model_terms import AvarModel
+from noisefit.gamma_copula import copula_loglik
+from noisefit.params import NAMES, NoiseParams
+from noisefit.theory_extra import low_pass_unit, moving_average_unit
+from noisefit.theory_kernels import gm_continuous_unit
+
+__all__ = ["ModelLikelihood"]
+
+
+# One generic layout, so that the likelihood compiles once per number of taus whatever the
+# model: the five, LowPass.a, two GaussMarkov (sigma, Tc), two Sinusoid (A, f0).
+_FULL = ("Q", "N", "B", "K", "R", "LowPass.a", "GaussMarkov.sigma", "GaussMarkov.Tc",
+         "GaussMarkov_2.sigma", "GaussMarkov_2.Tc", "Sinusoid.A", "Sinusoid.f0",
+         "Sinusoid_2.A", "Sinusoid_2.f0")
+_MAX_GM = 2
+_MAX_SIN = 2
+
+
+def _layout(model: AvarModel, tau, dt):
+    """Arrays that place a model in the generic layout: P (d, 14) placement of the sampled
+    log10 values, xfix (14,) log10 defaults, on (14,) amplitude switches, filt (0 none, 1
+    LowPass, 2 MovingAverage), ma_unit (n_tau,) the MovingAverage N curve per N^2."""
+    names = model.names
+    if sum(isinstance(t, theory.GaussMarkov) for t in model.extra) > _MAX_GM or \
+            sum(isinstance(t, theory.Sinusoid) for t in model.extra) > _MAX_SIN:
+        raise ValueError(f"at most {_MAX_GM} GaussMarkov and {_MAX_SIN} Sinusoid terms")
+    P = np.zeros((len(names), len(_FULL)))
+    for r, n in enumerate(names):
+        P[r, _FULL.index(n)] = 1.0
+    xfix = np.zeros(len(_FULL))
+    xfix[_FULL.index("LowPass.a")] = math.log10(0.5)
+    for n in ("GaussMarkov.Tc", "GaussMarkov_2.Tc"):
+        xfix[_FULL.index(n)] = math.log10(10 * dt)
+    for n in ("Sinusoid.f0", "Sinusoid_2.f0"):
+        xfix[_FULL.index(n)] = math.log10(0.1 / dt)
+    xfix = xfix * (1.0 - P.sum(axis=0))
+    on = np.zeros(len(_FULL))
+    for n in model.components:
+        on[NAMES.index(n)] = 1.0
+    filt = 0.0
+    m = np.rint(np.asarray(tau) / dt).astype(np.int64)
+    ma_unit = 1.0 / (m * dt)
+    for k, t in zip(model.keys, model.extra):
+        if isinstance(t, theory.LowPass):
+            filt = 1.0
+        elif isinstance(t, theory.MovingAverage):
+            filt = 2.0
+            ma_unit = moving_average_unit(m, t.L) / dt
+        elif isinstance(t, theory.GaussMarkov):
+            on[_FULL.index(f"{k}.sigma")] = 1.0
+        elif isinstance(t, theory.Sinusoid):
+            on[_FULL.index(f"{k}.A")] = 1.0
+    return P, xfix, on, filt, np.asarray(ma_unit, dtype=float)
+
+
+def _moments_jax(xf, on, filt, ma_unit, tau, m, bunit, dt, Mv, U0, T0):
+    p10 = 10.0 ** xf
+    v = on * p10**2
+    white = 1.0 / tau
+    lp = low_pass_unit(p10[5], m) / dt
+    n_unit = jnp.where(filt == 1.0, lp, jnp.where(filt == 2.0, ma_unit, white))
+    mus = [v[0] * 3.0 / tau**2, v[1] * n_unit, v[2] * bunit, v[3] * tau / 3.0,
+           v[4] * tau**2 / 2.0]
+    for j in range(_MAX_GM):
+        mus.append(v[6 + 2 * j] * gm_continuous_unit(tau / p10[7 + 2 * j]))
+    mu_g = jnp.stack(mus, axis=1)
+    w = mu_g / U0
+    V = jnp.einsum("ijcd,ic,jd->ij", T0, w, w)
+    mean_g = jnp.sum(mu_g, axis=1)
+    ms = jnp.zeros_like(mean_g)
+    for j in range(_MAX_SIN):
+        A2, f0 = v[10 + 2 * j], p10[11 + 2 * j]
+        xx = math.pi * f0 * tau
+        s = A2 * jnp.sin(xx) ** 4 / xx**2
+        wdt = 2.0 * math.pi * f0 * dt
+        sw = jnp.sin(wdt)
+        ok = jnp.abs(sw) > 1e-9
+        ratio = jnp.where(ok, jnp.sin(Mv * wdt) / (Mv * jnp.where(ok, sw, 1.0)), 1.0)
+        V = V + jnp.diag(0.5 * s**2 * ratio**2)
+        ms = ms + s
+    infl = jnp.sqrt(1.0 + 2.0 * ms / mean_g)
+    V = V * infl[:, None] * infl[None, :]
+    return mean_g + ms, V
+
+
+def _loglik(x, avar, ex_idx, *args):
+    mu, V = _moments_jax(x, *args)
+    return copula_loglik(mu, V, avar, ex_idx)
+
+
+_batch = jax.jit(jax.vmap(_loglik, in_axes=(0,) + (None,) * 12))
+_value_grad = jax.jit(jax.value_and_grad(_loglik))
+_moments_batch = jax.jit(jax.vmap(_moments_jax, in_axes=(0,) + (None,) * 10))
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class ModelLikelihood:
+    """Gamma-copula likelihood of an AVAR curve under an :class:`AvarModel` (module
+    docstring). ``names`` the sampled parameters (log10 values are the argument). Every model
+    shares one compiled function per number of taus (a generic layout of all terms)."""
+
+    model: AvarModel
+    tau: np.ndarray
+    m: np.ndarray
+    n_samples: int
+    dt: float
+    T0: np.ndarray
+    U0: np.ndarray
+    avar: np.ndarray | None
+    _dev: Any = dataclasses.field(default=None, repr=False)
+
+    @property
+    def names(self) -> tuple:
+        return self.model.names
+
+    @classmethod
+    def build(cls, model: AvarModel, tau, n_samples: int, dt: float, avar=None) -> ModelLikelihood:
+        tau = np.asarray(tau, dtype=float).ravel()
+        m = np.rint(tau / dt).astype(np.int64)
+        T = model_tensor(m, n_samples, dt, model)
+        ncomp = 5 + _MAX_GM
+        T0 = np.zeros((m.size, m.size, ncomp, ncomp))
+        T0[:, :, : T.shape[2], : T.shape[3]] = T
+        p1 = NoiseParams(1.0, 1.0, 1.0, 1.0, 1.0)
+        filt = [t for t in model.extra if t.IS_FILTER]
+        comp = theory.component_avar(p1, m * dt, dt=dt, extra=tuple(filt))
+        cols = [np.asarray(comp[n], dtype=float) for n in NAMES]
+        for t in model.extra:
+            if isinstance(t, theory.GaussMarkov):
+                cols.append(np.asarray(theory.extra_avar(theory.GaussMarkov(1.0, float(t.Tc)),
+                                                         m * dt, dt=dt), dtype=float))
+        while len(cols) < ncomp:
+            cols.append(np.ones(m.size))
+        U0 = np.stack(cols, axis=1)
+        if avar is not None:
+            avar = np.asarray(avar, dtype=float).ravel()
+        return cls(model, m * dt, m, int(n_samples), float(dt), T0, U0, avar)
+
+    def _args(self):
+        if self._dev is None:
+            P, xfix, on, filt, ma = _layout(self.model, self.tau, self.dt)
+            Mv = (self.n_samples - 2 * self.m + 1).astype(float)
+            object.__setattr__(self, "_place", (P, xfix))
+            args = (jnp.asarray(on), jnp.asarray(filt),
+                    jnp.asarray(ma), jnp.asarray(self.tau), jnp.asarray(self.m, dtype=jnp.float64),
+                    jnp.asarray(theory.flicker_unit(self.m)), float(self.dt), jnp.asarray(Mv),
+                    jnp.asarray(self.U0), jnp.asarray(self.T0))
+            obs = None if self.avar is None else jnp.asarray(self.avar)
+            object.__setattr__(self, "_dev", (obs, jnp.arange(self.tau.size, dtype=jnp.int32),
+                                              args))
+        return self._dev
+
+    def _full(self, x):
+        P, xfix = self._place
+        return np.asarray(x, dtype=float) @ P + xfix
+
+    def batch(self, x) -> np.ndarray:
+        """(W, d) log10 parameters -> (W,) log L (-inf where not finite)."""
+        obs, ex, args = self._args()
+        return np.asarray(_batch(jnp.asarray(self._full(x)), obs, ex, *args))
+
+    def __call__(self, x):
+        x = np.asarray(x, dtype=float)
+        return float(self.batch(x[None])[0]) if x.ndim == 1 else self.batch(x)
+
+    def value_and_grad(self, x):
+        obs, ex, args = self._args()
+        v, g = _value_grad(jnp.asarray(self._full(x)), obs, ex, *args)
+        return float(v), self._place[0] @ np.asarray(g)
+
+    # ---- NumPy side, linear parameters theta (S, d) in names order ---------------------
+    def moments(self, theta):
+        """Mean (S, n_tau) and covariance (S, n_tau, n_tau) at linear parameters (S, d)."""
+        theta = np.atleast_2d(np.asarray(theta, dtype=float))
+        _, _, args = self._args()
+        x = self._full(np.log10(np.maximum(theta, 1e-300)))
+        mu, V = _moments_batch(jnp.asarray(x), *args)
+        return np.asarray(mu), np.asarray(V)
+
+    def marginal_cdf(self, theta, obs):
+        """(S, n_tau) gamma-marginal cdf P(avar_i <= obs_i | theta_s)."""
+        return gamma_copula.marginal_cdf(*self.moments(theta), obs)
+
+    def replicate(self, theta, seed=None):
+        """(S, n_tau) replicated AVAR curves: one gamma-copula draw per row of `theta`."""
+        from noisefit.validation import as_generator
+
+        return gamma_copula.replicate(*self.moments(theta), as_generator(seed))
+
+    def components(self, theta_row, tau=None) -> dict:
+        """Each term's AVAR at one linear parameter row (names order): name -> (n_tau,)."""
+        vals = dict(zip(self.names, np.asarray(theta_row, dtype=float)))
+        p = NoiseParams(**{n: vals.get(n, 0.0) for n in NAMES})
+        terms = self.model.terms_at(vals)
+        tau = self.tau if tau is None else np.asarray(tau, dtype=float)
+        comp = theory.component_avar(p, tau, dt=self.dt, extra=terms)
+        return {k: np.asarray(v, dtype=float) for k, v in comp.items()}
+

@@ -1,0 +1,137 @@
+"""The posterior of an AVAR model with extra terms: its fit record and predictive.
+
+:func:`fit_posterior` samples the model from its likelihood maximum
+(:func:`noisefit.avar_model_fit.fit_max`) with :func:`noisefit.posterior.sample_posterior` and
+wraps the result as a Posterior (method "avar") whose ``fit`` is an :class:`AvarModelFit` and
+whose ``predictive`` is a :class:`ModelPredictive` (the interface of
+:class:`noisefit.predictive.AvarPredictive`: replicated AVAR curves by the gamma copula of
+:class:`noisefit.avar_model_likelihood.ModelLikelihood`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import NamedTuple
+
+import numpy as np
+
+from noisefit.avar_model_fit import ModelMax
+from noisefit.avar_model_likelihood import ModelLikelihood
+from noisefit.avar_model_terms import param_unit
+from noisefit.params import NAMES
+
+__all__ = ["AvarModelFit", "ModelPredictive", "fit_posterior", "extra_summary_rows",
+           "is_model_fit"]
+
+
+class AvarModelFit(NamedTuple):
+    """What the AVAR path did with a model beyond eq. (14) (``Posterior.fit``): ``tau_range``
+    (s), ``n_tau_fit``, ``likelihood_build_seconds``, ``start``, ``model`` (label, e.g.
+    ``QNBKR + LowPass + Sinusoid``), ``terms`` (the extra terms at the posterior median, as
+    ``as_dict()``), ``chosen`` (the extra terms' kinds), ``selection`` (the steps of
+    :func:`choose_model`, empty when the model was given), ``criterion`` (how it was chosen)."""
+
+    tau_range: tuple
+    n_tau_fit: int
+    likelihood_build_seconds: float
+    start: str
+    model: str
+    terms: tuple
+    chosen: tuple
+    selection: tuple
+    criterion: str
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class ModelPredictive:
+    """Posterior predictive of the empirical AVAR under a model with extra terms (the same
+    interface as :class:`noisefit.predictive.AvarPredictive`): ``theta`` (S, d) linear draws
+    in ``likelihood.names`` order."""
+
+    av: object
+    theta: np.ndarray
+    likelihood: ModelLikelihood
+    tau_range: tuple | None = None
+    _cache: dict = dataclasses.field(default_factory=dict, repr=False)
+
+    def _draw(self, n, rng):
+        total = self.theta.shape[0]
+        idx = rng.choice(total, size=min(n, total), replace=n > total)
+        return self.theta[idx]
+
+    def band(self, tau=None, levels=(0.05, 0.5, 0.95), *, draws: int = 400, seed=0):
+        from noisefit.results import PredictiveAVAR
+        from noisefit.validation import as_generator, check_level
+
+        levels = tuple(check_level(q, "levels", closed=True) for q in np.atleast_1d(levels))
+        rng = as_generator(seed)
+        theta = self._draw(draws, rng)
+        lik = self.likelihood
+        if tau is not None and not (np.shape(tau) == lik.tau.shape and np.allclose(tau, lik.tau)):
+            lik = ModelLikelihood.build(lik.model, tau, lik.n_samples, lik.dt, None)
+        mu, _ = lik.moments(theta)
+        rep = lik.replicate(theta, rng)
+        return PredictiveAVAR(tau=np.asarray(lik.tau), levels=levels,
+                              model=np.quantile(mu, levels, axis=0),
+                              replicated=np.quantile(rep, levels, axis=0))
+
+    def check(self, *, draws: int = 1000, seed=0):
+        from noisefit.predictive import _frame, _in_range
+        from noisefit.validation import as_generator
+
+        key = ("check", int(draws), int(seed))
+        if key not in self._cache:
+            rng = as_generator(seed)
+            theta = self._draw(draws, rng)
+            obs = np.asarray(self.av.avar, dtype=float)
+            p_lower = self.likelihood.marginal_cdf(theta, obs).mean(axis=0)
+            rep = self.likelihood.replicate(theta[: min(len(theta), 400)], rng)
+            lo, hi = np.quantile(rep, [0.05, 0.95], axis=0)
+            tau = np.asarray(self.av.tau, dtype=float)
+            self._cache[key] = _frame(tau, obs, lo, hi, p_lower, _in_range(tau, self.tau_range))
+        return self._cache[key].copy()
+
+    def components(self) -> dict:
+        """Each term's AVAR (u^2) at the posterior median, name -> (n_tau,) (plots)."""
+        return self.likelihood.components(np.median(self.theta, axis=0))
+
+
+def fit_posterior(av, mm: ModelMax, *, walkers, steps, max_steps, seed, progress, units, level,
+                  selection=(), criterion="given"):
+    """Sample the model of `mm` from its maximum and wrap a Posterior (method "avar")."""
+    from noisefit.posterior import sample_posterior, upper_limits_from_avar
+
+    lik = mm.likelihood
+    post = sample_posterior(lik.batch, lik.names, mm.prior, mm.x, walkers=walkers, steps=steps,
+                            max_steps=max_steps, seed=seed, progress=progress, method="avar",
+                            units=units, level=level)
+    theta = np.stack([np.asarray(post.samples[n], dtype=float) for n in lik.names], axis=1)
+    med = dict(zip(lik.names, np.median(theta, axis=0)))
+    terms = mm.model.terms_at(med)
+    fit = AvarModelFit(tau_range=(float(av.tau[0]), float(av.tau[-1])), n_tau_fit=int(av.tau.size),
+                       likelihood_build_seconds=mm.seconds, start="maximum of the exact likelihood",
+                       model=mm.model.label(), terms=tuple(t.as_dict() for t in terms),
+                       chosen=tuple(t.KIND for t in terms), selection=tuple(selection),
+                       criterion=criterion)
+    five = [n for n in lik.names if n in NAMES]
+    upper = upper_limits_from_avar(post.samples, five, av, fit.tau_range)
+    upper.update({n: False for n in lik.names if n not in NAMES})
+    pred = ModelPredictive(av=av, theta=theta, likelihood=lik, tau_range=fit.tau_range)
+    return dataclasses.replace(post, fit=fit, upper_limits=upper, predictive=pred, av=av)
+
+
+def extra_summary_rows(post, level) -> list[dict]:
+    """summary() rows for the dotted extra parameters (with their units)."""
+    rows = []
+    iv = post.interval(level)
+    for n in post.names:
+        if n in NAMES:
+            continue
+        rows.append({"parameter": n, "unit": param_unit(n, post.units),
+                     "median": float(np.median(post.samples[n])), "lo": iv[n][0], "hi": iv[n][1],
+                     "upper_limit": False})
+    return rows
+
+
+def is_model_fit(fit) -> bool:
+    return isinstance(fit, AvarModelFit)
