@@ -355,6 +355,10 @@ def _fit_channels(rec, y, methods, claims, args, log) -> tuple[list, list]:
                     reason = f"numerical failure ({err})"
                 else:
                     reason = " ".join(str(err).split()) or type(err).__name__
+            except (RuntimeError, FloatingPointError) as err:
+                # an iterative solver that did not converge (scipy's nnls, an optimiser) on
+                # this channel: recorded as its reason, the other channels go on
+                reason = f"numerical failure in {type(err).__name__}: {err}"
         failed.append((name, reason))
         print(f"noisefit analyze: error: channel {name!r} not analysed: {reason}", file=sys.stderr)
     return channels, failed

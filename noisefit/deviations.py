@@ -81,10 +81,6 @@ __all__ = [
     "FREQ_UNITS",
 ]
 
-# Temporary alias: noisefit.io still imports this old private name; its home is
-# noisefit.clock_data.check_input_kind (public), to which io is being switched.
-_check_input_kind = check_input_kind
-
 #: Deviations `deviation` computes.
 KINDS = ("adev", "mdev", "tdev", "hdev", "totdev")
 #: Named tau grids.

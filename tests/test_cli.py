@@ -313,3 +313,29 @@ def test_atomic_write_helpers(tmp_path):
         atomic_write_text(tmp_path, "x")
     with pytest.raises(FileNotFoundError, match="does not exist"):
         atomic_write_text(tmp_path / "no" / "x.txt", "x")
+
+
+def test_solver_failure_in_one_channel_is_isolated(tmp_path, capsys, monkeypatch):
+    # A fit whose iterative solver gives up (scipy's nnls raised "Maximum number of
+    # iterations reached" on a real ADIS16405 channel) must be recorded as that channel's
+    # reason, not end the run with a traceback: the other channels are still written.
+    real = nf.lsq_fit
+
+    def flaky(av, *a, **k):
+        if np.max(av.avar) > 1e-3:  # the noisier channel only
+            raise RuntimeError("Maximum number of iterations reached.")
+        return real(av, *a, **k)
+
+    monkeypatch.setattr(nf, "lsq_fit", flaky)
+    rng = np.random.default_rng(2)
+    n = 6000
+    path = tmp_path / "two.csv"
+    cols = np.column_stack([rng.normal(size=n) * 0.01, rng.normal(size=n) * 1.0])
+    path.write_text("gx,gz\n" + "".join(",".join(f"{v:.8g}" for v in r) + "\n" for r in cols))
+    rc = main(["analyze", str(path), "--rate", "10", "--units", "deg/s", "--method", "lsq",
+               "--out", str(tmp_path / "rep"), "--quiet"])
+    err = capsys.readouterr().err
+    assert rc == 3
+    assert "channel 'gz' not analysed: numerical failure in RuntimeError" in err
+    doc = json.loads((tmp_path / "rep" / "results.json").read_text())
+    assert [c["name"] for c in doc["channels"]] == ["gx"]
