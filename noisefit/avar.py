@@ -49,8 +49,6 @@ gaps. The lag-1 noise identification uses the groups of m samples with no missin
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from noisefit.avar_edf import ALPHAS, check_alpha, edf_array, greenhall_edf  # noqa: F401  (public name kept at its old path)
@@ -135,7 +133,8 @@ def allan_variance(y, dt: float, *, taus="octave", overlapping: bool = True, alp
         as rate data. Both give ``units="1"`` (fractional frequency). Phase data passed as
         rate are not converted: a time unit in ``units`` then raises, and a curve that rises
         from the first tau (ADEV slope above +0.25 over m = 1..4, the signature of an
-        integrated signal such as phase or angle) gives a :class:`PhaseDataWarning`.
+        integrated signal such as phase or angle, and still above it up to m = 64) gives a
+        :class:`PhaseDataWarning`.
     nominal_hz : float or None
         The nominal frequency f0 in Hz for ``data_type="freq"`` with ``units="Hz"``.
 
@@ -263,23 +262,29 @@ _PHASE_SLOPE = 0.25
 
 
 def _warn_if_phase_like(m, avar) -> None:
-    """PhaseDataWarning when the ADEV rises from m = 1 to m = 4 with slope > +0.25 in every
-    channel: rate data of a sensor are white noise or quantization there (slope -1/2 or -1);
-    phase or angle passed as rate is a random walk or smoother (+1/2 or more)."""
+    """PhaseDataWarning when the ADEV rises with slope > +0.25 from m = 1 to 4 and again from
+    m = 4 to 64 (or the longest m, if at least 16) in every channel: phase or angle passed as
+    rate is a random walk or smoother there (+1/2 or more). Rate data of a sensor fall there
+    (white noise -1/2, quantization -1); a sensor's filter raises only the first taus (a
+    moving average of up to 16 taps, a low-pass of up to a 10-sample time constant: slope
+    below +0.05 from m = 4 to 64), so it does not trigger the warning."""
     import warnings
 
-    idx = np.flatnonzero(np.isin(m, (1, 4)))
-    if idx.size != 2:
+    m = np.asarray(m)
+    far = m[(m >= 16) & (m <= 64)]
+    marks = (1, 4) + ((int(far.max()),) if far.size else ())
+    idx = np.flatnonzero(np.isin(m, marks))
+    if idx.size != len(marks):
         return
     a = np.atleast_2d(np.asarray(avar).T).T[idx]
     with np.errstate(divide="ignore", invalid="ignore"):
-        slope = 0.5 * np.log(a[1] / a[0]) / math.log(4.0)
+        slope = 0.5 * np.log(a[1:] / a[:-1]) / np.log(m[idx][1:] / m[idx][:-1])[:, None]
     if np.all(np.isfinite(slope)) and np.all(slope > _PHASE_SLOPE):
-        warnings.warn(f"the Allan deviation rises from the first tau (slope {float(np.min(slope)):+.2f} "
-                      "over m = 1..4): rate data of a sensor fall there. If these are a clock's "
-                      "time error (phase) or an integrated angle, pass data_type='phase'; if the "
-                      "rate really is a random walk, ignore this warning", PhaseDataWarning,
-                      stacklevel=3)
+        warnings.warn(f"the Allan deviation rises from the first tau (slope {float(np.min(slope[0])):+.2f} "
+                      f"over m = 1..4, {float(np.min(slope[-1])):+.2f} up to m = {marks[-1]}): rate "
+                      "data of a sensor fall there. If these are a clock's time error (phase) or an "
+                      "integrated angle, pass data_type='phase'; if the rate really is a random "
+                      "walk, ignore this warning", PhaseDataWarning, stacklevel=3)
 
 
 def _gapfree_sums(x, m, overlapping, *, identify, sx):

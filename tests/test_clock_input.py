@@ -146,6 +146,16 @@ def test_phase_passed_as_rate_warns(s32):
         assert good.adev[0] == pytest.approx(0.29223, abs=1e-5)    # Stable32's 2.9223e-01
         y = nf.simulate(nf.NoiseParams(N=1e-3, K=1e-6), 20000, 0.01, seed=0)
         nf.allan_variance(y, 0.01)                                 # gyro data: no warning
+        # a sensor's filter raises only the first taus (theory: ADEV slope +0.27..+0.37 over
+        # m = 1..4, below +0.05 from 4 to 64 for these): rate data, no warning
+        from noisefit import theory
+
+        for f in (theory.MovingAverage(4), theory.MovingAverage(16), theory.LowPass(0.9)):
+            yf = nf.simulate(nf.NoiseParams(N=1e-3), 20000, 0.01, seed=1, extra=(f,))
+            nf.allan_variance(yf, 0.01)
+    # a random walk of the rate (white FM phase read as rate) keeps rising: still warned
+    with pytest.warns(PhaseDataWarning):
+        nf.allan_variance(np.cumsum(np.random.default_rng(2).standard_normal(20000)), 1.0)
 
 
 def test_load_clock_units(s32, tmp_path):
