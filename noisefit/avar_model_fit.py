@@ -31,6 +31,7 @@ import scipy.optimize
 from noisefit import theory
 from noisefit.avar_model_likelihood import ModelLikelihood
 from noisefit.avar_model_terms import MA_MAX_L, AvarModel
+from noisefit.lsq import weighted_nnls
 from noisefit.priors import LogUniformPrior, default_prior
 from noisefit.theory_extra import moving_average_unit
 
@@ -147,7 +148,7 @@ def _grid_start(av, model: AvarModel, prior: LogUniformPrior, fixed_l: bool = Fa
         combos = [c + [t] for c in combos for t in g]
     for shapes in combos:
         X = _design(av, model, shapes)
-        coef, _ = scipy.optimize.nnls(X / sig[:, None], avar / sig)
+        coef = weighted_nnls(X, avar, sig)
         res = float(np.sum(((X @ coef - avar) / sig) ** 2))
         if res < best[0]:
             best = (res, shapes, coef)

@@ -76,7 +76,7 @@ class ModelPredictive:
                               replicated=np.quantile(rep, levels, axis=0))
 
     def check(self, *, draws: int = 1000, seed=0):
-        from noisefit.predictive import _frame, _in_range
+        from noisefit.predictive import check_frame, in_tau_range
         from noisefit.validation import as_generator
 
         key = ("check", int(draws), int(seed))
@@ -88,7 +88,7 @@ class ModelPredictive:
             rep = self.likelihood.replicate(theta[: min(len(theta), 400)], rng)
             lo, hi = np.quantile(rep, [0.05, 0.95], axis=0)
             tau = np.asarray(self.av.tau, dtype=float)
-            self._cache[key] = _frame(tau, obs, lo, hi, p_lower, _in_range(tau, self.tau_range))
+            self._cache[key] = check_frame(tau, obs, lo, hi, p_lower, in_tau_range(tau, self.tau_range))
         return self._cache[key].copy()
 
     def components(self) -> dict:

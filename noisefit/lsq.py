@@ -233,12 +233,18 @@ def _nnls(A, avar, edf, weights):
 def weighted_nnls(A, b, sigma) -> np.ndarray:
     """Non-negative x minimising ``||(A x - b) / sigma||``: NNLS of (A / sigma) x = b / sigma
     (Lawson-Hanson, ``scipy.optimize.nnls``), with the columns scaled to unit norm for
-    conditioning (the unit curves span many decades; scaling does not change the solution)."""
+    conditioning (the unit curves span many decades; scaling does not change the solution).
+    Where Lawson-Hanson stops at its iteration cap (nearly collinear columns, e.g. a grid of
+    filter or sinusoid shapes), the bounded-variable solver ``scipy.optimize.lsq_linear``
+    solves the same problem."""
     As = A / sigma[:, None]
     bs = b / sigma
     norms = np.linalg.norm(As, axis=0)
     norms = np.where(norms > 0, norms, 1.0)
-    xs, _ = scipy.optimize.nnls(As / norms, bs, maxiter=50 * A.shape[1])
+    try:
+        xs, _ = scipy.optimize.nnls(As / norms, bs, maxiter=50 * A.shape[1])
+    except RuntimeError:  # "Maximum number of iterations reached"
+        xs = scipy.optimize.lsq_linear(As / norms, bs, bounds=(0.0, np.inf), method="bvls").x
     return xs / norms
 
 

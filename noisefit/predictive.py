@@ -28,13 +28,17 @@ from noisefit.validation import as_generator, check_level
 __all__ = ["AvarPredictive", "EdfPredictive"]
 
 
-def _in_range(tau, tau_range):
+def in_tau_range(tau, tau_range):
+    """Mask of the taus (s) inside ``tau_range`` = (tau_min, tau_max) (all if None), to 1e-9."""
     if tau_range is None:
         return np.ones(tau.shape, bool)
     return (tau >= tau_range[0] * (1 - 1e-9)) & (tau <= tau_range[1] * (1 + 1e-9))
 
 
-def _frame(tau, obs, lo, hi, p_lower, used):
+def check_frame(tau, obs, lo, hi, p_lower, used):
+    """The table of a predictive ``check()``: per tau the observed AVAR, the 5-95% band, the
+    lower-tail probability, its two-sided p-value, ``misfit`` (p < MISFIT_P), the direction
+    and whether the fit used the tau."""
     import pandas as pd
 
     p = 2 * np.minimum(p_lower, 1 - p_lower)
@@ -116,7 +120,7 @@ class AvarPredictive:
             p_lower = lik.marginal_cdf(theta, obs).mean(axis=0)
             rep = lik.replicate(theta[: min(len(theta), 400)], rng)
             lo, hi = np.quantile(rep, [0.05, 0.95], axis=0)
-            frame = _frame(tau, obs, lo, hi, p_lower, _in_range(tau, self.tau_range))
+            frame = check_frame(tau, obs, lo, hi, p_lower, in_tau_range(tau, self.tau_range))
             if key is None:
                 return frame
             self._cache[key] = frame
@@ -160,4 +164,4 @@ class EdfPredictive:
         p_lower = scipy.special.gammainc(k, obs * k / mu)
         lo = scipy.stats.gamma.ppf(0.05, k, scale=mu / k)
         hi = scipy.stats.gamma.ppf(0.95, k, scale=mu / k)
-        return _frame(tau, obs, lo, hi, p_lower, _in_range(tau, self.tau_range))
+        return check_frame(tau, obs, lo, hi, p_lower, in_tau_range(tau, self.tau_range))

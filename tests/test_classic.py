@@ -297,3 +297,26 @@ def test_bad_input():
         slope_fit(av, level=1.5)
     with pytest.raises(TypeError, match="refine"):
         slope_fit(av, refine="yes")
+
+
+def test_weighted_nnls_falls_back_when_lawson_hanson_gives_up(monkeypatch):
+    # Oracle: scipy's Lawson-Hanson NNLS on a well-posed problem. Where it raises its
+    # "Maximum number of iterations reached" (it did on a real ADIS16405 curve in the model
+    # start), the bounded-variable least squares must give the same non-negative solution.
+    import scipy.optimize
+
+    from noisefit.lsq import weighted_nnls
+
+    rng = np.random.default_rng(5)
+    A = np.abs(rng.normal(size=(20, 5))) * np.logspace(-6, 2, 5)
+    b = A @ np.array([1.0, 0.0, 2.0, 0.5, 0.0]) + 0.01 * rng.normal(size=20) * A.sum(axis=1)
+    sigma = 0.1 * np.abs(b) + 1e-12
+    want = weighted_nnls(A, b, sigma)
+
+    def gives_up(*a, **k):
+        raise RuntimeError("Maximum number of iterations reached.")
+
+    monkeypatch.setattr(scipy.optimize, "nnls", gives_up)
+    got = weighted_nnls(A, b, sigma)
+    np.testing.assert_allclose(got, want, rtol=1e-6, atol=1e-12 * np.max(want))
+    assert np.all(got >= 0)
