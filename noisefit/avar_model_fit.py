@@ -45,6 +45,8 @@ def model_prior(av, model: AvarModel, base: LogUniformPrior | None = None) -> Lo
     T = av.n_samples * av.dt
     amp = (0.01 * math.sqrt(avar.min()), 10.0 * math.sqrt(avar.max()))
     bounds, knee = dict(base.bounds), dict(base.knee)
+    if "N" in bounds and any(t.IS_FILTER for t in model.extra):
+        bounds["N"] = _filtered_n_bounds(av, model)
     for key, t in zip(model.keys, model.extra):
         if isinstance(t, theory.GaussMarkov):
             bounds[f"{key}.sigma"] = amp
@@ -55,6 +57,27 @@ def model_prior(av, model: AvarModel, base: LogUniformPrior | None = None) -> Lo
         elif isinstance(t, theory.LowPass):
             bounds[f"{key}.a"] = (1e-3, 0.995)
     return LogUniformPrior({n: bounds[n] for n in model.names}, knee)
+
+
+def _filtered_n_bounds(av, model: AvarModel) -> tuple[float, float]:
+    """N's bounds where a filter term divides white noise at the first taus: the default
+    prior's rule (PRIOR_LO, PRIOR_HI times min over tau of sqrt(avar / unit_N)), with unit_N
+    the white-noise curve through the strongest filter the model's prior allows (a moving
+    average of max(L, MA_MAX_L) taps, a LowPass at a = 0.995). The unfiltered unit curve
+    would cap N at the filtered AVAR of m = 1, below the sensor's true N (a 13-tap moving
+    average puts AVAR(1) 169x under the white line, and the cap 13x under the truth)."""
+    from noisefit.priors import PRIOR_HI, PRIOR_LO
+
+    avar = np.asarray(av.avar, float)
+    m = np.rint(np.asarray(av.tau, float) / av.dt).astype(np.int64)
+    unit = 1.0 / (m * av.dt)
+    for t in model.extra:
+        if isinstance(t, theory.MovingAverage):
+            unit = np.minimum(unit, moving_average_unit(m, max(int(t.L), MA_MAX_L)) / av.dt)
+        elif isinstance(t, theory.LowPass):
+            unit = np.minimum(unit, _lp_unit_np(0.995, m, av.dt))
+    base = float(np.min(np.sqrt(avar / unit)))
+    return base * PRIOR_LO, base * PRIOR_HI
 
 
 def _lp_unit_np(a, m, dt):

@@ -89,3 +89,23 @@ def test_posterior_with_extra_terms_and_auto():
     assert auto.fit.terms[0] == {"term": "MovingAverage", "L": 8}
     assert auto.fit.selection[0].model == "QNBKR"
     assert auto.predictive.check()["misfit"].mean() <= 0.1
+
+
+def test_a_strong_filter_does_not_cap_n_below_the_truth():
+    # Truth by construction: white noise N = 0.01 through a 13-tap moving average (60,000
+    # samples). The filter puts AVAR(1) 169x under the white line, so the default prior's
+    # rule on the unfiltered unit curve capped N at 0.0077; the model then chose
+    # GaussMarkov + 2 sinusoids, N was pinned at the cap and claims at 0.5x the truth came out
+    # "consistent" (benchmarks/study_real_sensors.py, seed 2010). With the filtered unit
+    # curve the cap clears the truth, auto chooses the moving average, and N at the maximum
+    # lies within 3 standard errors of the truth (se = N / sqrt(2 * edf at the longest
+    # white-noise tau) is about 0.6% here; 3 se = 2%).
+    y = nf.simulate(nf.NoiseParams(N=0.01), 60_000, DT, seed=2010,
+                    extra=(theory.MovingAverage(13),))
+    av = nf.allan_variance(y, DT, units="deg/s")
+    prior = am.model_prior(av, am.AvarModel.make("QNBKR", (theory.MovingAverage(13),), DT))
+    assert prior.bounds["N"][1] > 0.01 * 3
+    mm, _ = am.choose_model(av, "QNBKR")
+    assert "MovingAverage" in mm.model.label()
+    n_hat = 10 ** mm.x[list(mm.likelihood.names).index("N")]
+    assert abs(n_hat / 0.01 - 1) < 0.02
