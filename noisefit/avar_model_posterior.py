@@ -114,7 +114,9 @@ def fit_posterior(av, mm: ModelMax, *, walkers, steps, max_steps, seed, progress
                        chosen=tuple(t.KIND for t in terms), selection=tuple(selection),
                        criterion=criterion)
     five = [n for n in lik.names if n in NAMES]
-    upper = upper_limits_from_avar(post.samples, five, av, fit.tau_range)
+    comp = lik.components(np.array([med[n] for n in lik.names]), tau=av.tau)
+    other = sum((v for k, v in comp.items() if k not in NAMES), np.zeros(av.tau.size))
+    upper = upper_limits_from_avar(post.samples, five, av, fit.tau_range, extra_avar=other)
     upper.update({n: False for n in lik.names if n not in NAMES})
     pred = ModelPredictive(av=av, theta=theta, likelihood=lik, tau_range=fit.tau_range)
     return dataclasses.replace(post, fit=fit, upper_limits=upper, predictive=pred, av=av)
