@@ -199,56 +199,23 @@ def kalman_posterior(y, dt: float, *, components="QNBKR", prior=None, walkers: i
     from noisefit.avar import allan_variance
 
     t0 = time.perf_counter()
-    comps = parse_components(components)
-    names = tuple(n for n in comps if n != "R")
-    if not names:
-        raise ValueError(f"components={components!r}: R alone is a regression, not noise; add "
-                         "N, Q, B or K")
+    comps, names = _sampled_components(components)
     dt = check_dt(dt)
     y = check_series(y, "y")
     units = check_units(units)
     m = block_length(block, y.shape[0], max_samples)
-    yb = y if m == 1 else block_means(y, m)
-    n_used = int(np.sum(~np.isnan(yb)))
-    if n_used < 16:
-        raise ValueError(f"y gives {n_used} usable block means of {m} samples; the posterior "
-                         "needs at least 16: use a smaller block or a longer record")
-    from noisefit import theory
-
-    terms = theory.check_extra(extra)
-    if m > 1 and any(t.IS_FILTER for t in terms):
-        raise ValueError(f"extra holds a filter ({[t.KIND for t in terms if t.IS_FILTER]}), which "
-                         f"acts on samples, but block={m}: use block=1 (or a shorter record)")
+    yb, n_used = _usable_blocks(y, m)
+    terms = _check_extra_for_block(extra, m)
     av = allan_variance(longest_run(y), dt, units=units)
     user_prior = prior
     prior, prior_r = _priors(prior, av, comps, names)
-    x_extra = np.zeros(0)
-    if terms:
-        xnames = extra_param_names(terms)
-        bounds = default_extra_bounds(av, terms, n_used, m * dt)
-        if isinstance(user_prior, LogUniformPrior):
-            bounds.update({k: v for k, v in user_prior.bounds.items() if k in bounds})
-        knee = ({k: v for k, v in user_prior.knee.items() if k in bounds}
-                if isinstance(user_prior, LogUniformPrior) else {})
-        prior = LogUniformPrior({**prior.bounds, **bounds}, {**prior.knee, **knee})
-        names = (*names, *xnames)
-        x_extra = np.array([math.log10(max(float(getattr(t, f.name)), 1e-300))
-                            for t in terms for f in dataclasses.fields(t) if f.name != "L"])
+    prior, names, x_extra = _with_extra_terms(prior, user_prior, av, terms, names, n_used, m * dt)
     lik = build_loglik(yb, m * dt, components=comps, flicker_per_decade=flicker_per_decade,
                        extra=terms).log10(names, max(1, int(walkers) // 2))
     rng = as_generator(seed)
-    lb = prior.log10_bounds
-    k5 = len(names) - len(x_extra)
-    x_lsq, how = _avar_start(av, comps, names[:k5], lb[:k5])
-    if len(x_extra):
-        x_lsq = np.concatenate([x_lsq, np.clip(x_extra, lb[k5:, 0], lb[k5:, 1])[None, :]], axis=1)
-        how += " (extra terms: the values given)"
-    starts = np.vstack([x_lsq, prior.sample(2 * int(walkers) - 1, rng)])
+    starts, how = _ml_starts(av, comps, names, prior, x_extra, int(walkers), rng)
     if progress:
-        from tqdm.auto import tqdm
-
-        tqdm.write("kalman posterior: maximum likelihood (compiling the filter for "
-                   f"{yb.shape[0]} samples)")
+        _say_compiling(yb.shape[0])
     ml = maximum_likelihood(lik, prior.log10_bounds, starts)
     t_ml = time.perf_counter() - t0
     post = sample_posterior(lik.batch, names, prior, prior.clip(ml.x), walkers=walkers,
@@ -263,6 +230,78 @@ def kalman_posterior(y, dt: float, *, components="QNBKR", prior=None, walkers: i
                     start=how, seconds_total=time.perf_counter() - t0)
     return dataclasses.replace(post, fit=fit, upper_limits=upper, av=av,
                                predictive=AvarPredictive.from_samples(av, post.samples))
+
+
+def _sampled_components(components) -> tuple[tuple, tuple]:
+    """The components and the names emcee samples (all but R, a regression)."""
+    comps = parse_components(components)
+    names = tuple(n for n in comps if n != "R")
+    if not names:
+        raise ValueError(f"components={components!r}: R alone is a regression, not noise; add "
+                         "N, Q, B or K")
+    return comps, names
+
+
+def _usable_blocks(y: np.ndarray, m: int) -> tuple[np.ndarray, int]:
+    """The block means of `m` samples of `y` (y itself for m = 1) and how many are not NaN
+    (at least 16, else ValueError)."""
+    yb = y if m == 1 else block_means(y, m)
+    n_used = int(np.sum(~np.isnan(yb)))
+    if n_used < 16:
+        raise ValueError(f"y gives {n_used} usable block means of {m} samples; the posterior "
+                         "needs at least 16: use a smaller block or a longer record")
+    return yb, n_used
+
+
+def _check_extra_for_block(extra, m: int) -> tuple:
+    """The extra terms (noisefit.theory), refusing a filter on block means (m > 1): a filter
+    acts on samples."""
+    from noisefit import theory
+
+    terms = theory.check_extra(extra)
+    if m > 1 and any(t.IS_FILTER for t in terms):
+        raise ValueError(f"extra holds a filter ({[t.KIND for t in terms if t.IS_FILTER]}), which "
+                         f"acts on samples, but block={m}: use block=1 (or a shorter record)")
+    return terms
+
+
+def _with_extra_terms(prior, user_prior, av, terms, names, n_used: int, dt_used: float):
+    """The prior, the sampled names and the log10 start values with the extra terms'
+    parameters added: bounds from `user_prior` where it names them, else
+    :func:`default_extra_bounds` for `n_used` samples of `dt_used` s. Without extra terms:
+    `prior`, `names` and no start values."""
+    if not terms:
+        return prior, names, np.zeros(0)
+    bounds = default_extra_bounds(av, terms, n_used, dt_used)
+    if isinstance(user_prior, LogUniformPrior):
+        bounds.update({k: v for k, v in user_prior.bounds.items() if k in bounds})
+    knee = ({k: v for k, v in user_prior.knee.items() if k in bounds}
+            if isinstance(user_prior, LogUniformPrior) else {})
+    prior = LogUniformPrior({**prior.bounds, **bounds}, {**prior.knee, **knee})
+    names = (*names, *extra_param_names(terms))
+    x_extra = np.array([math.log10(max(float(getattr(t, f.name)), 1e-300))
+                        for t in terms for f in dataclasses.fields(t) if f.name != "L"])
+    return prior, names, x_extra
+
+
+def _say_compiling(n: int) -> None:
+    """The progress line before the maximum-likelihood search (which compiles the filter)."""
+    from tqdm.auto import tqdm
+
+    tqdm.write(f"kalman posterior: maximum likelihood (compiling the filter for {n} samples)")
+
+
+def _ml_starts(av, comps, names, prior, x_extra, walkers: int, rng) -> tuple[np.ndarray, str]:
+    """Candidate starts of the maximum-likelihood search (log10, order `names`): the AVAR
+    least-squares start (:func:`_avar_start`, the extra terms at their given values) and
+    ``2 walkers - 1`` draws from the prior; with how the first was found."""
+    lb = prior.log10_bounds
+    k5 = len(names) - len(x_extra)
+    x_lsq, how = _avar_start(av, comps, names[:k5], lb[:k5])
+    if len(x_extra):
+        x_lsq = np.concatenate([x_lsq, np.clip(x_extra, lb[k5:, 0], lb[k5:, 1])[None, :]], axis=1)
+        how += " (extra terms: the values given)"
+    return np.vstack([x_lsq, prior.sample(2 * walkers - 1, rng)]), how
 
 
 _GM_ADEV_PEAK = 0.6174   # max ADEV / sigma of a Gauss-Markov rate (at tau = 1.89 Tc)
