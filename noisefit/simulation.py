@@ -69,7 +69,7 @@ import scipy.fft
 import scipy.signal
 
 from noisefit.params import NAMES, NoiseParams
-from noisefit.validation import as_generator, check_dt, check_int
+from noisefit.validation import as_generator, check_dt, check_int, is_tracer
 
 __all__ = ["simulate"]
 
@@ -328,7 +328,7 @@ def _check_extra(extra) -> tuple:
     for t in terms:
         for f in dataclasses.fields(t):
             v = getattr(t, f.name)
-            if np.ndim(v) != 0 or theory._is_tracer(v):
+            if np.ndim(v) != 0 or is_tracer(v):
                 raise TypeError(f"{t.KIND}.{f.name} must be a scalar number to simulate, got "
                                 f"{v!r}; simulate one parameter set at a time")
     return terms

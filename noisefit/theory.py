@@ -81,14 +81,6 @@ __all__ = ["EXTRA_TERMS", "FLICKER_COEF", "GaussMarkov", "LowPass", "MovingAvera
            "avar", "check_extra", "component_avar", "extra_autocovariance", "extra_avar",
            "extra_names", "flicker_unit", "gauss_markov_avar", "term_from_dict"]
 
-# temporary private aliases for modules that still read theory._name (simulation.py reads
-# theory._is_tracer): the public names are theory_extra.moving_average_unit,
-# theory_extra.low_pass_unit, theory_kernels.gm_continuous_unit and validation.is_tracer
-_moving_average_unit = moving_average_unit
-_low_pass_unit = low_pass_unit
-_gm_continuous_unit = gm_continuous_unit
-_is_tracer = is_tracer
-
 FLICKER_COEF = 2.0 * math.log(2.0) / math.pi
 """AVAR of flicker rate noise per B^2 (eq. (14)): 2 ln2 / pi = 0.4413."""
 
