@@ -18,7 +18,8 @@ eq. (14) fit's predictive check flags misfit where a feature is present?; which 
 chose. Prints one table (the README's) and writes benchmarks/results/study_real_sensors.json.
 
 Run: ``python benchmarks/study_real_sensors.py [--reps 3] [--n 60000]`` (one core, about
-30 minutes at the defaults).
+10-30 minutes at the defaults); more repetitions with new seeds: ``--rep-start 3 --out
+more.json``, then ``--merge results/a.json results/more.json`` prints the pooled table.
 """
 
 from __future__ import annotations
@@ -135,14 +136,21 @@ def main():
     ap.add_argument("--n", type=int, default=60_000)
     ap.add_argument("--steps", type=int, default=2000)
     ap.add_argument("--kinds", default="eq14,ma,sin,gm,lsb,outl")
+    ap.add_argument("--rep-start", type=int, default=0,
+                    help="first repetition (seeds differ per repetition): run 3..5 after 0..2")
     ap.add_argument("--out", default="study_real_sensors.json",
                     help="file name under benchmarks/results")
+    ap.add_argument("--merge", nargs="+", metavar="JSON",
+                    help="print the table of these earlier runs' files together, run nothing")
     args = ap.parse_args()
+    if args.merge:
+        print(table([r for f in args.merge for r in json.loads(Path(f).read_text())["rows"]]))
+        return
     rows = []
     t0 = time.perf_counter()
     for ik, kind in enumerate(args.kinds.split(",")):
         for mixed in ((True,) if kind == "eq14" else (False, True)):
-            for r in range(args.reps):
+            for r in range(args.rep_start, args.rep_start + args.reps):
                 seed = 1000 * (ik + 1) + 10 * r + int(mixed)
                 rows.append(run_one(kind, mixed, seed, args.n, args.steps))
                 print(f"[{time.perf_counter() - t0:6.0f} s] {kind} mixed={mixed} rep {r}: "
