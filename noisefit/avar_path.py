@@ -254,6 +254,11 @@ def _model_posterior(av, components, *, extra, candidates, prior, walkers, steps
                      f"{', '.join(candidates)} by BIC (a fall >= {am.AUTO_DELTA_BIC:g} with "
                      f"per-tau misfit, or >= {2 * am.AUTO_DELTA_BIC:g}) on the exact likelihood "
                      "at its maximum" + ("; the filter is modelled, no tau is cut" if why else ""))
+        if not mm.model.extra and getattr(fit_av, "missing", 0):
+            return _gapped_five_terms(av, components, mm, selection, criterion, prior=prior,
+                                      walkers=walkers, steps=steps, seed=seed, progress=progress,
+                                      tau_min=t_lo, tau_max=t_hi, max_steps=max_steps,
+                                      level=level, units=units)
     else:
         mm, selection, criterion = _given_model(fit_av, components, tuple(extra), prior), (), "given"
     post = am.fit_posterior(fit_av, mm, walkers=walkers, steps=steps, max_steps=max_steps,
@@ -267,6 +272,24 @@ def _model_posterior(av, components, *, extra, candidates, prior, walkers, steps
                                   tau_range=post.fit.tau_range)
         post = dataclasses.replace(post, predictive=pred, av=av)
     return post
+
+
+def _gapped_five_terms(av, components, mm, selection, criterion, **kw) -> Posterior:
+    """auto on a curve with gaps that needs nothing beyond eq. (14): eq. (14) sampled on the
+    exact covariance of the gap mask (:mod:`noisefit.avar_gaps`, which the extra-term
+    likelihood does not have), with the model choice recorded in an AvarModelFit."""
+    import dataclasses
+
+    from noisefit.avar_model import AvarModelFit
+
+    post = _five_term_posterior(av, parse_components(components), **kw)
+    f = post.fit
+    fit = AvarModelFit(tau_range=f.tau_range, n_tau_fit=f.n_tau_fit,
+                       likelihood_build_seconds=f.likelihood_build_seconds, start=f.start,
+                       model=mm.model.label(), terms=(), chosen=(), selection=tuple(selection),
+                       criterion=criterion + "; with gaps, eq. (14) is sampled on the exact "
+                       "covariance of the gap mask")
+    return dataclasses.replace(post, fit=fit)
 
 
 def _given_model(fit_av, components, extra, prior):

@@ -109,3 +109,27 @@ def test_a_strong_filter_does_not_cap_n_below_the_truth():
     assert "MovingAverage" in mm.model.label()
     n_hat = 10 ** mm.x[list(mm.likelihood.names).index("N")]
     assert abs(n_hat / 0.01 - 1) < 0.02
+
+
+def test_auto_on_a_gapped_curve_without_extra_terms_uses_the_gap_mask_covariance():
+    # The extra-term likelihood has the gap-free covariance only; masked spikes make many
+    # short gaps, and with it N's interval missed the truth in 2 of 6 study datasets
+    # (benchmarks/study_real_sensors.py, "outl + five"). Where auto adds nothing, it must
+    # sample eq. (14) on the gap-mask tensor: the same draws as the five-term path, whose
+    # coverage with gaps is calibrated in benchmarks/calibration_gaps.py (0.961 over 25).
+    import warnings
+
+    from noisefit.sampler import ConvergenceWarning
+
+    y = nf.simulate(nf.NoiseParams(N=0.01, B=2e-3, K=2e-4), 30_000, DT, seed=7)
+    rng = np.random.default_rng(7)
+    for k in rng.choice(29_000, 150, replace=False):
+        y[k:k + 1 + k % 3] = np.nan
+    av = nf.allan_variance(y, DT, units="deg/s")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        auto = avar_posterior(av, components="auto", steps=600, seed=2)
+        five = avar_posterior(av, tau_min=av.tau[0], steps=600, seed=2)
+    assert auto.fit.chosen == () and "gap mask" in auto.fit.criterion
+    for n in "QNBKR":
+        np.testing.assert_allclose(auto.samples[n], five.samples[n], rtol=1e-12)
