@@ -37,6 +37,7 @@ from noisefit import theory
 from noisefit.outliers import detect_outliers, mask_outliers
 
 DT = 0.01
+KINDS = ("eq14", "ma", "sin", "gm", "lsb", "outl")
 BASE = nf.NoiseParams(Q=2e-4, N=0.01, B=2e-3, K=2e-4, R=0.0)
 
 
@@ -135,7 +136,7 @@ def main():
     ap.add_argument("--reps", type=int, default=3)
     ap.add_argument("--n", type=int, default=60_000)
     ap.add_argument("--steps", type=int, default=2000)
-    ap.add_argument("--kinds", default="eq14,ma,sin,gm,lsb,outl")
+    ap.add_argument("--kinds", default=",".join(KINDS))
     ap.add_argument("--rep-start", type=int, default=0,
                     help="first repetition (seeds differ per repetition): run 3..5 after 0..2")
     ap.add_argument("--out", default="study_real_sensors.json",
@@ -148,7 +149,8 @@ def main():
         return
     rows = []
     t0 = time.perf_counter()
-    for ik, kind in enumerate(args.kinds.split(",")):
+    for kind in args.kinds.split(","):
+        ik = KINDS.index(kind)  # seeds by the kind, whichever kinds are run
         for mixed in ((True,) if kind == "eq14" else (False, True)):
             for r in range(args.rep_start, args.rep_start + args.reps):
                 seed = 1000 * (ik + 1) + 10 * r + int(mixed)
