@@ -44,11 +44,11 @@ def one(params, seed):
         warnings.simplefilter("ignore")
         post = nf.avar_posterior(av, seed=seed)
     t_post = time.perf_counter() - t0
-    d = post.diagnostics
+    d = post.diagnostics  # a SamplerInfo; the path's own record (tensor build) is post.fit
     return {"avar": t_av, "lsq": t_lsq, "posterior": t_post,
-            "build": d["likelihood_build_seconds"], "sampling": d["seconds"],
-            "steps": d["n_steps"], "tau_max": max(d["autocorr_time"].values()),
-            "converged": d["converged"]}
+            "build": post.fit.likelihood_build_seconds, "sampling": d.seconds,
+            "steps": d.n_steps, "tau_max": max(d.autocorr_time.values()),
+            "converged": d.converged}
 
 
 def main(argv=None):
