@@ -175,11 +175,11 @@ def main(argv=None):
             warnings.simplefilter("always")
             post = nf.kalman_posterior(yp, DT, units="deg/s")
         total = time.perf_counter() - t0
-        d = post.diagnostics
+        d, f = post.diagnostics, post.fit  # SamplerInfo and KalmanFit
         print(f"  total {total:.1f} s (target < 180 s: {'met' if total < 180 else 'NOT met'}); ML start "
-              f"{d['ml_seconds']:.1f} s, emcee {d['seconds']:.1f} s for {d['n_steps']} steps "
-              f"({1e3 * d['seconds'] / d['n_steps']:.0f} ms/step), converged {d['converged']}, "
-              f"block {d['block']} ({d['n_used']} block means of {d['dt_used']:.2f} s)")
+              f"{f.ml_seconds:.1f} s, emcee {d.seconds:.1f} s for {d.n_steps} steps "
+              f"({1e3 * d.seconds / d.n_steps:.0f} ms/step), converged {d.converged}, "
+              f"block {f.block} ({f.n_used} block means of {f.dt_used:.2f} s)")
         for w in caught:
             print(f"  warning: {w.category.__name__}: {w.message}")
         iv = post.interval(0.9)
