@@ -192,6 +192,7 @@ def avar_posterior(av, *, components="QNBKR", prior: LogUniformPrior | None = No
             return _model_posterior(av, components, extra=(), candidates=FILTERS, units=units,
                                     why=f"a filtered start (AVAR {deficit[0]:.0%} below the "
                                         "white-noise line at the first tau)", **kw)
+        kw["tau_min"] = float(av.tau[0])  # not filtered: every tau (detected once)
     return _five_term_posterior(av, names, units=units, **kw)
 
 
@@ -201,9 +202,8 @@ def _five_term_posterior(av, names, *, prior, walkers, steps, seed, progress, ta
     from noisefit.avar_likelihood import AvarLikelihood
 
     units = av.units if units is None else check_units(units)
-    d_min, d_max = default_tau_range(av) if (tau_min is None or tau_max is None) else (None, None)
-    t_lo = d_min if tau_min is None else float(tau_min)
-    t_hi = d_max if tau_max is None else float(tau_max)
+    t_lo = default_tau_range(av)[0] if tau_min is None else float(tau_min)
+    t_hi = float(av.tau[-1]) if tau_max is None else float(tau_max)
     fit_av = av.select(tau_min=t_lo, tau_max=t_hi)
     if fit_av.tau.size < len(names) + 1:
         raise ValueError(f"tau_min/tau_max = {t_lo}, {t_hi} s leave {fit_av.tau.size} taus for "

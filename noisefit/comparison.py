@@ -77,6 +77,7 @@ def compare(*results, truth=None, datasheet: bool = False) -> pd.DataFrame:
 
 
 def _row(name, r, method, units, truth_d, datasheet) -> dict:
+    from noisefit.avar_model import assessability
     from noisefit.quantities import datasheet_values
 
     value = _num(getattr(r.params, name))
@@ -101,24 +102,15 @@ def _row(name, r, method, units, truth_d, datasheet) -> dict:
         t = None if t is None else _num(t_s)
     else:
         unit = _units.param_unit(name, units) if units else "-"
-    ok, why = _assessable(r, name)
+    ok, why, _ = assessability(r, name)   # assessable where the result has no predictive
     row = {"parameter": name, "method": method, "value": value, "lo": lo, "hi": hi,
-           "level": _num(r.level), "upper_limit": upper,
-           "identified": not math.isnan(value), "unit": unit, "assessable": ok, "reason": why}
+           "level": _num(r.level), "upper_limit": upper, "identified": not math.isnan(value),
+           "unit": unit, "assessable": ok, "reason": "" if ok else f"not assessable: {why}"}
     if t is not None:
         row["truth"] = t
         row["ratio"] = value / t if t > 0 and not math.isnan(value) else math.nan
         row["covered"] = bool(covered)
     return row
-
-
-def _assessable(r, name) -> tuple[bool, str]:
-    if getattr(r, "predictive", None) is None:
-        return True, ""
-    from noisefit.avar_model import assessability
-
-    ok, why, _ = assessability(r, name)
-    return ok, ("" if ok else f"not assessable: {why}")
 
 
 def _num(v) -> float:

@@ -141,14 +141,20 @@ def test_mvar_exact_relations():
 @pytest.mark.parametrize("name, seed", [("Q", 1), ("N", 2), ("B", 3), ("K", 4)])
 def test_mvar_matches_monte_carlo(name, seed):
     # 1000 records of 1024 samples; the mean MVAR at each m within 4 standard errors
+    z = _monte_carlo_z(name, seed, _mvar_numpy, clock.mvar)
+    assert np.abs(z).max() < 4.0, z
+
+
+def _monte_carlo_z(name, seed, estimate, exact):
+    """z-scores of the mean of `estimate` over 1000 records of 1024 samples of term `name` = 1
+    against `exact`, at m = 1..32 (dt = 1 s)."""
     n, dt, reps = 1024, 1.0, 1000
     ms = np.array([1, 2, 4, 8, 16, 32])
     p = NoiseParams(**{name: 1.0})
     y = nf.simulate(p, n, dt, seed=seed, channels=reps)
-    v = _mvar_numpy(y, dt, ms)
-    th = clock.mvar(p, ms * dt, dt=dt)
-    z = (v.mean(axis=1) - th) / (v.std(axis=1) / math.sqrt(reps))
-    assert np.abs(z).max() < 4.0, z
+    v = estimate(y, dt, ms)
+    th = exact(p, ms * dt, dt=dt)
+    return (v.mean(axis=1) - th) / (v.std(axis=1) / math.sqrt(reps))
 
 
 @pytest.mark.slow
@@ -227,11 +233,5 @@ def test_hvar_exact_relations_and_deviations():
 
 @pytest.mark.parametrize("name, seed", [("Q", 5), ("N", 6), ("B", 7), ("K", 8)])
 def test_hvar_matches_monte_carlo(name, seed):
-    n, dt, reps = 1024, 1.0, 1000
-    ms = np.array([1, 2, 4, 8, 16, 32])
-    p = NoiseParams(**{name: 1.0})
-    y = nf.simulate(p, n, dt, seed=seed, channels=reps)
-    v = _hvar_numpy(y, dt, ms)
-    th = clock.hvar(p, ms * dt, dt=dt)
-    z = (v.mean(axis=1) - th) / (v.std(axis=1) / math.sqrt(reps))
+    z = _monte_carlo_z(name, seed, _hvar_numpy, clock.hvar)
     assert np.abs(z).max() < 4.0, z

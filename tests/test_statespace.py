@@ -15,6 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 import scipy.linalg
+from _oracles import filterpy_loglik, statsmodels_model
 from scipy.stats import multivariate_normal
 
 import noisefit as nf
@@ -96,38 +97,15 @@ def _known_init_problem(n=400, seed=4):
 
 
 def test_filter_matches_filterpy():
-    from filterpy.kalman import KalmanFilter
-
     y, _, mats = _known_init_problem()
     y = y.copy()
     y[[17, 18, 19, 250]] = np.nan        # gaps: filterpy predicts without update there
-    A, H, Qs, r, P0 = (np.asarray(v) for v in mats)
-    s = A.shape[0]
-    kf = KalmanFilter(dim_x=s, dim_z=1)
-    kf.F, kf.H, kf.Q, kf.R = A, H[None, :], Qs, np.array([[float(r)]])
-    kf.x, kf.P = np.zeros((s, 1)), P0.copy()
-    total = 0.0
-    for yk in y:
-        if not np.isnan(yk):
-            kf.update(np.array([[yk]]))
-            total += kf.log_likelihood
-        kf.predict()
+    total = filterpy_loglik(y, *(np.asarray(v) for v in mats))
     assert float(ss.filter_loglik(mats, y)) == pytest.approx(total, rel=1e-8)
 
 
 def _statsmodels_model(y, mats):
-    from statsmodels.tsa.statespace.mlemodel import MLEModel
-
-    A, H, Qs, r, P0 = (np.asarray(v) for v in mats)
-    s = A.shape[0]
-    mod = MLEModel(y, k_states=s)
-    mod.ssm["design"] = H[None, :]
-    mod.ssm["transition"] = A
-    mod.ssm["selection"] = np.eye(s)
-    mod.ssm["state_cov"] = Qs
-    mod.ssm["obs_cov"] = np.array([[float(r)]])
-    mod.ssm.initialize_known(np.zeros(s), P0)
-    return mod
+    return statsmodels_model(y, *(np.asarray(v) for v in mats))
 
 
 def test_filter_matches_statsmodels():

@@ -16,6 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 import scipy.linalg
+from _oracles import filterpy_loglik, statsmodels_model
 from scipy.stats import multivariate_normal
 
 import noisefit as nf
@@ -209,39 +210,19 @@ def _known_init(extra, comps="QNK", n=300, seed=5):
 
 @pytest.mark.parametrize("extra", [(GM, SIN), (GM, LP), (MA,)], ids=repr)
 def test_filter_matches_statsmodels_and_filterpy(extra):
-    from filterpy.kalman import KalmanFilter
-    from statsmodels.tsa.statespace.mlemodel import MLEModel
-
     y, _, mats = _known_init(extra)
     y = y.copy()
     y[[40, 41, 200]] = np.nan
     A2, H2, Q2, P2 = _uncorrelated(mats)
-    s = A2.shape[0]
-    mod = MLEModel(y, k_states=s)
-    mod.ssm["design"] = H2[None, :]
-    mod.ssm["transition"] = A2
-    mod.ssm["selection"] = np.eye(s)
-    mod.ssm["state_cov"] = Q2
-    mod.ssm["obs_cov"] = np.zeros((1, 1))
-    mod.ssm.initialize_known(np.zeros(s), P2)
+    mod = statsmodels_model(y, A2, H2, Q2, 0.0, P2)
     ours = float(ss.filter_loglik(mats, y))
     assert ours == pytest.approx(mod.ssm.loglike(), rel=1e-8)
-
-    kf = KalmanFilter(dim_x=s, dim_z=1)
-    kf.F, kf.H, kf.Q, kf.R = A2, H2[None, :], Q2, np.zeros((1, 1))
-    kf.x, kf.P = np.zeros((s, 1)), P2.copy()
-    total = 0.0
-    for yk in y:
-        if not np.isnan(yk):
-            kf.update(np.array([[yk]]))
-            total += kf.log_likelihood
-        kf.predict()
+    total = filterpy_loglik(y, A2, H2, Q2, 0.0, P2)
     assert ours == pytest.approx(total, rel=1e-8)
 
 
 def test_reml_matches_statsmodels_exact_diffuse_with_extra():
     from statsmodels.tsa.statespace.initialization import Initialization
-    from statsmodels.tsa.statespace.mlemodel import MLEModel
 
     extra = (GM, SIN, MA)
     p = NoiseParams(Q=0.002, N=0.01, K=0.0005, R=0.0)
@@ -250,12 +231,7 @@ def test_reml_matches_statsmodels_exact_diffuse_with_extra():
     A2, H2, Q2, P2 = _uncorrelated(mats)
     s = A2.shape[0]
     s0 = model.n_states                      # then the trend (level, slope), then nu
-    mod = MLEModel(y, k_states=s)
-    mod.ssm["design"] = H2[None, :]
-    mod.ssm["transition"] = A2
-    mod.ssm["selection"] = np.eye(s)
-    mod.ssm["state_cov"] = Q2
-    mod.ssm["obs_cov"] = np.zeros((1, 1))
+    mod = statsmodels_model(y, A2, H2, Q2, 0.0)
     # reorder so that the diffuse level and slope come last
     order = np.r_[np.arange(s0), s - 1, s0, s0 + 1]
     Pm = np.eye(s)[order]
