@@ -31,14 +31,25 @@ against the trapezoid of a gap-free record of the same span) times the surviving
 gaps, random dropouts), and approximate for one long gap (the pairs lost there sit at
 particular lags); its error against the exact sum is tested. The near lags are always exact.
 
+The sums depend on the noise only through the columns C^c; the pair counts enter as fixed
+weights (exact lags and bin nodes, :class:`_PairWeights`), so the columns of any Gaussian
+component go through the same rule (``columns=``: the extra terms of
+:func:`noisefit.avar_model_tensor.model_tensor`), and the weights are kept per gap pattern.
+
 The estimates remain unbiased (each valid window has the gap-free mean), so the unit curves
 (means) of the likelihood do not change; :class:`noisefit.avar_likelihood.AvarLikelihood`
-takes the sample mask with ``build(..., mask=...)`` and ``from_av`` passes it when
-``av.missing > 0`` (from ``AllanVariance.runs``), which is what
-:func:`noisefit.avar_posterior` uses.
+takes the sample mask with ``build(..., mask=...)``,
+:class:`noisefit.avar_model_likelihood.ModelLikelihood` with ``build(..., present=...)``, and
+both ``from_av`` pass it when ``av.missing > 0`` (:func:`gap_mask`, from
+``AllanVariance.runs``), which is what :func:`noisefit.avar_posterior` uses on every path.
 """
 
 from __future__ import annotations
+
+import hashlib
+import threading
+from collections import OrderedDict
+from typing import NamedTuple
 
 import numba
 import numpy as np
@@ -48,7 +59,7 @@ from noisefit.avar_lagcov import SECOND_DIFF, flicker_gcov_exact, lag_covariance
 from noisefit.avar_tensor import tensor_block
 from noisefit.params import NAMES
 
-__all__ = ["present_mask", "window_mask", "pair_counts", "covariance_tensor_gapped",
+__all__ = ["present_mask", "gap_mask", "window_mask", "pair_counts", "covariance_tensor_gapped",
            "covariance_bruteforce_gapped"]
 
 def present_mask(runs, n_samples: int) -> np.ndarray:
@@ -62,6 +73,15 @@ def present_mask(runs, n_samples: int) -> np.ndarray:
             raise ValueError(f"run (start {s}, length {ln}) is outside a record of {n} samples")
         out[s:s + ln] = True
     return out
+
+
+def gap_mask(av) -> np.ndarray | None:
+    """The (n_samples,) boolean sample mask of a one-channel AllanVariance `av` with gaps
+    (:func:`present_mask` of ``av.runs``), or None when nothing is missing (or the curve
+    carries no runs, e.g. one read from a file)."""
+    if not getattr(av, "missing", 0) or getattr(av, "runs", None) is None:
+        return None
+    return present_mask(av.runs, av.n_samples)
 
 
 def _as_mask(present) -> np.ndarray:
@@ -176,34 +196,102 @@ def _bin_moments(w, lo, bs, be, nodes):  # pragma: no cover - compiled
     return out
 
 
-def _tensor_entry(mi, mj, lags, w, dt, norm_i, norm_j, quadrature=True):
-    """T[i, j] (5, 5) from the pair counts w at the lags (NAMES order)."""
+class _PairWeights(NamedTuple):
+    """The lag sum of one pair of taus as weights: ``sum_lag w(lag) f(lag) = sum_r a[r] f(x[r])``
+    exactly for f = C^c C^d and C^c (``x`` the exact integer lags with w > 0 followed by the
+    bins' Chebyshev nodes, ``a`` the pair counts there and the nodes' weights). It depends on
+    the gap mask and the pair (m_i, m_j) only, not on the noise columns."""
+
+    x: np.ndarray
+    a: np.ndarray
+
+
+def _pair_weights(mi, mj, lags, w, quadrature=True) -> _PairWeights:
+    """The weights of the pair (mi, mj) from the pair counts `w` at the integer `lags`."""
     lo, hi = int(lags[0]), int(lags[-1])
     if quadrature:
         near, bs, be = _bins(mi, mj, lo, hi)
     else:
         near, bs, be = np.ones(lags.size, dtype=bool), np.zeros(0, np.int64), np.zeros(0, np.int64)
     sel = near & (w > 0)
-    C = lag_covariance(lags[sel], mi, mj, dt, "QNBK")      # (4, L)
-    wn = w[sel]
-    S = (C * wn) @ C.T
-    S1 = C @ wn
+    xs, ws = [lags[sel].astype(float)], [w[sel]]
     if bs.size:
         # Chebyshev moments of w in each bin -> weights at the bin's Chebyshev nodes
         half = (be - bs - 1) / 2.0
         mom = _bin_moments(w, lo, bs, be, _NODES)
-        alpha = (_CHEB_INV.T @ mom).T                      # (bins, nodes)
-        x = (bs + half)[:, None] + half[:, None] * _TQ[None, :]
-        Cx = lag_covariance(x.ravel(), mi, mj, dt, "QNBK")  # Q vanishes off the breakpoints
-        a = alpha.ravel()
-        S += (Cx * a) @ Cx.T
-        S1 += Cx @ a
-    idx5 = [NAMES.index(c) for c in "QNBK"]
-    return tensor_block(S, S1, idx5, 5, mi, mj, dt, norm_i, norm_j)
+        xs.append(((bs + half)[:, None] + half[:, None] * _TQ[None, :]).ravel())
+        ws.append((_CHEB_INV.T @ mom).T.ravel())           # (bins, nodes)
+    return _PairWeights(np.concatenate(xs), np.concatenate(ws))
+
+
+def _tensor_entry(pw: _PairWeights, mi, mj, dt, norm_i, norm_j, columns) -> np.ndarray:
+    """T[i, j] (5 + g, 5 + g): Q and the rows of ``columns(lag, mi, mj)`` (N, B, K, then g
+    further components) summed with the pair weights `pw`; Q vanishes off the breakpoints,
+    which are among the exact lags."""
+    C = np.concatenate([lag_covariance(pw.x, mi, mj, dt, "Q"), columns(pw.x, mi, mj)])
+    S = (C * pw.a) @ C.T
+    S1 = C @ pw.a
+    ncomp = C.shape[0] + 1
+    idx = [NAMES.index(c) for c in "QNBK"] + list(range(5, ncomp))
+    return tensor_block(S, S1, idx, ncomp, mi, mj, dt, norm_i, norm_j)
+
+
+_CACHE: OrderedDict = OrderedDict()   # gap pattern -> {"M": {m: count}, (mi, mj): _PairWeights}
+_CACHE_PATTERNS = 4                   # the gap patterns kept (the most recently used)
+_CACHE_LOCK = threading.Lock()
+
+
+def _pattern_store(p: np.ndarray, overlapping: bool, quadrature: bool) -> dict:
+    """The cached weights of the gap pattern `p` (a dict filled by :func:`_pair_store`)."""
+    key = (p.size, hashlib.sha1(np.packbits(p).tobytes()).hexdigest(), bool(overlapping),
+           bool(quadrature))
+    with _CACHE_LOCK:
+        store = _CACHE.get(key)
+        if store is None:
+            store = _CACHE[key] = {"M": {}}
+            while len(_CACHE) > _CACHE_PATTERNS:
+                _CACHE.popitem(last=False)
+        _CACHE.move_to_end(key)
+    return store
+
+
+def _pair_store(p: np.ndarray, m: np.ndarray, overlapping: bool, quadrature: bool) -> dict:
+    """The valid-window counts ``store["M"][m]`` and the pair weights ``store[(mi, mj)]``
+    (mi <= mj) of every pair of `m` under the gap mask `p`: computed for the pairs not yet in
+    the cache of that pattern (mask FFTs only for the taus they need), then kept."""
+    store = _pattern_store(p, overlapping, quadrature)
+    uniq = np.unique(m).tolist()
+    todo = [(a, b) for i, a in enumerate(uniq) for b in uniq[i:] if (a, b) not in store]
+    need = sorted({k for ab in todo for k in ab} | {k for k in uniq if k not in store["M"]})
+    if not need:
+        return store
+    masks = {k: window_mask(p, k, overlapping=overlapping) for k in need}
+    counts = {k: int(v.sum()) for k, v in masks.items()}
+    empty = [k for k, c in counts.items() if c < 1]
+    if empty:
+        raise ValueError(f"covariance_tensor_gapped: no valid window at m = {empty}")
+    nfft = scipy.fft.next_fast_len(2 * p.size, real=True)
+    F = {k: scipy.fft.rfft(masks[k].astype(float), nfft) for k in {k for ab in todo for k in ab}}
+    new = {}
+    for a, b in todo:
+        Ma, Mb = masks[a].size, masks[b].size
+        full = scipy.fft.irfft(np.conj(F[a]) * F[b], nfft)
+        w = np.rint(np.concatenate([full[nfft - (Ma - 1):], full[:Mb]]))
+        new[(a, b)] = _pair_weights(a, b, np.arange(-(Ma - 1), Mb), w, quadrature)
+    with _CACHE_LOCK:
+        store["M"].update(counts)
+        store.update(new)
+    return store
+
+
+def _nbk_columns(dt):
+    def columns(lag, mi, mj):
+        return lag_covariance(lag, mi, mj, dt, "NBK")
+    return columns
 
 
 def covariance_tensor_gapped(m, present, dt: float, *, overlapping: bool = True,
-                             quadrature: bool = True) -> np.ndarray:
+                             quadrature: bool = True, columns=None) -> np.ndarray:
     """Covariance tensor T (n_tau, n_tau, 5, 5) of the AVAR estimates of a gapped record.
 
     ``Cov(avar_i, avar_j) = sum_{c,d} theta_c^2 theta_d^2 T[i, j, c, d]`` as
@@ -213,6 +301,18 @@ def covariance_tensor_gapped(m, present, dt: float, *, overlapping: bool = True,
     `dt` the sample interval in s, `overlapping` the estimator. Every m needs at least one
     valid window. ``quadrature=False`` evaluates C at every lag (slow; the reference for the
     bin rule). With nothing missing it equals the gap-free tensor (to ~1e-9).
+
+    `columns`: as in :func:`noisefit.avar_tensor.covariance_tensor`, None (N, B, K) or a
+    function ``(lag, mi, mj) -> (3 + g, L)`` of the lag covariances of N, B, K and g further
+    Gaussian components (per unit squared amplitude, at real lags: the bin rule evaluates
+    between the integers, more than 64 lags from every breakpoint); the tensor is then
+    (n_tau, n_tau, 5 + g, 5 + g), the further components after R
+    (:func:`noisefit.avar_model_tensor.model_tensor` passes the model's).
+
+    The pair weights depend on the gap pattern and the taus only; they are kept per process
+    for the last four patterns (keyed by a hash of the mask), so that each further model or
+    posterior on the same gaps evaluates only its columns (at n = 360,000 and 13 octave taus
+    about 5 s the first time, 0.5 s after: benchmarks/bench_gaps.py).
     """
     p = _as_mask(present)
     n = p.size
@@ -221,23 +321,20 @@ def covariance_tensor_gapped(m, present, dt: float, *, overlapping: bool = True,
     if m.size == 0 or np.any(m < 1) or np.any(n - 2 * m + 1 < 1):
         raise ValueError(f"covariance_tensor_gapped: every m must satisfy 1 <= m <= (n-1)/2 for "
                          f"n = {n} samples (got m = {m})")
-    masks = [window_mask(p, int(k), overlapping=overlapping) for k in m]
-    M = np.array([int(v.sum()) for v in masks])
-    if np.any(M < 1):
-        raise ValueError(f"covariance_tensor_gapped: no valid window at m = {m[M < 1]}")
-    norm = 2.0 * m.astype(float) ** 2 * M
-    nfft = scipy.fft.next_fast_len(2 * n, real=True)
-    F = [scipy.fft.rfft(v.astype(float), nfft) for v in masks]
+    columns = _nbk_columns(dt) if columns is None else columns
+    store = _pair_store(p, m, overlapping, quadrature)
+    norm = 2.0 * m.astype(float) ** 2 * np.array([store["M"][int(k)] for k in m])
     k = m.size
-    T = np.zeros((k, k, 5, 5))
+    T = None
     for i in range(k):
-        Fi = np.conj(F[i])
         for j in range(i, k):
-            Mi, Mj = masks[i].size, masks[j].size
-            lags = np.arange(-(Mi - 1), Mj)
-            full = scipy.fft.irfft(Fi * F[j], nfft)
-            w = np.rint(np.concatenate([full[nfft - (Mi - 1):], full[:Mj]]))
-            Tij = _tensor_entry(int(m[i]), int(m[j]), lags, w, dt, norm[i], norm[j], quadrature)
+            mi, mj = int(m[i]), int(m[j])
+            pw = store[(min(mi, mj), max(mi, mj))]
+            if mi > mj:   # the weights of (mj, mi) at mirrored lags: w_ij(L) = w_ji(-L)
+                pw = _PairWeights(-pw.x, pw.a)
+            Tij = _tensor_entry(pw, mi, mj, dt, norm[i], norm[j], columns)
+            if T is None:
+                T = np.zeros((k, k) + Tij.shape)
             T[i, j] = Tij
             T[j, i] = Tij
     return T

@@ -165,13 +165,10 @@ class AvarLikelihood:
         ``av.overlapping`` says)."""
         if np.ndim(av.avar) != 1:
             raise ValueError("AvarLikelihood.from_av: av has several channels; pass av.channel(i)")
-        mask = None
-        if getattr(av, "missing", 0) and getattr(av, "runs", None) is not None:
-            from noisefit.avar_gaps import present_mask  # gaps: count the surviving windows
+        from noisefit.avar_gaps import gap_mask  # gaps: count the surviving windows
 
-            mask = present_mask(av.runs, av.n_samples)
         return cls.build(av.tau, av.n_samples, av.dt, avar=av.avar, names=names,
-                         overlapping=getattr(av, "overlapping", True), mask=mask)
+                         overlapping=getattr(av, "overlapping", True), mask=gap_mask(av))
 
     # ---- JAX side ----------------------------------------------------------------------
     @property

@@ -231,11 +231,11 @@ def fit_max(av, model: AvarModel, prior: LogUniformPrior | None = None, x0=None,
     if x0 is None:
         x0, shapes, _ = _grid_start(av, model, prior, fixed_l)
         model = model.with_terms(shapes)
-    lik = ModelLikelihood.build(model, av.tau, av.n_samples, av.dt, av.avar)
+    lik = ModelLikelihood.from_av(model, av)
     x, ll = _maximise(lik, prior, x0)
     vals = dict(zip(model.names, 10.0 ** x))
     model = model.with_terms(model.terms_at(vals))
-    lik = ModelLikelihood.build(model, av.tau, av.n_samples, av.dt, av.avar)
+    lik = ModelLikelihood.from_av(model, av)
     x, ll = _maximise(lik, prior, x)
     c = lik.marginal_cdf(10.0 ** x[None], av.avar)[0]
     p = 2 * np.minimum(c, 1 - c)

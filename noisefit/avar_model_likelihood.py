@@ -7,7 +7,10 @@ Covariance, Gaussian terms: the tensor of :func:`noisefit.avar_model_tensor.mode
 whose columns are built once at a *plug-in* shape (the start, then rebuilt once at the
 maximum of the likelihood); between, the columns are scaled per tau by ``w_ci =
 mu_ci(theta) / mu_ci(plug-in)``, the ratio of the term's mean to the mean the tensor was built
-for (exact for the five, whose shape is fixed, and at the plug-in shape).
+for (exact for the five, whose shape is fixed, and at the plug-in shape). On a record with
+gaps the tensor sums the same columns over the windows that survive the gap mask
+(:func:`noisefit.avar_gaps.covariance_tensor_gapped`); eq. (14) alone then has exactly the
+covariance of :class:`noisefit.avar_likelihood.AvarLikelihood` on that mask.
 
 Covariance, the sinusoid. A random-phase sinusoid is not Gaussian: given its phase it is a
 deterministic signal, and the AVAR estimate converges to its curve as the record grows (the
@@ -18,8 +21,10 @@ by inflating the Gaussian covariance as if the sinusoid's share were white at th
 ``V_ij <- V_ij sqrt((1 + 2 r_i)(1 + 2 r_j))`` with ``r_i = mu_sin,i / mu_gauss,i`` (exact for
 white noise under a flat second-difference response; an approximation otherwise); (iii) its
 own phase scatter, ``Var = mu_sin,i^2 (sin(M_i w) / (M_i sin w))^2 / 2`` with ``w = 2 pi f0 dt``
-and M_i terms, is added on the diagonal. Calibration of this treatment is measured by
-simulation (benchmarks/study_real_sensors.py, tests/test_avar_model.py).
+and M_i = n - 2 m_i + 1 terms, is added on the diagonal (on a record with gaps this keeps
+the gap-free count, an approximation there: the surviving windows are not contiguous).
+Calibration of this treatment is measured by simulation (benchmarks/study_real_sensors.py,
+tests/test_avar_model.py).
 
 The density is :func:`noisefit.gamma_copula.copula_loglik`. Every model shares one compiled
 function per number of taus: the model is placed in one generic layout of all terms.
@@ -146,6 +151,7 @@ class ModelLikelihood:
     T0: np.ndarray
     U0: np.ndarray
     avar: np.ndarray | None
+    present: np.ndarray | None = None
     _dev: Any = dataclasses.field(default=None, repr=False)
 
     @property
@@ -153,10 +159,16 @@ class ModelLikelihood:
         return self.model.names
 
     @classmethod
-    def build(cls, model: AvarModel, tau, n_samples: int, dt: float, avar=None) -> ModelLikelihood:
+    def build(cls, model: AvarModel, tau, n_samples: int, dt: float, avar=None, *,
+              present=None) -> ModelLikelihood:
+        """The likelihood of `model` at taus `tau` (s) of `n_samples` samples at `dt` (s),
+        observed AVAR `avar` (u^2; None: predictive draws only). `present`: None (no gaps)
+        or the (n_samples,) boolean sample mask of a record with gaps: the Gaussian tensor then
+        counts the windows that survive them (:func:`model_tensor`). The sinusoid's phase
+        scatter keeps its gap-free window count (module docstring)."""
         tau = np.asarray(tau, dtype=float).ravel()
         m = np.rint(tau / dt).astype(np.int64)
-        T = model_tensor(m, n_samples, dt, model)
+        T = model_tensor(m, n_samples, dt, model, present=present)
         ncomp = 5 + _MAX_GM
         T0 = np.zeros((m.size, m.size, ncomp, ncomp))
         T0[:, :, : T.shape[2], : T.shape[3]] = T
@@ -173,7 +185,21 @@ class ModelLikelihood:
         U0 = np.stack(cols, axis=1)
         if avar is not None:
             avar = np.asarray(avar, dtype=float).ravel()
-        return cls(model, m * dt, m, int(n_samples), float(dt), T0, U0, avar)
+        return cls(model, m * dt, m, int(n_samples), float(dt), T0, U0, avar,
+                   None if present is None else np.asarray(present, dtype=bool))
+
+    @classmethod
+    def from_av(cls, model: AvarModel, av) -> ModelLikelihood:
+        """The likelihood of `model` on a one-channel AllanVariance `av` (its taus, record and
+        gap mask: :func:`noisefit.avar_gaps.gap_mask`)."""
+        from noisefit.avar_gaps import gap_mask
+
+        return cls.build(model, av.tau, av.n_samples, av.dt, av.avar, present=gap_mask(av))
+
+    def at_tau(self, tau) -> ModelLikelihood:
+        """The same model, record and gap mask at other taus `tau` (s), for predictive draws
+        (no observed AVAR)."""
+        return self.build(self.model, tau, self.n_samples, self.dt, None, present=self.present)
 
     def _args(self):
         if self._dev is None:

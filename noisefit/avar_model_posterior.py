@@ -68,7 +68,7 @@ class ModelPredictive:
         theta = self._draw(draws, rng)
         lik = self.likelihood
         if tau is not None and not (np.shape(tau) == lik.tau.shape and np.allclose(tau, lik.tau)):
-            lik = ModelLikelihood.build(lik.model, tau, lik.n_samples, lik.dt, None)
+            lik = lik.at_tau(tau)
         mu, _ = lik.moments(theta)
         rep = lik.replicate(theta, rng)
         return PredictiveAVAR(tau=np.asarray(lik.tau), levels=levels,

@@ -26,6 +26,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from noisefit import theory
+from noisefit.avar_gaps import covariance_tensor_gapped, window_mask
 from noisefit.avar_lagcov import lag_covariance, second_difference_offsets
 from noisefit.avar_tensor import covariance_tensor
 from noisefit.params import NoiseParams
@@ -106,17 +107,25 @@ def _columns(model: AvarModel):
     return filt, gms
 
 
-def model_tensor(m, n_samples: int, dt: float, model: AvarModel) -> np.ndarray:
+def model_tensor(m, n_samples: int, dt: float, model: AvarModel, *, present=None) -> np.ndarray:
     """Covariance tensor (n_tau, n_tau, 5 + g, 5 + g) of the overlapping AVAR estimates for
     the Gaussian components Q, N (filtered by the model's filter at its plug-in shape), B, K,
     R (its cross terms) and the model's g GaussMarkov terms (unit sigma, plug-in Tc), in that
     order: ``Cov(avar_i, avar_j) = sum_cd v_c v_d T[i, j, c, d]`` with v the squared
     amplitudes. The quadrature of :func:`noisefit.avar_tensor.covariance_tensor` over the
-    model's lag-covariance columns."""
+    model's lag-covariance columns; with `present` (the (n_samples,) boolean sample mask of a
+    record with gaps, True where present: :func:`noisefit.avar_gaps.gap_mask`) the same
+    columns summed over the windows that survive the gaps
+    (:func:`noisefit.avar_gaps.covariance_tensor_gapped`)."""
     m = np.asarray(m, dtype=np.int64).ravel()
     n = int(n_samples)
     if m.size == 0 or np.any(m < 1) or np.any(n - 2 * m + 1 < 1):
         raise ValueError(f"model_tensor: every m must satisfy 1 <= m <= (n-1)/2 for n = {n}")
+    if present is not None:
+        present = np.asarray(present)
+        if present.dtype != bool or present.shape != (n,):
+            raise ValueError(f"present must be a boolean mask of the {n} samples (True where "
+                             f"present), not {present.dtype} of shape {present.shape}")
     filt, gms = _columns(model)
 
     def cols(lag, mi, mj):
@@ -128,13 +137,19 @@ def model_tensor(m, n_samples: int, dt: float, model: AvarModel) -> np.ndarray:
             rows.append(_c_extra(lag, mi, mj, kind, Tc, dt))
         return np.stack(rows)
 
+    if present is not None and not present.all():
+        return covariance_tensor_gapped(m, present, dt, columns=cols)
     return covariance_tensor(m, n, dt, columns=cols)
 
 
-def toeplitz_covariance(m, n_samples: int, dt: float, params: NoiseParams, extra=()) -> np.ndarray:
+def toeplitz_covariance(m, n_samples: int, dt: float, params: NoiseParams, extra=(), *,
+                        present=None) -> np.ndarray:
     """Brute-force ``2 tr(A_i S A_j S)`` for the Gaussian part (no R, no Sinusoid) of a short
-    record (n_samples up to a few hundred): the oracle of :func:`model_tensor`'s tests."""
+    record (n_samples up to a few hundred): the oracle of :func:`model_tensor`'s tests. With
+    `present` (boolean sample mask) ``A_i`` averages only the windows without a missing
+    sample (:func:`noisefit.avar_gaps.window_mask`), as the gapped AVAR does."""
     n = int(n_samples)
+    present = np.ones(n, dtype=bool) if present is None else np.asarray(present, dtype=bool)
     h = np.arange(n)
     r = np.zeros(n)
     p = params.filled()
@@ -145,8 +160,8 @@ def toeplitz_covariance(m, n_samples: int, dt: float, params: NoiseParams, extra
               else np.where(h == 0, p.N**2 / dt, 0.0))
     if p.Q:
         r += p.Q**2 / dt**2 * np.select([h == 0, h == 1], [2.0, -1.0], 0.0)
-    if p.K:  # interval means of a Wiener rate: not stationary; build the covariance directly
-        pass
+    if p.K:  # interval means of a Wiener rate: not stationary
+        raise ValueError("toeplitz_covariance: the Wiener rate (K) is not stationary; leave K out")
     for t in terms:
         if isinstance(t, theory.GaussMarkov):
             r += np.asarray(theory.extra_autocovariance(t, h, dt=dt))
@@ -155,10 +170,11 @@ def toeplitz_covariance(m, n_samples: int, dt: float, params: NoiseParams, extra
         raise ValueError("toeplitz_covariance: flicker is not stationary; leave B out")
     A = []
     for mm in np.asarray(m, dtype=int):
-        w = np.zeros((n - 2 * mm + 1, n))
-        for kk in range(n - 2 * mm + 1):
-            w[kk, kk:kk + mm] = -1.0 / mm
-            w[kk, kk + mm:kk + 2 * mm] = 1.0 / mm
-        A.append(w.T @ w / (2 * w.shape[0]))
-    return np.array([[2 * np.trace(Ai @ S @ Aj @ S) for Aj in A] for Ai in A])
+        valid = np.flatnonzero(window_mask(present, mm))
+        w = np.zeros((valid.size, n))
+        for row, kk in enumerate(valid):
+            w[row, kk:kk + mm] = -1.0 / mm
+            w[row, kk + mm:kk + 2 * mm] = 1.0 / mm
+        A.append(w.T @ w / (2 * w.shape[0]) @ S)        # A_i S
+    return np.array([[2 * np.sum(ASi * ASj.T) for ASj in A] for ASi in A])  # 2 tr(A_i S A_j S)
 

@@ -44,7 +44,7 @@ def default_tau_range(av) -> tuple[float, float]:
 
     :func:`avar_posterior` models a filtered start rather than cutting it (issue 11: the
     first taus identify N) and uses this range only where that model does not apply (a
-    non-overlapping curve, or one with gaps); it is public for studies that cut instead.
+    non-overlapping curve); it is public for studies that cut instead.
 
     Real sensors are not eq. (14) at the shortest taus: an internal low-pass (anti-alias,
     decimation) filter removes white noise there, so the AVAR falls below the white-noise
@@ -166,9 +166,11 @@ def avar_posterior(av, *, components="QNBKR", prior: LogUniformPrior | None = No
         first taus, as a sensor's anti-alias or decimation filter makes it), eq. (14) plus
         the filter term the data need (LowPass or MovingAverage, by BIC) is fitted instead,
         so that the first taus still decide N; ``fit.chosen`` and ``fit.criterion`` say so.
-        Where that model does not apply (a non-overlapping curve, or one with gaps) such a
-        start is cut instead (:func:`default_tau_range`); the skipped taus remain in
-        ``Posterior.av`` and are judged by :meth:`Posterior.predictive_check`.
+        Where that model does not apply (a non-overlapping curve) such a start is cut instead
+        (:func:`default_tau_range`); the skipped taus remain in ``Posterior.av`` and are
+        judged by :meth:`Posterior.predictive_check`. On a curve with gaps every model
+        (eq. (14) alone, with a filter, "auto", `extra`) has the exact covariance of the gap
+        mask (:mod:`noisefit.avar_gaps`).
     level : credible level of ``Posterior.intervals``.
     units : rate units of the data; None: ``av.units``.
 
@@ -186,7 +188,7 @@ def avar_posterior(av, *, components="QNBKR", prior: LogUniformPrior | None = No
                                 candidates="auto" if auto else None, units=units, **kw)
     names = parse_components(components)
     check_one_channel(av, "avar_posterior")
-    if tau_min is None and getattr(av, "overlapping", True) and not getattr(av, "missing", 0):
+    if tau_min is None and getattr(av, "overlapping", True):
         deficit = filter_deficit(av)
         if deficit is not None:
             return _model_posterior(av, components, extra=(), candidates=FILTERS, units=units,
@@ -254,11 +256,6 @@ def _model_posterior(av, components, *, extra, candidates, prior, walkers, steps
                      f"{', '.join(candidates)} by BIC (a fall >= {am.AUTO_DELTA_BIC:g} with "
                      f"per-tau misfit, or >= {2 * am.AUTO_DELTA_BIC:g}) on the exact likelihood "
                      "at its maximum" + ("; the filter is modelled, no tau is cut" if why else ""))
-        if not mm.model.extra and getattr(fit_av, "missing", 0):
-            return _gapped_five_terms(av, components, mm, selection, criterion, prior=prior,
-                                      walkers=walkers, steps=steps, seed=seed, progress=progress,
-                                      tau_min=t_lo, tau_max=t_hi, max_steps=max_steps,
-                                      level=level, units=units)
     else:
         mm, selection, criterion = _given_model(fit_av, components, tuple(extra), prior), (), "given"
     post = am.fit_posterior(fit_av, mm, walkers=walkers, steps=steps, max_steps=max_steps,
@@ -267,29 +264,11 @@ def _model_posterior(av, components, *, extra, candidates, prior, walkers, steps
     if fit_av.tau.size != av.tau.size:
         import dataclasses
 
-        lik = am.ModelLikelihood.build(mm.model, av.tau, av.n_samples, av.dt, av.avar)
+        lik = am.ModelLikelihood.from_av(mm.model, av)
         pred = am.ModelPredictive(av=av, theta=post.predictive.theta, likelihood=lik,
                                   tau_range=post.fit.tau_range)
         post = dataclasses.replace(post, predictive=pred, av=av)
     return post
-
-
-def _gapped_five_terms(av, components, mm, selection, criterion, **kw) -> Posterior:
-    """auto on a curve with gaps that needs nothing beyond eq. (14): eq. (14) sampled on the
-    exact covariance of the gap mask (:mod:`noisefit.avar_gaps`, which the extra-term
-    likelihood does not have), with the model choice recorded in an AvarModelFit."""
-    import dataclasses
-
-    from noisefit.avar_model import AvarModelFit
-
-    post = _five_term_posterior(av, parse_components(components), **kw)
-    f = post.fit
-    fit = AvarModelFit(tau_range=f.tau_range, n_tau_fit=f.n_tau_fit,
-                       likelihood_build_seconds=f.likelihood_build_seconds, start=f.start,
-                       model=mm.model.label(), terms=(), chosen=(), selection=tuple(selection),
-                       criterion=criterion + "; with gaps, eq. (14) is sampled on the exact "
-                       "covariance of the gap mask")
-    return dataclasses.replace(post, fit=fit)
 
 
 def _given_model(fit_av, components, extra, prior):

@@ -70,6 +70,7 @@ class AvarPredictive:
         return cls(av=av, theta=theta, tau_range=tau_range, likelihood=likelihood)
 
     def _likelihood_for(self, tau: np.ndarray):
+        from noisefit.avar_gaps import gap_mask
         from noisefit.avar_likelihood import AvarLikelihood
 
         lik = self.likelihood
@@ -78,7 +79,8 @@ class AvarPredictive:
         key = ("likelihood", tau.tobytes())
         if key not in self._cache:
             self._cache[key] = AvarLikelihood.build(tau, self.av.n_samples, self.av.dt,
-                                                    overlapping=getattr(self.av, "overlapping", True))
+                                                    overlapping=getattr(self.av, "overlapping", True),
+                                                    mask=gap_mask(self.av))
         return self._cache[key]
 
     def _draw(self, n: int, rng) -> np.ndarray:

@@ -112,13 +112,14 @@ def test_a_strong_filter_does_not_cap_n_below_the_truth():
 
 
 def test_auto_on_a_gapped_curve_without_extra_terms_uses_the_gap_mask_covariance():
-    # The extra-term likelihood has the gap-free covariance only; masked spikes make many
-    # short gaps, and with it N's interval missed the truth in 2 of 6 study datasets
-    # (benchmarks/study_real_sensors.py, "outl + five"). Where auto adds nothing, it must
-    # sample eq. (14) on the gap-mask tensor: the same draws as the five-term path, whose
-    # coverage with gaps is calibrated in benchmarks/calibration_gaps.py (0.961 over 25).
+    # Masked spikes make many short gaps; the gap-free covariance there made N's interval miss
+    # the truth in 2 of 6 study datasets (benchmarks/study_real_sensors.py, "outl + five").
+    # Where auto adds nothing, its eq. (14) likelihood must be the five-term one on the gap
+    # mask (coverage with gaps calibrated in benchmarks/calibration_gaps.py): equal at the
+    # posterior's own draws to rounding (the same tensor and means; ~1e-11 seen).
     import warnings
 
+    from noisefit.avar_likelihood import AvarLikelihood
     from noisefit.sampler import ConvergenceWarning
 
     y = nf.simulate(nf.NoiseParams(N=0.01, B=2e-3, K=2e-4), 30_000, DT, seed=7)
@@ -129,7 +130,8 @@ def test_auto_on_a_gapped_curve_without_extra_terms_uses_the_gap_mask_covariance
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ConvergenceWarning)
         auto = avar_posterior(av, components="auto", steps=600, seed=2)
-        five = avar_posterior(av, tau_min=av.tau[0], steps=600, seed=2)
-    assert auto.fit.chosen == () and "gap mask" in auto.fit.criterion
-    for n in "QNBKR":
-        np.testing.assert_allclose(auto.samples[n], five.samples[n], rtol=1e-12)
+    assert auto.fit.chosen == () and auto.fit.model == "QNBKR"
+    lik = auto.predictive.likelihood
+    five = AvarLikelihood.from_av(av)
+    x = np.log10(auto.predictive.theta[::97])
+    np.testing.assert_allclose(lik.batch(x), five.batch(x), rtol=0, atol=1e-8)
