@@ -9,6 +9,8 @@ Priors (log-uniform in each parameter, on the box; :func:`model_prior`):
 * ``Sinusoid.f0``: ``[4/T, 0.5/dt]`` Hz (a period longer than a quarter of the record is a
   drift; above Nyquist the interval means alias);
 * ``LowPass.a``: ``[1e-3, 0.995]``.
+* ``FlickerPM.h1``: ``[1e-4, 100] x min over tau of avar / u_h1(tau)`` [u^2 s^2], u_h1 its
+  AVAR per unit h1 (the factors of the amplitudes' 0.01 and 10, squared: h1 is a variance).
 
 The start takes the shapes (Tc, f0, a, L) from a grid and the amplitudes from a weighted
 non-negative least-squares fit of the mean curve (weights ``1 / (avar sqrt(2/edf))``);
@@ -56,6 +58,9 @@ def model_prior(av, model: AvarModel, base: LogUniformPrior | None = None) -> Lo
             bounds[f"{key}.f0"] = (4.0 / T, 0.5 / av.dt)
         elif isinstance(t, theory.LowPass):
             bounds[f"{key}.a"] = (1e-3, 0.995)
+        elif isinstance(t, theory.FlickerPM):
+            cap = float(np.min(avar / _fpm_unit_np(av, t)))
+            bounds[f"{key}.h1"] = (1e-4 * cap, 100.0 * cap)
     return LogUniformPrior({n: bounds[n] for n in model.names}, knee)
 
 
@@ -78,6 +83,13 @@ def _filtered_n_bounds(av, model: AvarModel) -> tuple[float, float]:
             unit = np.minimum(unit, _lp_unit_np(0.995, m, av.dt))
     base = float(np.min(np.sqrt(avar / unit)))
     return base * PRIOR_LO, base * PRIOR_HI
+
+
+def _fpm_unit_np(av, term) -> np.ndarray:
+    """FlickerPM's AVAR per unit h1 (s^-2) at the curve's taus (its f_h fixed)."""
+    from noisefit.theory_flicker_pm import flicker_pm_unit_avar
+
+    return flicker_pm_unit_avar(np.asarray(av.tau, float), float(term.f_h))
 
 
 def _lp_unit_np(a, m, dt):
@@ -107,6 +119,8 @@ def _design(av, model, shapes):
         elif isinstance(t, theory.Sinusoid):
             x = math.pi * float(t.f0) * tau
             cols.append(np.sin(x) ** 4 / x**2)
+        elif isinstance(t, theory.FlickerPM):
+            cols.append(_fpm_unit_np(av, t))
     return np.stack(cols, axis=1)
 
 
@@ -155,6 +169,9 @@ def _start_values(model: AvarModel, shapes, coef) -> dict:
             k += 1
         elif isinstance(t, theory.LowPass):
             vals[f"{key}.a"] = float(t.a)
+        elif isinstance(t, theory.FlickerPM):
+            vals[f"{key}.h1"] = max(float(coef[k]), 0.0)   # h1 itself, not squared
+            k += 1
     return vals
 
 

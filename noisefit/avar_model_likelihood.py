@@ -1,7 +1,9 @@
 """The gamma-copula likelihood of an AVAR curve under a model with extra terms (JAX).
 
 Mean. The exact expected AVAR of every term at ``tau = m dt`` (:func:`noisefit.theory.avar`
-with ``dt`` and ``extra``), differentiable in every parameter.
+with ``dt`` and ``extra``), differentiable in every parameter. Flicker PM (``FlickerPM.h1``,
+sampled as log10 h1; its f_h fixed) is h1 times its unit curve, linear in h1, and its tensor
+column (per unit h1) sits in the last slot of the generic layout.
 
 Covariance, Gaussian terms: the tensor of :func:`noisefit.avar_model_tensor.model_tensor`,
 whose columns are built once at a *plug-in* shape (the start, then rebuilt once at the
@@ -55,7 +57,7 @@ __all__ = ["ModelLikelihood"]
 # model: the five, LowPass.a, two GaussMarkov (sigma, Tc), two Sinusoid (A, f0).
 _FULL = ("Q", "N", "B", "K", "R", "LowPass.a", "GaussMarkov.sigma", "GaussMarkov.Tc",
          "GaussMarkov_2.sigma", "GaussMarkov_2.Tc", "Sinusoid.A", "Sinusoid.f0",
-         "Sinusoid_2.A", "Sinusoid_2.f0")
+         "Sinusoid_2.A", "Sinusoid_2.f0", "FlickerPM.h1")
 _MAX_GM = 2
 _MAX_SIN = 2
 
@@ -94,7 +96,33 @@ def _layout(model: AvarModel, tau, dt):
             on[_FULL.index(f"{k}.sigma")] = 1.0
         elif isinstance(t, theory.Sinusoid):
             on[_FULL.index(f"{k}.A")] = 1.0
+        elif isinstance(t, theory.FlickerPM):
+            on[_FULL.index("FlickerPM.h1")] = 1.0
     return P, xfix, on, filt, np.asarray(ma_unit, dtype=float)
+
+
+def _place_tensor(T, model: AvarModel, n_tau: int) -> np.ndarray:
+    """The model's tensor (Q N B K R, its g GaussMarkov, then FlickerPM if any) in the generic
+    layout: (n_tau, n_tau, 5 + _MAX_GM + 1), flicker PM in the last slot, zeros elsewhere."""
+    ncomp = 5 + _MAX_GM + 1
+    src = list(range(T.shape[2]))
+    dst = src.copy()
+    if any(isinstance(t, theory.FlickerPM) for t in model.extra):
+        dst[-1] = ncomp - 1
+    T0 = np.zeros((n_tau, n_tau, ncomp, ncomp))
+    T0[np.ix_(range(n_tau), range(n_tau), dst, dst)] = T[np.ix_(range(n_tau), range(n_tau),
+                                                                src, src)]
+    return T0
+
+
+def _fpm_unit(model: AvarModel, tau) -> np.ndarray:
+    """Flicker PM's AVAR per unit h1 at `tau` (s), ones without the term (switched off)."""
+    from noisefit.theory_flicker_pm import flicker_pm_unit_avar
+
+    for t in model.extra:
+        if isinstance(t, theory.FlickerPM):
+            return flicker_pm_unit_avar(tau, float(t.f_h))
+    return np.ones(np.size(tau))
 
 
 def _moments_jax(xf, on, filt, ma_unit, tau, m, bunit, dt, Mv, U0, T0):
@@ -107,6 +135,7 @@ def _moments_jax(xf, on, filt, ma_unit, tau, m, bunit, dt, Mv, U0, T0):
            v[4] * tau**2 / 2.0]
     for j in range(_MAX_GM):
         mus.append(v[6 + 2 * j] * gm_continuous_unit(tau / p10[7 + 2 * j]))
+    mus.append(on[14] * p10[14] * U0[:, 5 + _MAX_GM])   # flicker PM: h1 times its unit curve
     mu_g = jnp.stack(mus, axis=1)
     w = mu_g / U0
     V = jnp.einsum("ijcd,ic,jd->ij", T0, w, w)
@@ -170,8 +199,7 @@ class ModelLikelihood:
         m = np.rint(tau / dt).astype(np.int64)
         T = model_tensor(m, n_samples, dt, model, present=present)
         ncomp = 5 + _MAX_GM
-        T0 = np.zeros((m.size, m.size, ncomp, ncomp))
-        T0[:, :, : T.shape[2], : T.shape[3]] = T
+        T0 = _place_tensor(T, model, m.size)
         p1 = NoiseParams(1.0, 1.0, 1.0, 1.0, 1.0)
         filt = [t for t in model.extra if t.IS_FILTER]
         comp = theory.component_avar(p1, m * dt, dt=dt, extra=tuple(filt))
@@ -182,6 +210,7 @@ class ModelLikelihood:
                                                          m * dt, dt=dt), dtype=float))
         while len(cols) < ncomp:
             cols.append(np.ones(m.size))
+        cols.append(_fpm_unit(model, m * dt))
         U0 = np.stack(cols, axis=1)
         if avar is not None:
             avar = np.asarray(avar, dtype=float).ravel()

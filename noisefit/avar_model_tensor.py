@@ -11,7 +11,10 @@ lag h in samples, ``a = dt/Tc``:
 * LowPass(a) adds to G_N the correction ``-a^(|h|+1) / ((1 - a^2) dt)`` (per N^2);
 * MovingAverage(L) adds ``(|h| - dt D(h)) / (2 dt) - (L^2 - 1) / (6 L dt)`` for ``|h| < L``
   (0 beyond), ``D(h) = sum_{|j|<|h|} (|h| - |j|)(L - |j|) / (L^2 dt)``; L <= 16 so that the
-  correction lies in the exactly summed lags (16) around each breakpoint.
+  correction lies in the exactly summed lags (16) around each breakpoint;
+* FlickerPM (per h1, f_h = 1/(2 dt)): ``G(h) = -Cin(pi |h|) / (4 pi^2 dt^2)``, its column in
+  :mod:`noisefit.avar_flicker_pm` (exact near the breakpoints, its smooth part beyond), after
+  the GaussMarkov columns.
 
 A term's shape (Tc, a) changes its tensor columns, which are built once at a *plug-in* shape
 (:mod:`noisefit.avar_model_likelihood` scales them between rebuilds). Tested against the
@@ -26,6 +29,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from noisefit import theory
+from noisefit.avar_flicker_pm import flicker_pm_column
 from noisefit.avar_gaps import covariance_tensor_gapped, window_mask
 from noisefit.avar_lagcov import lag_covariance, second_difference_offsets
 from noisefit.avar_tensor import covariance_tensor
@@ -89,6 +93,8 @@ def _c_extra(lag, mi, mj, kind, par, dt):
     elif kind == "MovingAverage":
         args = lag[:, None, None] + e[None]
         out[:] = np.sum(aa * _ma_corr(args, par, dt), axis=(1, 2), dtype=np.longdouble)
+    elif kind == "FlickerPM":
+        out[:] = flicker_pm_column(lag, mi, mj, dt, par)
     else:
         raise ValueError(kind)
     return out
@@ -104,6 +110,8 @@ def _columns(model: AvarModel):
             filt = ("MovingAverage", int(t.L))
         elif isinstance(t, theory.GaussMarkov):
             gms.append(("GaussMarkov", float(t.Tc)))
+    # flicker PM after the GaussMarkov columns (per unit h1, its bandwidth f_h fixed)
+    gms += [("FlickerPM", float(t.f_h)) for t in model.extra if isinstance(t, theory.FlickerPM)]
     return filt, gms
 
 
@@ -163,7 +171,7 @@ def toeplitz_covariance(m, n_samples: int, dt: float, params: NoiseParams, extra
     if p.K:  # interval means of a Wiener rate: not stationary
         raise ValueError("toeplitz_covariance: the Wiener rate (K) is not stationary; leave K out")
     for t in terms:
-        if isinstance(t, theory.GaussMarkov):
+        if isinstance(t, (theory.GaussMarkov, theory.FlickerPM)):
             r += np.asarray(theory.extra_autocovariance(t, h, dt=dt))
     S = r[np.abs(np.subtract.outer(h, h))]
     if p.B:

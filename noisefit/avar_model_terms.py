@@ -7,7 +7,10 @@ A model is eq. (14)'s sampled components (letters of "QNBKR") plus extra terms o
   ``GaussMarkov.Tc`` [s];
 * ``Sinusoid(A, f0)`` (IEEE 952 C.1.6, random phase), ``Sinusoid.A`` [u], ``Sinusoid.f0`` [Hz];
 * the sensor's filter on the white (N) part: ``LowPass(a)``, parameter ``LowPass.a`` (1), or
-  ``MovingAverage(L)`` with L given (an integer, not sampled, L <= 16).
+  ``MovingAverage(L)`` with L given (an integer, not sampled, L <= 16);
+* clock flicker PM ``FlickerPM(h1, f_h)``, parameter ``FlickerPM.h1`` [u^2 s^2] (s^2 for
+  fractional frequency), its bandwidth f_h fixed at the Nyquist frequency ``1/(2 dt)`` (the
+  tensor's column needs it: :mod:`noisefit.avar_flicker_pm`); at most one.
 
 Every parameter is sampled as its log10 and named in results by these dotted names
 (``Posterior.names``, ``samples``, ``summary``, ``to_frame``, results.json); a second term of
@@ -24,7 +27,7 @@ from noisefit import theory
 __all__ = ["AvarModel", "EXTRA_PARAMS", "MA_MAX_L", "GM_PEAK", "SIN_PEAK", "param_unit"]
 
 EXTRA_PARAMS = {"GaussMarkov": ("sigma", "Tc"), "Sinusoid": ("A", "f0"), "LowPass": ("a",),
-                "MovingAverage": ()}
+                "MovingAverage": (), "FlickerPM": ("h1",)}
 """The sampled parameters of each extra term (MovingAverage's L is given, not sampled)."""
 
 MA_MAX_L = 16        # the largest MovingAverage L (its correction within the exact lags)
@@ -36,7 +39,8 @@ def param_unit(name: str, units: str | None) -> str:
     """Unit of a dotted extra parameter (``u`` replaced by the data's rate units)."""
     field = name.split(".", 1)[1]
     u = units or "u"
-    return {"sigma": u, "A": u, "Tc": "s", "f0": "Hz", "a": "1"}.get(field, "")
+    return {"sigma": u, "A": u, "Tc": "s", "f0": "Hz", "a": "1",
+            "h1": f"({u})^2 s^2"}.get(field, "")
 
 
 def _as_term(t, dt):
@@ -51,9 +55,16 @@ def _as_term(t, dt):
             return theory.LowPass(0.5)
         if t == "MovingAverage":
             return theory.MovingAverage(2)   # L chosen by the start's grid (2..16)
-        raise ValueError(f"extra term {t!r}: use 'GaussMarkov', 'Sinusoid', 'LowPass' or a "
-                         "theory term such as theory.MovingAverage(4)")
+        if t == "FlickerPM":
+            return theory.FlickerPM(1.0, f_h=0.5 / dt)
+        raise ValueError(f"extra term {t!r}: use 'GaussMarkov', 'Sinusoid', 'LowPass', "
+                         "'FlickerPM' or a theory term such as theory.MovingAverage(4)")
     (t,) = theory.check_extra((t,))
+    if isinstance(t, theory.FlickerPM):
+        from noisefit.avar_flicker_pm import check_nyquist_fh
+
+        f_h = 0.5 / dt if t.f_h is None else check_nyquist_fh(t.f_h, dt)
+        return theory.FlickerPM(t.h1, f_h=f_h)
     if isinstance(t, theory.MovingAverage) and t.L > MA_MAX_L:
         raise ValueError(f"MovingAverage(L={t.L}): the AVAR likelihood handles L <= {MA_MAX_L}")
     return t
@@ -75,6 +86,8 @@ class AvarModel:
         comps = tuple(parse_components(components))
         terms = tuple(_as_term(t, dt) for t in (extra or ()))
         theory.check_extra(terms)
+        if sum(isinstance(t, theory.FlickerPM) for t in terms) > 1:
+            raise ValueError("extra holds more than one FlickerPM term; give one (its h1)")
         if any(t.IS_FILTER for t in terms) and "N" not in comps:
             raise ValueError("a filter (LowPass, MovingAverage) acts on the white noise N: keep N "
                              "in components")
@@ -110,7 +123,7 @@ class AvarModel:
         out = []
         for k, t in zip(self.keys, self.extra):
             kw = {f: values.get(f"{k}.{f}", getattr(t, f)) for f in EXTRA_PARAMS[t.KIND]}
-            out.append(t if not kw else type(t)(**{f: float(v) for f, v in kw.items()}))
+            out.append(t if not kw else dataclasses.replace(t, **{f: float(v) for f, v in kw.items()}))
         return tuple(out)
 
     def with_terms(self, terms) -> AvarModel:

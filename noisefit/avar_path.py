@@ -147,13 +147,16 @@ def avar_posterior(av, *, components="QNBKR", prior: LogUniformPrior | None = No
         Terms to estimate (letters of "QNBKR"); the others are fixed at zero. ``"auto"``:
         eq. (14) first, then the extra terms the data need (:func:`noisefit.avar_model.
         choose_model`: BIC on the exact likelihood at its maximum plus the predictive check),
-        fitted on every tau (the filter is modelled, no tau is cut).
+        fitted on every tau (the filter is modelled, no tau is cut); on clock data (units
+        "1") FlickerPM is a candidate too.
     extra : tuple
         Terms beyond eq. (14) to fit with `components` (:mod:`noisefit.avar_model`):
         ``theory.GaussMarkov(...)``, ``theory.Sinusoid(...)``, ``theory.LowPass(...)``
         (their values are only starts) or their names, and ``theory.MovingAverage(L)`` (L
-        fixed). Their parameters are sampled in log10 and named ``"GaussMarkov.sigma"``,
-        ``"GaussMarkov.Tc"``, ``"Sinusoid.A"``, ``"Sinusoid.f0"``, ``"LowPass.a"``. With
+        fixed), clock flicker PM ``theory.FlickerPM(h1)`` (f_h the Nyquist frequency). Their
+        parameters are sampled in log10 and named ``"GaussMarkov.sigma"``,
+        ``"GaussMarkov.Tc"``, ``"Sinusoid.A"``, ``"Sinusoid.f0"``, ``"LowPass.a"``,
+        ``"FlickerPM.h1"`` (h1 itself, u^2 s^2, not its square root). With
         extra terms (or "auto") every tau is fitted unless tau_min / tau_max say otherwise.
     prior : LogUniformPrior or None
         Bounds per component in rate units; None: :func:`default_prior` of the fitted taus.
@@ -249,7 +252,7 @@ def _model_posterior(av, components, *, extra, candidates, prior, walkers, steps
     t_hi = float(av.tau[-1]) if tau_max is None else float(tau_max)
     fit_av = av.select(tau_min=t_lo, tau_max=t_hi)
     if candidates is not None:
-        candidates = am.AUTO_CANDIDATES if candidates == "auto" else candidates
+        candidates = _auto_candidates(fit_av) if candidates == "auto" else candidates
         mm, selection = am.choose_model(fit_av, components, candidates,
                                         max_terms=1 if why else 3)
         criterion = (f"{why or 'auto'}: eq. (14), then forward selection of "
@@ -269,6 +272,18 @@ def _model_posterior(av, components, *, extra, candidates, prior, walkers, steps
                                   tau_range=post.fit.tau_range)
         post = dataclasses.replace(post, predictive=pred, av=av)
     return post
+
+
+def _auto_candidates(av) -> tuple:
+    """The candidates of ``components="auto"``: :data:`noisefit.avar_model.AUTO_CANDIDATES`,
+    and FlickerPM (clock flicker phase noise) for clock data, which `allan_variance` marks
+    with ``units="1"`` (fractional frequency, from ``data_type="phase"`` or ``"freq"``, and
+    Stable32 curves); an IMU curve's candidates are unchanged."""
+    from noisefit import avar_model as am
+
+    if getattr(av, "units", None) == "1":
+        return tuple(am.AUTO_CANDIDATES) + ("FlickerPM",)
+    return tuple(am.AUTO_CANDIDATES)
 
 
 def _given_model(fit_av, components, extra, prior):

@@ -257,8 +257,10 @@ def _check_extra_for_block(extra, m: int) -> tuple:
     """The extra terms (noisefit.theory), refusing a filter on block means (m > 1): a filter
     acts on samples."""
     from noisefit import theory
+    from noisefit.statespace_extra import extra_spec
 
     terms = theory.check_extra(extra)
+    extra_spec(terms)   # refuses a term with no state-space form (FlickerPM), naming extra
     if m > 1 and any(t.IS_FILTER for t in terms):
         raise ValueError(f"extra holds a filter ({[t.KIND for t in terms if t.IS_FILTER]}), which "
                          f"acts on samples, but block={m}: use block=1 (or a shorter record)")

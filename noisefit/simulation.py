@@ -41,6 +41,10 @@ Beyond eq. (14) (``extra=``, ``lsb=``, ``outliers=``; terms from :mod:`noisefit.
 * MovingAverage(L) / LowPass(a): the filter acts on the white rate noise (the N part) only,
   started in its stationary state (L - 1 earlier white samples; an initial low-pass output
   of the stationary variance), so the N realisation before filtering is unchanged.
+* FlickerPM(h1, f_h): the rate ``(theta[k+1] - theta[k]) / dt`` of a flicker PM phase with
+  the discrete-time PSD ``h1 / (4 pi^2 f)`` on (0, f_h] (f_h None: 1/(2 dt)), drawn exactly by
+  circulant embedding (:func:`noisefit.theory_flicker_pm.flicker_pm_rates`; f_h below the
+  Nyquist frequency is refused there when the embedding is not non-negative).
 * ``lsb``: the output (every term, outliers included) rounded to the nearest multiple of
   ``lsb`` [u], last. No exact theory: for a noise sd of the order of the LSB or more, the
   error is close to white with variance ``lsb^2/12`` (Widrow), i.e. an added
@@ -142,6 +146,10 @@ def simulate(params: NoiseParams, n: int, dt: float, *, seed=None, channels: int
             y += _gauss_markov_means(n, c, float(t.sigma), float(t.Tc), dt, children[5 + i])
         elif t.KIND == "Sinusoid" and t.A > 0:
             y += _sinusoid_means(n, c, float(t.A), float(t.f0), dt, children[5 + i])
+        elif t.KIND == "FlickerPM" and t.h1 > 0:
+            from noisefit.theory_flicker_pm import flicker_pm_rates, resolve_fh
+
+            y += flicker_pm_rates(n, c, float(t.h1), resolve_fh(t.f_h, dt), dt, children[5 + i])
     if spikes is not None and spikes[0] > 0:
         _add_spikes(y, spikes, _model_sigma1(params, dt, terms), children[4])
     if lsb is not None:

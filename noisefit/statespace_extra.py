@@ -77,6 +77,10 @@ def extra_spec(extra) -> tuple:
                                         and isinstance(t[0], str) for t in extra):
         return extra
     terms = theory.check_extra(extra)
+    if any(t.KIND == "FlickerPM" for t in terms):
+        raise ValueError("extra holds a FlickerPM term: flicker PM (S_x ~ 1/f) has no finite "
+                         "state-space form, so the Kalman path cannot take it; use the AVAR path, "
+                         "nf.avar_posterior(av, extra=(theory.FlickerPM(h1),))")
     return tuple((t.KIND, int(t.L) if t.KIND == "MovingAverage" else None) for t in terms)
 
 

@@ -41,7 +41,8 @@ Terms beyond eq. (14) (design.md, "Real sensors are not eq. (14)") live in
 :mod:`noisefit.theory_extra` and are importable from here: :class:`GaussMarkov`
 ``(sigma [u], Tc [s])`` (IEEE 952 C.1.7), :class:`Sinusoid` ``(A [u], f0 [Hz])``
 (IEEE 952 C.1.6, random phase), the filters :class:`MovingAverage` ``(L)`` and
-:class:`LowPass` ``(a)`` on the white (N) part, with :func:`extra_avar`,
+:class:`LowPass` ``(a)`` on the white (N) part, clock flicker PM :class:`FlickerPM`
+``(h1 [u^2 s^2], f_h [Hz])``, with :func:`extra_avar`,
 :func:`extra_autocovariance`, :func:`extra_names`, :func:`check_extra` and
 :func:`term_from_dict`. They are passed as ``extra=(...)`` to :func:`avar`,
 :func:`component_avar` and :func:`noisefit.simulate`: the additive terms add their AVAR, a
@@ -62,6 +63,7 @@ import numpy as np
 from noisefit.params import NAMES, NoiseParams
 from noisefit.theory_extra import (  # noqa: F401  (public names kept at their old path)
     EXTRA_TERMS,
+    FlickerPM,
     GaussMarkov,
     LowPass,
     MovingAverage,
@@ -77,7 +79,7 @@ from noisefit.theory_extra import (  # noqa: F401  (public names kept at their o
 from noisefit.theory_kernels import ar1_unit, check_tau, gm_continuous_unit
 from noisefit.validation import is_tracer
 
-__all__ = ["EXTRA_TERMS", "FLICKER_COEF", "GaussMarkov", "LowPass", "MovingAverage", "Sinusoid",
+__all__ = ["EXTRA_TERMS", "FLICKER_COEF", "FlickerPM", "GaussMarkov", "LowPass", "MovingAverage", "Sinusoid",
            "avar", "check_extra", "component_avar", "extra_autocovariance", "extra_avar",
            "extra_names", "flicker_unit", "gauss_markov_avar", "term_from_dict"]
 

@@ -2,7 +2,7 @@
 
 Design.md, "Real sensors are not eq. (14)". Each term is a frozen dataclass and a JAX pytree
 (its float fields are leaves, so it can be traced, differentiated and vmapped;
-MovingAverage.L is static), passed as ``extra=(...)`` to :func:`noisefit.theory.avar`,
+MovingAverage.L and FlickerPM.f_h are static), passed as ``extra=(...)`` to :func:`noisefit.theory.avar`,
 :func:`noisefit.theory.component_avar` and :func:`noisefit.simulate`, named in results by
 :func:`extra_names` and serialised by ``term.as_dict()`` / :func:`term_from_dict`;
 ``UNITS`` names the unit of every field (``u`` the data's rate unit):
@@ -10,7 +10,10 @@ MovingAverage.L is static), passed as ``extra=(...)`` to :func:`noisefit.theory.
 * :class:`GaussMarkov` ``(sigma [u], Tc [s])``, IEEE 952 C.1.7 exponentially correlated noise;
 * :class:`Sinusoid` ``(A [u], f0 [Hz])``, IEEE 952 C.1.6 sinusoidal noise, random phase;
 * :class:`MovingAverage` ``(L)`` and :class:`LowPass` ``(a)``, the sensor's filter on the
-  white (N) part: they replace the ``"N"`` curve rather than add one.
+  white (N) part: they replace the ``"N"`` curve rather than add one;
+* :class:`FlickerPM` ``(h1 [u^2 s^2], f_h [Hz])``, flicker phase modulation of clocks (the h1
+  term of the power law, ``S_y(f) = h1 f`` up to the bandwidth f_h; its mathematics in
+  :mod:`noisefit.theory_flicker_pm`).
 
 Under the data convention the samples of GaussMarkov and Sinusoid are exact interval means
 of the continuous processes, so their continuous IEEE 952 curves are also their exact
@@ -37,7 +40,7 @@ import numpy as np
 from noisefit.theory_kernels import ar1_unit, check_tau, gm_continuous_unit, horner
 from noisefit.validation import check_dt, is_tracer
 
-__all__ = ["EXTRA_TERMS", "GaussMarkov", "LowPass", "MovingAverage", "Sinusoid", "check_extra",
+__all__ = ["EXTRA_TERMS", "FlickerPM", "GaussMarkov", "LowPass", "MovingAverage", "Sinusoid", "check_extra",
            "extra_autocovariance", "extra_avar", "extra_names", "low_pass_unit",
            "moving_average_unit", "term_from_dict"]
 
@@ -72,17 +75,22 @@ def _term(kind: str, long_name: str, units: dict[str, str], rules: dict[str, str
           is_filter: bool = False):
     """Class decorator of a term: its class constants (``KIND``, ``LONG_NAME``, ``UNITS`` of
     every field, ``IS_FILTER``, the validation rule of every field), a frozen dataclass, and
-    a JAX pytree (:func:`_register`; the float fields are leaves, ``L`` is static)."""
+    a JAX pytree (:func:`_register`; the float fields are leaves, ``L`` and ``f_h`` are
+    static, :data:`_STATIC`)."""
 
     def wrap(cls):
         cls.KIND, cls.LONG_NAME, cls.UNITS, cls._RULES = kind, long_name, units, rules
         cls.IS_FILTER = is_filter
         cls = dataclasses.dataclass(frozen=True)(cls)
         names = [f.name for f in dataclasses.fields(cls)]
-        _register(cls, tuple(n for n in names if n != "L"), tuple(n for n in names if n == "L"))
+        _register(cls, tuple(n for n in names if n not in _STATIC),
+                  tuple(n for n in names if n in _STATIC))
         return cls
 
     return wrap
+
+
+_STATIC = ("L", "f_h")   # fixed metadata of a term (not leaves, never sampled)
 
 
 def _register(cls, data: tuple[str, ...], meta: tuple[str, ...]) -> None:
@@ -164,7 +172,27 @@ class LowPass(_Term):
     a: Any
 
 
-EXTRA_TERMS = (GaussMarkov, Sinusoid, MovingAverage, LowPass)
+@_term("FlickerPM", "flicker phase modulation (flicker PM, h1)",
+       units={"h1": "u^2 s^2", "f_h": "Hz"}, rules={"h1": ">=0", "f_h": "None|>0"})
+class FlickerPM(_Term):
+    """Flicker phase modulation, the h1 term of the clock power law (NIST SP 1065 sec. 5.2,
+    IEEE Std 1139): the phase ``theta = dt cumsum(y)`` [u s] has the one-sided PSD
+    ``S_x(f) = h1 / (4 pi^2 f)`` for ``0 < f <= f_h``, so ``S_y(f) = h1 f``; ``h1`` [u^2 s^2]
+    (s^2 for clock data in fractional frequency), the measurement bandwidth ``f_h`` [Hz]
+    fixed (static, not sampled), ``f_h <= 1/(2 dt)``; None (the default): the Nyquist
+    frequency ``1/(2 dt)`` of the data (:func:`noisefit.clock.nyquist_fh`).
+
+    Exact AVAR of the sampled phase at every ``tau = m dt``: ``h1 (4 Cin(a) - Cin(2a)) /
+    (4 pi^2 tau^2)``, ``a = 2 pi f_h tau`` (:mod:`noisefit.theory_flicker_pm`); SP 1065's
+    ``(1.038 + 3 ln(2 pi f_h tau)) h1 / (4 pi^2 tau^2)`` for ``a >> 1``. No finite
+    state-space form: the Kalman path refuses it (use the AVAR path).
+    """
+
+    h1: Any
+    f_h: Any = None
+
+
+EXTRA_TERMS = (GaussMarkov, Sinusoid, MovingAverage, LowPass, FlickerPM)
 """The term classes that ``extra=`` accepts."""
 
 
@@ -238,6 +266,9 @@ def extra_avar(term, tau, *, dt: float | None = None) -> jax.Array:
     * GaussMarkov (IEEE 952 C.1.7): ``sigma^2 (2 r - 3 + 4 e^-r - e^-2r) / r^2``, with and
       without `dt` (interval means of the continuous process: exact at every m).
     * Sinusoid (IEEE 952 C.1.6): ``A^2 sin^4(x) / x^2``, with and without `dt` (same reason).
+    * FlickerPM(h1, f_h): ``h1 (4 Cin(a) - Cin(2a)) / (4 pi^2 tau^2)``, ``a = 2 pi f_h tau``,
+      with and without `dt` (point samples of the band-limited phase; f_h None needs `dt`);
+      `tau` concrete (NumPy Cin).
     * MovingAverage(L), LowPass(a): the AVAR of white noise with ``N = 1 u s^1/2``
       (variance ``1/dt`` per sample) after the filter, per unit ``N^2``. MovingAverage, from
       the structure function ``AVAR(m) = (4 D(m) - D(2m)) / (2 m^2)`` with
@@ -267,6 +298,8 @@ def extra_avar(term, tau, *, dt: float | None = None) -> jax.Array:
         A, f0 = leaf(term.A), leaf(term.f0)
         x = math.pi * f0 * tau_j
         return A**2 * jnp.sin(x) ** 4 / x**2
+    if isinstance(term, FlickerPM):
+        return leaf(term.h1) * _fpm_unit(term, tau_arr if m is None else m * float(dt), dt)
     if m is None:
         return 1.0 / tau_j if isinstance(term, MovingAverage) else \
             1.0 / tau_j + jnp.zeros_like(leaf(term.a))
@@ -285,6 +318,8 @@ def extra_autocovariance(term, lags, *, dt: float) -> jax.Array:
     * Sinusoid: ``(A^2/2) sinc(f0 dt)^2 cos(2 pi f0 h dt)``, ``sinc(x) = sin(pi x)/(pi x)``.
     * MovingAverage(L), per unit N^2: ``(1/dt) (L - |h|) / L^2`` for |h| < L, else 0.
     * LowPass(a), per unit N^2: ``(1/dt) (1 - a)/(1 + a) a^|h|``.
+    * FlickerPM(h1, f_h): ``-h1 (G(h+1) - 2 G(h) + G(h-1))``, ``G(h) = -Cin(2 pi f_h dt |h|)
+      / (4 pi^2 dt^2)`` (:mod:`noisefit.theory_flicker_pm`).
 
     The AVAR follows by the structure function (design.md): ``D(m) = sum_{|h|<m} (m-|h|) r_h``,
     ``AVAR(m) = (4 D(m) - D(2m)) / (2 m^2)``; that equals :func:`extra_avar` with `dt`. For
@@ -325,10 +360,27 @@ def extra_autocovariance(term, lags, *, dt: float) -> jax.Array:
     if isinstance(term, MovingAverage):
         L = term.L
         return jnp.asarray(np.maximum(L - h, 0) / (L * L * dt_f), dtype=jnp.float64)
+    if isinstance(term, FlickerPM):
+        from noisefit.theory_flicker_pm import flicker_pm_autocov, resolve_fh
+
+        unit = flicker_pm_autocov(h, resolve_fh(term.f_h, dt_f), dt_f)
+        return leaf(term.h1) * jnp.asarray(unit, dtype=jnp.float64)
     a = leaf(term.a)
     a_safe = jnp.where(a > 0, a, 0.5)
     power = jnp.where(hj == 0, 1.0, jnp.where(a > 0, a_safe ** hj, 0.0))
     return (1.0 - a) / (1.0 + a) * power / dt_f
+
+
+def _fpm_unit(term, tau, dt) -> jax.Array:
+    """FlickerPM's AVAR per unit h1 (s^-2) at concrete `tau` (s)."""
+    from noisefit.theory_flicker_pm import flicker_pm_unit_avar, resolve_fh
+
+    if is_tracer(tau):
+        raise TypeError("FlickerPM's AVAR needs concrete tau (NumPy Cin): close over tau "
+                        "instead of tracing it")
+    f_h = resolve_fh(term.f_h, dt)
+    return jnp.asarray(flicker_pm_unit_avar(np.asarray(tau, dtype=np.float64), f_h),
+                       dtype=jnp.float64)
 
 
 def moving_average_unit(m: np.ndarray, L: int) -> np.ndarray:
@@ -390,6 +442,8 @@ def _check_term_field(kind: str, name: str, v, rule: str) -> None:
         if v < 1:
             raise ValueError(f"{kind}.{name} = {v} must be >= 1 (L = 1 is no filter)")
         return
+    if rule == "None|>0" and v is None:
+        return
     if isinstance(v, (str, bytes, bool, np.bool_, Mapping, set, frozenset)) or v is None:
         raise TypeError(f"{kind}.{name} must be a number, not {type(v).__name__} ({v!r})")
     if not isinstance(v, (int, float, np.number, np.ndarray, list, tuple, jax.Array)) \
@@ -400,10 +454,11 @@ def _check_term_field(kind: str, name: str, v, rule: str) -> None:
         raise TypeError(f"{kind}.{name} must be a number, not {type(v).__name__}")
     if arr.size and not np.all(np.isfinite(arr)):
         raise ValueError(f"{kind}.{name} = {v!r} must be finite")
-    unit = {"sigma": " u", "A": " u", "Tc": " s", "f0": " Hz"}.get(name, "")
+    unit = {"sigma": " u", "A": " u", "Tc": " s", "f0": " Hz", "h1": " u^2 s^2",
+            "f_h": " Hz"}.get(name, "")
     if rule == ">=0" and np.any(arr < 0):
         raise ValueError(f"{kind}.{name} = {v!r} must be >= 0{unit} (an amplitude, not signed)")
-    if rule == ">0" and np.any(arr <= 0):
+    if rule in (">0", "None|>0") and np.any(arr <= 0):
         raise ValueError(f"{kind}.{name} = {v!r} must be > 0{unit}")
     if rule == "[0,1)" and np.any((arr < 0) | (arr >= 1)):
         raise ValueError(f"{kind}.{name} = {v!r} must be in [0, 1) (0: no filter; "

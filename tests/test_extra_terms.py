@@ -222,7 +222,7 @@ def test_terms_json_round_trip_and_units():
         import json
         assert theory.term_from_dict(json.loads(json.dumps(d))) == t
     assert GM.UNITS == {"sigma": "u", "Tc": "s"} and SIN.UNITS == {"A": "u", "f0": "Hz"}
-    assert set(theory.EXTRA_TERMS) == {GM, SIN, MA, LP}
+    assert set(theory.EXTRA_TERMS) == {GM, SIN, MA, LP, theory.FlickerPM}   # test_flicker_pm.py
 
 
 # ------------------------------------------------------------------- autodiff, vmap, jit
