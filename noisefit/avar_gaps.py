@@ -56,7 +56,7 @@ import numpy as np
 import scipy.fft
 
 from noisefit.avar_lagcov import SECOND_DIFF, flicker_gcov_exact, lag_covariance
-from noisefit.avar_tensor import tensor_block
+from noisefit.avar_tensor import nbk_columns, tensor_block
 from noisefit.params import NAMES
 
 __all__ = ["present_mask", "gap_mask", "window_mask", "pair_counts", "covariance_tensor_gapped",
@@ -249,9 +249,10 @@ def _pattern_store(p: np.ndarray, overlapping: bool, quadrature: bool) -> dict:
         store = _CACHE.get(key)
         if store is None:
             store = _CACHE[key] = {"M": {}}
-            while len(_CACHE) > _CACHE_PATTERNS:
-                _CACHE.popitem(last=False)
-        _CACHE.move_to_end(key)
+        else:
+            _CACHE.move_to_end(key)
+        while len(_CACHE) > _CACHE_PATTERNS:
+            _CACHE.popitem(last=False)
     return store
 
 
@@ -284,12 +285,6 @@ def _pair_store(p: np.ndarray, m: np.ndarray, overlapping: bool, quadrature: boo
     return store
 
 
-def _nbk_columns(dt):
-    def columns(lag, mi, mj):
-        return lag_covariance(lag, mi, mj, dt, "NBK")
-    return columns
-
-
 def covariance_tensor_gapped(m, present, dt: float, *, overlapping: bool = True,
                              quadrature: bool = True, columns=None) -> np.ndarray:
     """Covariance tensor T (n_tau, n_tau, 5, 5) of the AVAR estimates of a gapped record.
@@ -311,8 +306,9 @@ def covariance_tensor_gapped(m, present, dt: float, *, overlapping: bool = True,
 
     The pair weights depend on the gap pattern and the taus only; they are kept per process
     for the last four patterns (keyed by a hash of the mask), so that each further model or
-    posterior on the same gaps evaluates only its columns (at n = 360,000 and 13 octave taus
-    about 5 s the first time, 0.5 s after: benchmarks/bench_gaps.py).
+    posterior on the same gaps evaluates only its columns (n = 360,000 with 300 short gaps,
+    16 taus: 5.3 s the first time, 0.3 s after; auto's model choice 66 s without the cache,
+    17 s with it: benchmarks/bench_gaps.py).
     """
     p = _as_mask(present)
     n = p.size
@@ -321,7 +317,7 @@ def covariance_tensor_gapped(m, present, dt: float, *, overlapping: bool = True,
     if m.size == 0 or np.any(m < 1) or np.any(n - 2 * m + 1 < 1):
         raise ValueError(f"covariance_tensor_gapped: every m must satisfy 1 <= m <= (n-1)/2 for "
                          f"n = {n} samples (got m = {m})")
-    columns = _nbk_columns(dt) if columns is None else columns
+    columns = nbk_columns(dt) if columns is None else columns
     store = _pair_store(p, m, overlapping, quadrature)
     norm = 2.0 * m.astype(float) ** 2 * np.array([store["M"][int(k)] for k in m])
     k = m.size

@@ -44,7 +44,8 @@ from noisefit.avar_lagcov import (
 )
 from noisefit.params import NAMES
 
-__all__ = ["GAUSS_LEGENDRE", "covariance_tensor", "covariance_bruteforce", "tensor_block"]
+__all__ = ["GAUSS_LEGENDRE", "covariance_tensor", "covariance_bruteforce", "tensor_block",
+           "nbk_columns"]
 
 GAUSS_LEGENDRE = np.polynomial.legendre.leggauss(8)
 """The 8-point Gauss-Legendre nodes and weights on [-1, 1] of the smooth parts of the sums."""
@@ -154,6 +155,14 @@ def _overlap_sums(mi, mj, Mi, Mj, dt, columns):
     return S, S1
 
 
+def nbk_columns(dt: float):
+    """The default ``columns`` of the tensors: ``(lag, mi, mj) -> (3, L)`` lag covariances of
+    N, B, K (:func:`noisefit.avar_lagcov.lag_covariance`) at sample interval `dt` (s)."""
+    def columns(lag, mi, mj):
+        return lag_covariance(lag, mi, mj, dt, "NBK")
+    return columns
+
+
 def covariance_tensor(m, n_samples: int, dt: float, *, columns=None) -> np.ndarray:
     """Exact covariance tensor T (n_tau, n_tau, 5, 5) of overlapping AVAR estimates.
 
@@ -176,8 +185,7 @@ def covariance_tensor(m, n_samples: int, dt: float, *, columns=None) -> np.ndarr
         raise ValueError(f"covariance_tensor: every m must satisfy 1 <= m <= (n-1)/2 for "
                          f"n = {n} samples (got m = {m})")
     if columns is None:
-        def columns(lag, mi, mj):
-            return lag_covariance(lag, mi, mj, dt, "NBK")
+        columns = nbk_columns(dt)
     k = m.size
     Mv = n - 2 * m + 1
     norm = 2.0 * m.astype(float) ** 2 * Mv
