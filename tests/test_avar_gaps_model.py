@@ -36,19 +36,25 @@ def _amplitudes(T, p, extra):
     v[0], v[1] = p.Q**2, p.N**2
     for k, t in enumerate(t for t in extra if isinstance(t, theory.GaussMarkov)):
         v[5 + k] = t.sigma**2
+    for t in extra:
+        if isinstance(t, theory.FlickerPM):   # its column is per unit h1 (a variance), last
+            v[-1] = t.h1
     return v
 
 
-@pytest.mark.parametrize("extra,p", [
-    ((theory.GaussMarkov(1.0, 0.5),), nf.NoiseParams(N=0.05)),
-    ((theory.LowPass(0.6),), nf.NoiseParams(N=0.3, Q=0.002)),
-    ((theory.MovingAverage(7),), nf.NoiseParams(N=0.3)),
+@pytest.mark.parametrize("extra,p,tol", [
+    ((theory.GaussMarkov(1.0, 0.5),), nf.NoiseParams(N=0.05), 1e-10),
+    ((theory.LowPass(0.6),), nf.NoiseParams(N=0.3, Q=0.002), 1e-10),
+    ((theory.MovingAverage(7),), nf.NoiseParams(N=0.3), 1e-10),
     ((theory.MovingAverage(5), theory.GaussMarkov(0.5, 0.3), theory.GaussMarkov(0.2, 0.04)),
-     nf.NoiseParams(N=0.3, Q=0.001)),
-], ids=["GM", "LP+Q", "MA", "MA+GM+GM+Q"])
-def test_gapped_model_tensor_equals_toeplitz_trace(extra, p):
+     nf.NoiseParams(N=0.3, Q=0.001), 1e-10),
+    # flicker PM's column leaves out its Nyquist alternation (< 1e-5, avar_flicker_pm)
+    ((theory.FlickerPM(2e-3, 50.0),), nf.NoiseParams(N=0.03), 1e-5),
+], ids=["GM", "LP+Q", "MA", "MA+GM+GM+Q", "FPM"])
+def test_gapped_model_tensor_equals_toeplitz_trace(extra, p, tol):
     # n = 400, m up to 64: lags beyond 64 of every breakpoint go through the bin rule, and a
-    # GM with Tc = 50 samples still carries weight there; exact in both (~1e-15 seen)
+    # GM with Tc = 50 samples still carries weight there; exact in both (~1e-15 seen; flicker
+    # PM 2e-6, as without gaps)
     m = np.array([1, 2, 3, 5, 8, 13, 20, 33, 64])
     n = 400
     present = _mask(n)
@@ -58,7 +64,7 @@ def test_gapped_model_tensor_equals_toeplitz_trace(extra, p):
     V = np.einsum("ijcd,c,d->ij", T, v, v)
     B = am.toeplitz_covariance(m, n, DT, p, extra, present=present)
     scale = np.sqrt(np.outer(np.diag(B), np.diag(B)))
-    assert np.max(np.abs(V - B) / scale) < 1e-10
+    assert np.max(np.abs(V - B) / scale) < tol
     # the gap-free tensor of the same span is far off (the oracle sees the gaps)
     B0 = am.toeplitz_covariance(m, n, DT, p, extra)
     assert np.max(np.abs(B0 - B) / scale) > 0.1
