@@ -1,4 +1,5 @@
-"""Flicker PM in the covariance tensor of the AVAR estimates: its lag-covariance column.
+"""Flicker PM in the AVAR likelihood: its lag-covariance column of the covariance tensor, and
+whether a posterior's h1 is an upper limit.
 
 The column is ``C_ij(lag) = sum_pq a_p a_q G(lag + o_j[q] - o_i[p])`` (:mod:`noisefit.avar_lagcov`)
 with flicker PM's generalised covariance of ``x = cumsum(y)`` per unit h1 (rate-sum units),
@@ -22,6 +23,13 @@ to the covariance moves by under 1e-5 relative (tests/test_flicker_pm.py checks 
 the exact sum over every integer lag, and against the Toeplitz form and Monte Carlo).
 A bandwidth below the Nyquist frequency would put a 1/lag oscillation at f_h into the far
 field, which this quadrature cannot integrate: it is refused.
+
+Upper limit (:func:`flicker_pm_upper_limit`): the precision rule of
+:func:`noisefit.posterior.upper_limits_from_avar` for the five, applied to h1: an upper limit
+when the 5% quantile over the draws of ``max_tau (h1 u(tau) / AVAR_model(tau)) / rel_sd(tau)``
+is below 1 (``rel_sd = sqrt(2/edf)``, u the unit curve, the model AVAR at the posterior
+median): the lower end of its interval adds less than one standard error of the AVAR
+estimate at every tau.
 """
 
 from __future__ import annotations
@@ -33,7 +41,7 @@ import numpy as np
 from noisefit.avar_lagcov import H_NEAR, second_difference_offsets
 from noisefit.theory_flicker_pm import EULER_GAMMA, flicker_pm_gcov
 
-__all__ = ["check_nyquist_fh", "flicker_pm_column"]
+__all__ = ["check_nyquist_fh", "flicker_pm_column", "flicker_pm_upper_limit"]
 
 _MULTIPOLE = 16.0        # far field: |lag - centre| > 16 x the spread of the nine arguments
 _ORDERS = range(4, 16)   # multipole orders (the second differences annihilate r < 4)
@@ -91,3 +99,17 @@ def flicker_pm_column(lag, mi: int, mj: int, dt: float, f_h: float) -> np.ndarra
     if far.any():
         out[far] = _smooth_far(u[far], e, aa, centre, dt)
     return out
+
+
+def flicker_pm_upper_limit(h1_draws, unit, model_avar, edf, tau_ok=None) -> bool:
+    """Whether h1 is an upper limit (module docstring): `h1_draws` (S,) [u^2 s^2], `unit`
+    (n_tau,) its AVAR per unit h1, `model_avar` (n_tau,) the model's AVAR at the posterior
+    median [u^2], `edf` (n_tau,) the curve's edf, `tau_ok` (n_tau,) bool the fitted taus."""
+    from noisefit.posterior import UPPER_LIMIT_QUANTILE
+
+    edf = np.asarray(edf, dtype=float)
+    rel_sd = np.sqrt(2.0 / np.where(np.isfinite(edf) & (edf > 0), np.maximum(edf, 1.0), 1.0))
+    ok = np.ones(rel_sd.size, bool) if tau_ok is None else np.asarray(tau_ok, bool)
+    share = np.asarray(unit, float)[ok] / np.asarray(model_avar, float)[ok] / rel_sd[ok]
+    stat = np.asarray(h1_draws, dtype=float)[:, None] * share[None, :]
+    return bool(np.quantile(np.max(stat, axis=1), UPPER_LIMIT_QUANTILE) < 1.0)

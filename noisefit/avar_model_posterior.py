@@ -118,6 +118,12 @@ def fit_posterior(av, mm: ModelMax, *, walkers, steps, max_steps, seed, progress
     other = sum((v for k, v in comp.items() if k not in NAMES), np.zeros(av.tau.size))
     upper = upper_limits_from_avar(post.samples, five, av, fit.tau_range, extra_avar=other)
     upper.update({n: False for n in lik.names if n not in NAMES})
+    if "FlickerPM" in comp:   # h1 by the five's precision rule (avar_flicker_pm)
+        from noisefit.avar_flicker_pm import flicker_pm_upper_limit
+
+        h1 = np.asarray(post.samples["FlickerPM.h1"], dtype=float)
+        upper["FlickerPM.h1"] = flicker_pm_upper_limit(
+            h1, comp["FlickerPM"] / med["FlickerPM.h1"], sum(comp.values()), av.edf)
     pred = ModelPredictive(av=av, theta=theta, likelihood=lik, tau_range=fit.tau_range)
     return dataclasses.replace(post, fit=fit, upper_limits=upper, predictive=pred, av=av)
 
@@ -131,7 +137,7 @@ def extra_summary_rows(post, level) -> list[dict]:
             continue
         rows.append({"parameter": n, "unit": param_unit(n, post.units),
                      "median": float(np.median(post.samples[n])), "lo": iv[n][0], "hi": iv[n][1],
-                     "upper_limit": False})
+                     "upper_limit": bool(post.upper_limits.get(n, False))})
     return rows
 
 

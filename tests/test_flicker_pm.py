@@ -240,6 +240,18 @@ def test_tensor_matches_the_exact_lag_sum_far_out():
     assert rel.max() < 1e-5, rel.max()
 
 
+def test_upper_limit_rule_is_one_standard_error():
+    """h1 u / AVAR_model over rel_sd = sqrt(2/edf): a share of 0.5 standard errors at the
+    5% quantile is an upper limit, 2 standard errors is not (numbers chosen by hand)."""
+    from noisefit.avar_flicker_pm import flicker_pm_upper_limit
+
+    unit, model, edf = np.array([1.0, 0.5]), np.array([100.0, 100.0]), np.array([200.0, 50.0])
+    rel_sd = math.sqrt(2 / 200)                         # 0.1 at the first tau (the larger share)
+    draws = np.full(100, 0.5 * rel_sd * 100.0)
+    assert flicker_pm_upper_limit(draws, unit, model, edf)
+    assert not flicker_pm_upper_limit(4 * draws, unit, model, edf)
+
+
 def test_likelihood_refuses_other_bandwidths():
     with pytest.raises(ValueError, match="f_h = 1/\\(2 dt\\)"):
         AvarModel.make("QN", (FPM(1.0, f_h=0.25),), DT)
@@ -301,7 +313,7 @@ def test_posterior_recovers_flicker_pm_on_a_simulated_clock():
     post = nf.avar_posterior(av, seed=0, extra=(FPM(1e-20),))
     assert not post.predictive.check()["misfit"].any()
     lo, hi = post.intervals["FlickerPM.h1"]
-    assert lo < 1e-19 < hi
+    assert lo < 1e-19 < hi and not post.upper_limits["FlickerPM.h1"]
     assert clock.h_frame(post).loc["h1", "imu_parameter"] == "FlickerPM.h1"
     auto = nf.avar_posterior(av, seed=0, components="auto")
     assert auto.fit.chosen == ("FlickerPM",)
@@ -319,9 +331,13 @@ def test_cs5071a_misfit_at_short_taus_is_not_flicker_pm(shared_data):
     av = nf.allan_variance(rec.y, rec.dt, data_type=rec.data_type)
     short = np.asarray(av.tau) <= 16
     p_eq14 = nf.avar_posterior(av, seed=0).predictive.check()["p_value"][short]
-    p_fpm = nf.avar_posterior(av, seed=0, extra=(FPM(1e-22),)).predictive.check()["p_value"]
+    fpm = nf.avar_posterior(av, seed=0, extra=(FPM(1e-22),))
+    p_fpm = fpm.predictive.check()["p_value"]
     assert np.all(np.asarray(p_eq14) < 0.01)
     assert np.asarray(p_fpm)[0] < 1e-6
+    # h1 piles up at its prior floor: an upper limit (0, q90), not a detection
+    assert fpm.upper_limits["FlickerPM.h1"] and fpm.intervals["FlickerPM.h1"][0] == 0.0
+    assert clock.h_frame(fpm).loc["h1", "upper_limit"]
     auto = nf.avar_posterior(av, seed=0, components="auto")
     assert "FlickerPM" not in auto.fit.chosen and "Sinusoid" in auto.fit.chosen
     assert abs(float(np.median(auto.samples["Sinusoid.f0"])) - 0.5) < 1e-3
