@@ -12,10 +12,11 @@ Scenarios (100 Hz, n samples each; the five-term base is a MEMS-like gyro):
   ``noisefit analyze --outliers mask`` does).
 
 Per dataset: the 90% interval of N, B, K (where reported, i.e. in the model and not an upper
-limit) covers the truth?; claims ``arw <= c`` with c = truth x (0.5, 0.7, 1.4, 2.0): a
-confident verdict (consistent/inconsistent at p >= 0.95) that the truth contradicts?; the
-eq. (14) fit's predictive check flags misfit where a feature is present?; which terms auto
-chose. Prints one table (the README's) and writes benchmarks/results/study_real_sensors.json.
+limit) covers the truth?; where B is an upper limit, does the truth lie under it?; claims
+``arw <= c`` and (where the truth has a B) ``bias_instability <= c`` with c = truth x (0.5,
+0.7, 1.4, 2.0): a confident verdict (consistent/inconsistent at p >= 0.95) that the truth
+contradicts?; the eq. (14) fit's predictive check flags misfit where a feature is present?;
+which terms auto chose. Prints one table (the README's) and writes benchmarks/results/study_real_sensors.json.
 
 Run: ``python benchmarks/study_real_sensors.py [--reps 3] [--n 60000]`` (one core, about
 10-30 minutes at the defaults); more repetitions with new seeds: ``--rep-start 3 --out
@@ -35,6 +36,7 @@ import noisefit as nf
 from noisefit import avar_model as am
 from noisefit import theory
 from noisefit.outliers import detect_outliers, mask_outliers
+from noisefit.quantities import datasheet_factor
 
 DT = 0.01
 KINDS = ("eq14", "ma", "sin", "gm", "lsb", "outl")
@@ -88,31 +90,40 @@ def run_one(kind, mixed, seed, n, steps):
     base = am.fit_max(av, am.AvarModel.make("QNBKR" if mixed else "QN", (), DT))
     post = nf.avar_posterior(av, components="auto", seed=seed, max_steps=steps)
     iv = post.interval(0.9)
-    cover = {}
+    cover, bound, intervals = {}, {}, {}
     if "lsb" in kw:  # the rounding error of a rate output is white rate noise (see truth_n)
         p = p.replace(N=truth_n(p.N, kw["lsb"]))
     for name in "NBK":
         truth = getattr(p, name)
-        if truth == 0 or post.upper_limits.get(name) or iv.get(name) is None:
+        if iv.get(name) is not None:
+            intervals[name] = [iv[name][0], iv[name][1], bool(post.upper_limits.get(name))]
+        if truth == 0 or iv.get(name) is None:
             continue
-        cover[name] = bool(iv[name][0] <= truth <= iv[name][1])
+        if post.upper_limits.get(name):
+            bound[name] = bool(truth <= iv[name][1])
+        else:
+            cover[name] = bool(iv[name][0] <= truth <= iv[name][1])
     claims = []
-    arw = p.N * 60.0
-    for f in (0.5, 0.7, 1.4, 2.0):
-        chk = nf.check_datasheet(post, arw=f"<= {arw * f:.6g} deg/sqrt(h)")
-        v = chk["verdict"].iloc[0]
-        wrong = (v == "consistent" and f < 1) or (v == "inconsistent" and f > 1)
-        claims.append({"factor": f, "verdict": v, "wrong": bool(wrong)})
+    quantities = [("arw", "N", "deg/sqrt(h)")] + ([("bias_instability", "B", "deg/h")] if p.B else [])
+    for q, name, unit in quantities:
+        value = getattr(p, name) * datasheet_factor(q, "deg/s", unit)[1]
+        for f in (0.5, 0.7, 1.4, 2.0):
+            chk = nf.check_datasheet(post, **{q: f"<= {value * f:.6g} {unit}"})
+            v = chk["verdict"].iloc[0]
+            wrong = (v == "consistent" and f < 1) or (v == "inconsistent" and f > 1)
+            claims.append({"quantity": q, "factor": f, "verdict": v, "wrong": bool(wrong)})
     return {"kind": kind, "mixed": mixed, "seed": seed, "present": present,
             "base_misfit": len(base.misfit_taus) > 0, "chosen": list(post.fit.chosen),
-            "truth_extra": [t.as_dict() for t in extra], "cover": cover, "claims": claims,
+            "truth_extra": [t.as_dict() for t in extra], "cover": cover, "bound": bound,
+            "intervals": intervals, "claims": claims, "stand_ins": list(getattr(post.fit, "stand_ins", ())),
             "final_misfit": int(post.predictive.check()["misfit"].sum())}
 
 
 def table(rows):
-    out = ["| scenario | datasets | cover N | cover B | cover K | wrong confident verdicts | "
+    out = ["| scenario | datasets | cover N | cover B | cover K | B upper limit holds | "
+           "wrong confident verdicts (ARW) | wrong confident verdicts (BI) | "
            "misfit flag (eq. 14 fit) | extra term chosen | chosen terms |",
-           "|---|---|---|---|---|---|---|---|---|"]
+           "|---|---|---|---|---|---|---|---|---|---|---|"]
     keys = sorted({(r["kind"], r["mixed"]) for r in rows})
     for kind, mixed in keys:
         rs = [r for r in rows if r["kind"] == kind and r["mixed"] == mixed]
@@ -121,13 +132,18 @@ def table(rows):
             v = [r["cover"][name] for r in rs if name in r["cover"]]
             return f"{np.mean(v):.2f} ({len(v)})" if v else "-"
 
-        cl = [c for r in rs for c in r["claims"]]
-        wrong = f"{sum(c['wrong'] for c in cl)}/{len(cl)}"
+        def wrong(q, rs=rs):   # rows of runs before the BI claims have no "quantity": ARW
+            cl = [c for r in rs for c in r["claims"] if c.get("quantity", "arw") == q]
+            return f"{sum(c['wrong'] for c in cl)}/{len(cl)}" if cl else "-"
+
+        held = [r["bound"]["B"] for r in rs if "B" in r.get("bound", {})]
+        holds = f"{sum(held)}/{len(held)}" if held else "-"
         flag = f"{sum(r['base_misfit'] for r in rs)}/{len(rs)}"
         chose = f"{sum(bool(r['chosen']) for r in rs)}/{len(rs)}"
         terms = ", ".join(sorted({"+".join(r["chosen"]) or "none" for r in rs}))
         out.append(f"| {kind}{' + five' if mixed else ''} | {len(rs)} | {cov('N')} | {cov('B')} | "
-                   f"{cov('K')} | {wrong} | {flag} | {chose} | {terms} |")
+                   f"{cov('K')} | {holds} | {wrong('arw')} | {wrong('bias_instability')} | "
+                   f"{flag} | {chose} | {terms} |")
     return "\n".join(out)
 
 
@@ -137,6 +153,8 @@ def main():
     ap.add_argument("--n", type=int, default=60_000)
     ap.add_argument("--steps", type=int, default=2000)
     ap.add_argument("--kinds", default=",".join(KINDS))
+    ap.add_argument("--five-only", action="store_true",
+                    help="only the scenarios mixed with the five terms (X + five, eq14)")
     ap.add_argument("--rep-start", type=int, default=0,
                     help="first repetition (seeds differ per repetition): run 3..5 after 0..2")
     ap.add_argument("--out", default="study_real_sensors.json",
@@ -151,7 +169,7 @@ def main():
     t0 = time.perf_counter()
     for kind in args.kinds.split(","):
         ik = KINDS.index(kind)  # seeds by the kind, whichever kinds are run
-        for mixed in ((True,) if kind == "eq14" else (False, True)):
+        for mixed in ((True,) if kind == "eq14" or args.five_only else (False, True)):
             for r in range(args.rep_start, args.rep_start + args.reps):
                 seed = 1000 * (ik + 1) + 10 * r + int(mixed)
                 rows.append(run_one(kind, mixed, seed, args.n, args.steps))

@@ -49,10 +49,13 @@ from noisefit.avar_model_posterior import (  # noqa: F401  (public name kept at 
 from noisefit.avar_model_select import (  # noqa: F401  (public name kept at its old path)
     AUTO_CANDIDATES,
     AUTO_DELTA_BIC,
+    STAND_INS,
     Selection,
     assessability,
     choose_model,
     informing_taus,
+    limit_stand_ins,
+    stand_in_limits,
 )
 from noisefit.avar_model_tensor import model_tensor, toeplitz_covariance  # noqa: F401  (public name kept at its old path)
 from noisefit.avar_model_terms import (  # noqa: F401  (public name kept at its old path)

@@ -29,7 +29,10 @@ class AvarModelFit(NamedTuple):
     (s), ``n_tau_fit``, ``likelihood_build_seconds``, ``start``, ``model`` (label, e.g.
     ``QNBKR + LowPass + Sinusoid``), ``terms`` (the extra terms at the posterior median, as
     ``as_dict()``), ``chosen`` (the extra terms' kinds), ``selection`` (the steps of
-    :func:`choose_model`, empty when the model was given), ``criterion`` (how it was chosen)."""
+    :func:`choose_model`, empty when the model was given), ``criterion`` (how it was chosen),
+    ``stand_ins`` ((parameter, reason) pairs: reported as an upper limit and not assessable
+    because a rejected candidate fits as well with it undetected:
+    :func:`noisefit.avar_model_select.stand_in_limits`)."""
 
     tau_range: tuple
     n_tau_fit: int
@@ -40,6 +43,7 @@ class AvarModelFit(NamedTuple):
     chosen: tuple
     selection: tuple
     criterion: str
+    stand_ins: tuple = ()
 
 
 @dataclasses.dataclass(frozen=True, eq=False)

@@ -16,7 +16,30 @@ Sinusoid or GaussMarkov may be added). The reason for each decision is kept in
 
 Assessability (:func:`assessability`): a parameter is not assessable when the result's
 predictive check flags misfit at a tau that informs it (:func:`informing_taus`, where its term
-carries a large share of the model AVAR); a check that cannot run gives no confident verdict.
+carries a large share of the model AVAR), or when a stand-in (below) fits as well; a check
+that cannot run gives no confident verdict.
+
+Stand-ins (:func:`stand_in_limits`, issue 11). A term the selection did not add can still
+take the place of part of a chosen one. A Gauss-Markov bump (IEEE 952 C.1.7: AVAR rising as
+tau, peaking at 1.89 Tc, falling as 1/tau) over the decade or two where the flicker plateau
+(2 ln2/pi) B^2 decides B is the case that matters: eq. (14) then puts the bump into B, the
+curve is fitted well (no misfit, no BIC gain for the GM: the likelihood gains at most about
+1.4 in the simulations, against the k ln(n_tau) / 2 = 2.7 of two more parameters), and B's
+interval is confident and too high. No criterion that compares the two models can settle
+it, since the data do not; the likelihood of the larger model does say how low B may go. So
+for each reported parameter with a stand-in (``STAND_INS``: B with a GaussMarkov) among the
+candidates, the larger model (chosen + stand-in) is maximised with the parameter held at or
+below its detection level (:func:`detection_level`: where it adds one standard error of the
+AVAR at its most sensitive tau, the level of the upper-limit rule of
+:func:`noisefit.posterior.upper_limits_from_avar`), from ``TC_STARTS`` starts with Tc at the
+informing taus / 1.89. Where that maximum comes within ``chi2_1(level) / 2`` (1.35 at 90%)
+of the larger model's unconstrained maximum, the parameter's profile-likelihood interval in
+the larger model (Wilks) reaches the undetected values: the data cannot tell the two models
+apart, and the parameter is reported as an upper limit, as any term the data do not support
+is (its level quantile: a stand-in adds AVAR, so it can only lower the parameter), and as
+not assessable (a claim's verdict would come from the chosen model's draws). Where
+the stand-in can take only part of the term (a flicker plateau over two or more decades: a
+GM bump is about one decade wide), the interval stays as it is.
 """
 
 from __future__ import annotations
@@ -27,16 +50,21 @@ from typing import NamedTuple
 import numpy as np
 
 from noisefit import theory
-from noisefit.avar_model_fit import ModelMax, fit_max
+from noisefit.avar_model_fit import ModelMax, fit_max, model_prior
 from noisefit.avar_model_posterior import ModelPredictive
-from noisefit.avar_model_terms import AvarModel
+from noisefit.avar_model_terms import GM_PEAK, AvarModel
 from noisefit.params import NAMES, NoiseParams
+from noisefit.priors import LogUniformPrior
 
 __all__ = ["AUTO_DELTA_BIC", "AUTO_CANDIDATES", "Selection", "choose_model", "informing_taus",
-           "assessability"]
+           "assessability", "STAND_INS", "TC_STARTS", "stand_in_limits", "limit_stand_ins",
+           "detection_level"]
 
 AUTO_DELTA_BIC = 10.0
 AUTO_CANDIDATES = ("LowPass", "MovingAverage", "Sinusoid", "GaussMarkov")
+STAND_INS = {"B": ("GaussMarkov",)}   # parameter -> candidate terms that can stand in for it
+TC_STARTS = 4                         # Tc starts of a stand-in GaussMarkov (module docstring)
+FLICKER_ASYMPTOTE = 2.0 * math.log(2.0) / math.pi   # flicker AVAR / B^2 (eq. (14))
 
 
 class Selection(NamedTuple):
@@ -144,7 +172,12 @@ def informing_taus(result, name: str, share: float = 0.3) -> np.ndarray:
 
 def assessability(result, name: str) -> tuple[bool, str, tuple]:
     """(assessable, reason, misfit taus that inform `name`) from the result's predictive
-    check: not assessable when the check flags misfit at a tau that informs the parameter."""
+    check: not assessable when the check flags misfit at a tau that informs the parameter,
+    or when a rejected candidate stands in for it (``fit.stand_ins``, :func:`stand_in_limits`:
+    the draws are the chosen model's, which the data cannot tell from the stand-in's)."""
+    for n, why in getattr(getattr(result, "fit", None), "stand_ins", ()) or ():
+        if n == name:
+            return False, why, ()
     pred = getattr(result, "predictive", None)
     if pred is None:
         return True, "", ()
@@ -164,3 +197,101 @@ def assessability(result, name: str) -> tuple[bool, str, tuple]:
               + ", ".join(f"{t:.3g}" for t in hit) + f" s, where {name} is decided")
     return False, reason, tuple(hit)
 
+
+
+def detection_level(av, name: str) -> float:
+    """The value (rate units) at which term `name` adds one standard error ``sqrt(2/edf)`` of
+    the AVAR at its most sensitive tau of `av`: ``min_tau sqrt(avar rel_sd / unit)``, the
+    detection level of :func:`noisefit.posterior.upper_limits_from_avar`."""
+    from noisefit.priors import unit_curves
+
+    edf = np.asarray(av.edf, float)
+    rel_sd = np.sqrt(2.0 / np.where(np.isfinite(edf) & (edf > 0), np.maximum(edf, 1.0), 1.0))
+    unit = unit_curves(np.asarray(av.tau, float), av.dt)[name]
+    return float(np.min(np.sqrt(np.asarray(av.avar, float) * rel_sd / unit)))
+
+
+def _tc_starts(taus, prior: LogUniformPrior, key: str) -> np.ndarray:
+    """Up to TC_STARTS log-spaced Tc starts (s) that put a GaussMarkov peak (1.89 Tc) on the
+    informing taus `taus`, inside the prior box of ``key.Tc``."""
+    lo, hi = prior.bounds[f"{key}.Tc"]
+    t = np.asarray(taus, float) / 1.89
+    g = np.geomspace(t.min(), t.max(), min(TC_STARTS, t.size)) if t.size else np.zeros(0)
+    return np.unique(np.clip(g, lo * 1.01, hi * 0.99))
+
+
+def _stand_in_max(av, mm: ModelMax, name: str, kind: str, bound: float, taus):
+    """Maximum log likelihood of the chosen model + `kind` with `name` <= `bound` (over the
+    Tc starts) and of the same model unconstrained (started from the constrained best);
+    (nan, nan) where the bound is under the prior box."""
+    model = AvarModel.make(mm.model.components, mm.model.extra + (kind,), av.dt)
+    prior = model_prior(av, model)
+    key = model.keys[-1]
+    b_lo = prior.bounds[name][0]
+    if bound <= b_lo * 1.01:
+        return math.nan, math.nan
+    held = LogUniformPrior({**prior.bounds, name: (b_lo, bound)}, prior.knee)
+    vals = dict(zip(mm.model.names, 10.0 ** np.asarray(mm.x, float)))
+    held_val = min(vals[name], bound) * 0.99
+    # the stand-in carries the plateau AVAR taken off the term (its peak is GM_PEAK sigma^2)
+    sigma = math.sqrt(max(FLICKER_ASYMPTOTE * (vals[name] ** 2 - held_val ** 2), 1e-300) / GM_PEAK)
+    best = None
+    for tc in _tc_starts(taus, prior, key):
+        trial = model.with_terms(mm.model.extra + (theory.GaussMarkov(sigma, float(tc)),))
+        start = {**vals, name: held_val, f"{key}.sigma": sigma, f"{key}.Tc": float(tc)}
+        x0 = held.clip(np.log10([max(start[n], 1e-300) for n in model.names]), margin=0.01)
+        try:
+            fit = fit_max(av, trial, held, x0=x0)
+        except (ValueError, np.linalg.LinAlgError):
+            continue
+        if best is None or fit.loglik > best.loglik:
+            best = fit
+    if best is None:
+        return math.nan, math.nan
+    free = fit_max(av, best.model, prior, x0=best.x)
+    return best.loglik, max(free.loglik, best.loglik)
+
+
+def stand_in_limits(av, mm: ModelMax, post, candidates, level: float | None = None) -> dict:
+    """name -> reason for each reported parameter of `post` (the posterior of `mm`'s model on
+    `av`) that a candidate term not in the model can stand in for (module docstring: the
+    larger model reaches the parameter's detection level within chi2_1(level) / 2 of its
+    maximum). Such a
+    parameter is to be reported as an upper limit."""
+    import scipy.stats
+
+    level = post.level if level is None else level
+    iv = post.interval(level)
+    tol = 0.5 * float(scipy.stats.chi2.ppf(level, 1))
+    out = {}
+    for name, kinds in STAND_INS.items():
+        if name not in post.names or post.upper_limits.get(name, False) or iv[name][0] <= 0:
+            continue
+        lo, hi = iv[name]
+        bound = min(detection_level(av, name), lo)
+        for kind in (k for k in kinds if k in tuple(candidates)):
+            held, free = _stand_in_max(av, mm, name, kind, bound, informing_taus(post, name))
+            if math.isfinite(held) and held >= max(free, mm.loglik) - tol:
+                out[name] = (f"{name} is an upper limit: {mm.model.label()} + {kind} fits as well "
+                             f"with {name} <= {bound:.3g}, its detection level (log L "
+                             f"{held:.2f}, within {tol:.2f} of its maximum "
+                             f"{max(free, mm.loglik):.2f}), below the "
+                             f"{level:.0%} interval [{lo:.3g}, {hi:.3g}] of {mm.model.label()}: "
+                             f"the data do not tell a {kind} from {name} there")
+                break
+    return out
+
+
+def limit_stand_ins(av, mm: ModelMax, post, candidates):
+    """`post` with each parameter of :func:`stand_in_limits` reported as an upper limit, the
+    reasons in ``fit.stand_ins`` and a note in ``fit.criterion`` (unchanged where none)."""
+    import dataclasses
+
+    found = stand_in_limits(av, mm, post, candidates)
+    if not found:
+        return post
+    upper = {**post.upper_limits, **{n: True for n in found}}
+    note = ("; stand-in check: " + ", ".join(found) + " reported as an upper limit (a rejected "
+            "candidate fits as well with a lower value; fit.stand_ins)")
+    fit = post.fit._replace(stand_ins=tuple(found.items()), criterion=post.fit.criterion + note)
+    return dataclasses.replace(post, upper_limits=upper, fit=fit)

@@ -271,6 +271,8 @@ def _model_posterior(av, components, *, extra, candidates, prior, walkers, steps
         pred = am.ModelPredictive(av=av, theta=post.predictive.theta, likelihood=lik,
                                   tau_range=post.fit.tau_range)
         post = dataclasses.replace(post, predictive=pred, av=av)
+    if candidates is not None:   # B that a rejected GaussMarkov fits as well: an upper limit
+        post = am.limit_stand_ins(fit_av, mm, post, candidates)
     return post
 
 
