@@ -97,7 +97,8 @@ def simulate(params: NoiseParams, n: int, dt: float, *, seed=None, channels: int
     channels : int, optional
         Number of independent channels; the output then has shape ``(n, channels)``.
     extra : tuple of noisefit.theory terms, optional
-        ``GaussMarkov(sigma, Tc)``, ``Sinusoid(A, f0)`` (added), and at most one filter
+        ``GaussMarkov(sigma, Tc)``, ``Sinusoid(A, f0)``, ``FlickerPM(h1)`` (added; flicker
+        PM with f_h = 1/(2 dt) only), and at most one filter
         ``MovingAverage(L)`` or ``LowPass(a)`` (applied to the white N part); see the module
         docstring. Their expected AVAR is ``theory.avar(params, tau, dt=dt, extra=extra)``.
     lsb : float, optional

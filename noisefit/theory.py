@@ -114,7 +114,8 @@ def avar(params: NoiseParams, tau, *, dt: float | None = None, extra=()) -> jax.
         exact expected AVAR of interval-mean samples from :func:`noisefit.simulate` (only the
         flicker term differs: ``B^2 F(tau/dt)``, see the module docstring).
     extra : tuple of terms, optional
-        Terms beyond eq. (14) (:class:`GaussMarkov`, :class:`Sinusoid`, and at most one
+        Terms beyond eq. (14) (:class:`GaussMarkov`, :class:`Sinusoid`, :class:`FlickerPM`
+        (clock flicker PM; concrete tau, f_h or dt needed), and at most one
         filter, :class:`MovingAverage` or :class:`LowPass`); see :func:`extra_avar`. The
         additive terms add their AVAR; a filter changes the white (N) term. ``()`` (the
         default): exactly the five-term curve.
