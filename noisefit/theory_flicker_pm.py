@@ -31,9 +31,12 @@ of :mod:`noisefit.avar_lagcov`, it is ``G / dt^2``):
 * the rate autocovariance ``r_y(h) = -(G(h+1) - 2 G(h) + G(h-1)) / dt^2``.
 
 The generator (:func:`flicker_pm_rates`) draws the stationary rate (the phase increments) by
-circulant embedding of r_y (Davies & Harte 1987) on a 5-smooth length ``>= 2 (n + pad)``;
-the embedding's eigenvalues are checked (a negative one, possible for ``f_h < 1/(2 dt)``
-where r_y oscillates, is a ValueError that says so).
+circulant embedding of r_y (Davies & Harte 1987) on a 5-smooth length ``>= 2n``, exact
+for every n at ``f_h = 1/(2 dt)`` (there ``r_y(h) < 0`` for h >= 1 and ``sum r_y = S_y(0) =
+0``, so the embedding is non-negative definite, as for the Kasdin flicker of
+:mod:`noisefit.simulation`); its eigenvalues are checked, and for ``f_h < 1/(2 dt)``, where
+r_y oscillates and the embedding has negative eigenvalues (about -8% of the largest), the
+generator refuses with a ValueError.
 """
 
 from __future__ import annotations
