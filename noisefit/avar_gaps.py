@@ -59,8 +59,8 @@ from noisefit.avar_lagcov import SECOND_DIFF, flicker_gcov_exact, lag_covariance
 from noisefit.avar_tensor import nbk_columns, tensor_block
 from noisefit.params import NAMES
 
-__all__ = ["present_mask", "gap_mask", "window_mask", "pair_counts", "covariance_tensor_gapped",
-           "covariance_bruteforce_gapped"]
+__all__ = ["present_mask", "gap_mask", "window_mask", "window_runs", "pair_counts",
+           "covariance_tensor_gapped", "covariance_bruteforce_gapped"]
 
 def present_mask(runs, n_samples: int) -> np.ndarray:
     """Boolean (n_samples,) mask, True where a sample is present, from the runs of present
@@ -107,6 +107,23 @@ def window_mask(present, m: int, *, overlapping: bool = True) -> np.ndarray:
         keep[::m] = True
         v &= keep
     return v
+
+
+def window_runs(present, m) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Per factor of `m`: (starts, lengths), int64, of the runs of consecutive valid windows of
+    the overlapping AVAR under the gap mask `present` (:func:`window_mask`); kept with the
+    pattern's pair weights. The phase scatter of a sinusoid sums over them
+    (:mod:`noisefit.avar_model_likelihood`)."""
+    p = _as_mask(present)
+    runs = _pattern_store(p, True, True).setdefault("runs", {})
+    out = []
+    for k in np.asarray(m, dtype=np.int64).ravel().tolist():
+        if k not in runs:
+            edges = np.diff(np.concatenate(([0], window_mask(p, k).view(np.int8), [0])))
+            starts = np.flatnonzero(edges == 1)
+            runs[k] = (starts, np.flatnonzero(edges == -1) - starts)
+        out.append(runs[k])
+    return out
 
 
 def pair_counts(vi, vj) -> tuple[np.ndarray, np.ndarray]:
@@ -236,7 +253,8 @@ def _tensor_entry(pw: _PairWeights, mi, mj, dt, norm_i, norm_j, columns) -> np.n
     return tensor_block(S, S1, idx, ncomp, mi, mj, dt, norm_i, norm_j)
 
 
-_CACHE: OrderedDict = OrderedDict()   # gap pattern -> {"M": {m: count}, (mi, mj): _PairWeights}
+_CACHE: OrderedDict = OrderedDict()   # gap pattern -> {"M": {m: count}, (mi, mj): _PairWeights,
+#                                       "runs": {m: window_runs}}
 _CACHE_PATTERNS = 4                   # the gap patterns kept (the most recently used)
 _CACHE_LOCK = threading.Lock()
 

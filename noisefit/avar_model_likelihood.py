@@ -22,9 +22,11 @@ the mean; (ii) its cross term with the Gaussian noise, ``4 s^T A_i S A_j s``, is
 by inflating the Gaussian covariance as if the sinusoid's share were white at that tau,
 ``V_ij <- V_ij sqrt((1 + 2 r_i)(1 + 2 r_j))`` with ``r_i = mu_sin,i / mu_gauss,i`` (exact for
 white noise under a flat second-difference response; an approximation otherwise); (iii) its
-own phase scatter, ``Var = mu_sin,i^2 (sin(M_i w) / (M_i sin w))^2 / 2`` with ``w = 2 pi f0 dt``
-and M_i = n - 2 m_i + 1 terms, is added on the diagonal (on a record with gaps this keeps
-the gap-free count, an approximation there: the surviving windows are not contiguous).
+own phase scatter, ``Var = mu_sin,i^2 |sum_k exp(2 i w k)|^2 / (2 M_i^2)`` over the M_i
+windows k that the AVAR averages, ``w = 2 pi f0 dt`` (``(sin(M_i w) / (M_i sin w))^2`` for
+the M_i = n - 2 m_i + 1 windows of a record without gaps; with gaps summed in closed form over
+the runs of valid windows; tests/test_avar_gaps_model.py checks it by Monte Carlo), is added
+on the diagonal before the inflation of (ii), which scales it too.
 Calibration of this treatment is measured by simulation (benchmarks/study_real_sensors.py,
 tests/test_avar_model.py).
 
@@ -125,7 +127,41 @@ def _fpm_unit(model: AvarModel, tau) -> np.ndarray:
     return np.ones(np.size(tau))
 
 
-def _moments_jax(xf, on, filt, ma_unit, tau, m, bunit, dt, Mv, U0, T0):
+def _phase_runs(m, n_samples: int, present) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The sinusoid's phase-scatter sums per tau: M (n_tau,) valid windows, and the centres and
+    lengths (n_tau, R) of their runs (one run of n - 2m + 1 without gaps; with gaps from
+    :func:`noisefit.avar_gaps.window_runs`, R padded to a power of two with empty runs so that
+    few gap patterns need their own compilation)."""
+    m = np.asarray(m, dtype=np.int64)
+    if present is None:
+        M = (int(n_samples) - 2 * m + 1).astype(float)
+        return M, (M[:, None] - 1.0) / 2.0, M[:, None]
+    from noisefit.avar_gaps import window_runs
+
+    runs = window_runs(present, m)
+    R = 1 << max(0, int(max(s.size for s, _ in runs)) - 1).bit_length()
+    centre, length = np.zeros((m.size, R)), np.zeros((m.size, R))
+    for i, (s, ln) in enumerate(runs):
+        centre[i, : s.size] = s + (ln - 1) / 2.0
+        length[i, : s.size] = ln
+    return length.sum(axis=1), centre, length
+
+
+def _phase_ratio2(wdt, runs):
+    """``|sum_k exp(2 i wdt k)|^2 / (M sin wdt)^2`` over the valid windows k (the runs of
+    :func:`_phase_runs`): a run of L windows centred at c gives ``exp(2 i wdt c) sin(wdt L) /
+    sin(wdt)``; 1 where sin(wdt) vanishes (every window in phase). Without gaps
+    ``(sin(M wdt) / (M sin wdt))^2``."""
+    M, centre, length = runs
+    sw = jnp.sin(wdt)
+    ok = jnp.abs(sw) > 1e-9
+    amp = jnp.sin(wdt * length)
+    re = jnp.sum(jnp.cos(2.0 * wdt * centre) * amp, axis=1)
+    im = jnp.sum(jnp.sin(2.0 * wdt * centre) * amp, axis=1)
+    return jnp.where(ok, (re**2 + im**2) / (M * jnp.where(ok, sw, 1.0)) ** 2, 1.0)
+
+
+def _moments_jax(xf, on, filt, ma_unit, tau, m, bunit, dt, runs, U0, T0):
     p10 = 10.0 ** xf
     v = on * p10**2
     white = 1.0 / tau
@@ -145,11 +181,7 @@ def _moments_jax(xf, on, filt, ma_unit, tau, m, bunit, dt, Mv, U0, T0):
         A2, f0 = v[10 + 2 * j], p10[11 + 2 * j]
         xx = math.pi * f0 * tau
         s = A2 * jnp.sin(xx) ** 4 / xx**2
-        wdt = 2.0 * math.pi * f0 * dt
-        sw = jnp.sin(wdt)
-        ok = jnp.abs(sw) > 1e-9
-        ratio = jnp.where(ok, jnp.sin(Mv * wdt) / (Mv * jnp.where(ok, sw, 1.0)), 1.0)
-        V = V + jnp.diag(0.5 * s**2 * ratio**2)
+        V = V + jnp.diag(0.5 * s**2 * _phase_ratio2(2.0 * math.pi * f0 * dt, runs))
         ms = ms + s
     infl = jnp.sqrt(1.0 + 2.0 * ms / mean_g)
     V = V * infl[:, None] * infl[None, :]
@@ -193,8 +225,8 @@ class ModelLikelihood:
         """The likelihood of `model` at taus `tau` (s) of `n_samples` samples at `dt` (s),
         observed AVAR `avar` (u^2; None: predictive draws only). `present`: None (no gaps)
         or the (n_samples,) boolean sample mask of a record with gaps: the Gaussian tensor then
-        counts the windows that survive them (:func:`model_tensor`). The sinusoid's phase
-        scatter keeps its gap-free window count (module docstring)."""
+        counts the windows that survive them (:func:`model_tensor`), and so does the
+        sinusoid's phase scatter (module docstring)."""
         tau = np.asarray(tau, dtype=float).ravel()
         m = np.rint(tau / dt).astype(np.int64)
         T = model_tensor(m, n_samples, dt, model, present=present)
@@ -233,11 +265,12 @@ class ModelLikelihood:
     def _args(self):
         if self._dev is None:
             P, xfix, on, filt, ma = _layout(self.model, self.tau, self.dt)
-            Mv = (self.n_samples - 2 * self.m + 1).astype(float)
+            runs = tuple(jnp.asarray(a) for a in _phase_runs(self.m, self.n_samples,
+                                                              self.present))
             object.__setattr__(self, "_place", (P, xfix))
             args = (jnp.asarray(on), jnp.asarray(filt),
                     jnp.asarray(ma), jnp.asarray(self.tau), jnp.asarray(self.m, dtype=jnp.float64),
-                    jnp.asarray(theory.flicker_unit(self.m)), float(self.dt), jnp.asarray(Mv),
+                    jnp.asarray(theory.flicker_unit(self.m)), float(self.dt), runs,
                     jnp.asarray(self.U0), jnp.asarray(self.T0))
             obs = None if self.avar is None else jnp.asarray(self.avar)
             object.__setattr__(self, "_dev", (obs, jnp.arange(self.tau.size, dtype=jnp.int32),

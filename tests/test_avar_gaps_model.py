@@ -197,3 +197,40 @@ def test_auto_on_a_gapped_curve_with_a_filter_models_it_on_the_gap_mask():
     T = am.model_tensor(av.m, av.n_samples, DT, lik.model, present=ag.gap_mask(av))
     np.testing.assert_array_equal(lik.T0[:, :, :T.shape[2], :T.shape[3]], T)
     assert post.predictive.check()["misfit"].mean() <= 0.1
+
+
+def test_sinusoid_phase_scatter_on_a_gap_mask():
+    # A random-phase sinusoid's AVAR at tau_i is mu_i (1 + rho_i cos(2 psi + phi_i)) with
+    # rho_i = |sum_k exp(2 i w k)| / M_i over the valid windows k, so Var = mu_i^2 rho_i^2 / 2.
+    # Oracles: the direct sum over window_mask's windows (the closed form over runs, exact
+    # to rounding), and 2000 records of the sinusoid alone (N 1e-7: its variance is 1e-7 of
+    # the phase term) with one gap mask: the sample variance of X = a cos(U) has relative
+    # standard error sqrt(1 / (2 reps)) = 1.6% (mu4 = 3 a^4 / 8); 5 SE = 8%.
+    import jax.numpy as jnp
+
+    from noisefit.avar_model_likelihood import _phase_ratio2, _phase_runs
+
+    n, reps, f0 = 1024, 2000, 0.3
+    present = np.ones(n, dtype=bool)
+    present[400:560] = False
+    for s in np.random.default_rng(5).choice(n - 3, 12, replace=False):
+        present[s:s + 3] = False
+    m = 2 ** np.arange(7)
+    wdt = 2 * np.pi * f0 * DT
+    rho2 = np.asarray(_phase_ratio2(wdt, tuple(jnp.asarray(a) for a in
+                                                _phase_runs(m, n, present))))
+    direct = []
+    for k in m:
+        v = np.flatnonzero(ag.window_mask(present, int(k)))
+        direct.append(np.abs(np.exp(2j * wdt * v).sum()) ** 2 / v.size**2)
+    np.testing.assert_allclose(rho2, direct, rtol=1e-10)
+    sin = theory.Sinusoid(0.01, f0)
+    y = nf.simulate(nf.NoiseParams(N=1e-7), n, DT, seed=5, channels=reps, extra=(sin,))
+    A = _gapped_avar(y, present, m)
+    mu = np.asarray(theory.extra_avar(sin, m * DT, dt=DT))
+    ratio = A.var(axis=1) / (0.5 * mu**2 * rho2)
+    assert np.all(np.abs(ratio - 1) < 5 * np.sqrt(1 / (2 * reps))), ratio
+    # the gap-free count's formula is measurably wrong here
+    M0 = n - 2 * m + 1
+    rho2_0 = (np.sin(M0 * wdt) / (M0 * np.sin(wdt))) ** 2
+    assert np.max(np.abs(A.var(axis=1) / (0.5 * mu**2 * rho2_0) - 1)) > 0.5
