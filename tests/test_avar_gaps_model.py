@@ -199,6 +199,23 @@ def test_auto_on_a_gapped_curve_with_a_filter_models_it_on_the_gap_mask():
     assert post.predictive.check()["misfit"].mean() <= 0.1
 
 
+@pytest.mark.slow
+def test_a_filtered_start_of_a_gapped_curve_is_modelled_not_cut():
+    # the default components on a filtered start: the filter model (on the gap mask) fits
+    # every tau. Six masked spikes leave the octave grid long enough (to m = 4096) for the
+    # detection's reference white line at m >= 64 (filter_deficit)
+    y = nf.simulate(nf.NoiseParams(N=0.01), 60_000, DT, seed=42,
+                    extra=(theory.MovingAverage(6),))
+    av = nf.allan_variance(_spiky_gaps(y, 42, 6), DT, units="deg/s")
+    assert av.missing > 0
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        post = avar_posterior(av, steps=300, seed=3)
+    assert post.fit.chosen[0] in ("MovingAverage", "LowPass")
+    assert post.fit.tau_range[0] == av.tau[0]
+    np.testing.assert_array_equal(post.predictive.likelihood.present, ag.gap_mask(av))
+
+
 def test_sinusoid_phase_scatter_on_a_gap_mask():
     # A random-phase sinusoid's AVAR at tau_i is mu_i (1 + rho_i cos(2 psi + phi_i)) with
     # rho_i = |sum_k exp(2 i w k)| / M_i over the valid windows k, so Var = mu_i^2 rho_i^2 / 2.
