@@ -174,10 +174,15 @@ def test_model_likelihood_on_gaps_equals_the_five_term_likelihood():
     np.testing.assert_allclose(model.batch(x), five.batch(x), rtol=0, atol=1e-8)
     gapfree = am.ModelLikelihood.build(model.model, av.tau, av.n_samples, DT, av.avar)
     assert np.abs(gapfree.batch(x) - five.batch(x)).max() > 1.0
-    # the predictive at other taus keeps the mask
+    # the predictive at other taus keeps the mask, on both paths
     other = model.at_tau(av.tau[:4])
     np.testing.assert_array_equal(other.present, model.present)
     np.testing.assert_allclose(other.T0[:, :, :5, :5], five.T[:4, :4], rtol=1e-12, atol=0)
+    from noisefit.predictive import AvarPredictive
+
+    pred = AvarPredictive(av=av, theta=10.0 ** x, tau_range=(av.tau[2], av.tau[-1]))
+    np.testing.assert_allclose(pred._likelihood_for(av.tau[:4]).T, five.T[:4, :4], rtol=1e-12,
+                               atol=0)
 
 
 @pytest.mark.slow
