@@ -256,3 +256,20 @@ def test_sinusoid_phase_scatter_on_a_gap_mask():
     M0 = n - 2 * m + 1
     rho2_0 = (np.sin(M0 * wdt) / (M0 * np.sin(wdt))) ** 2
     assert np.max(np.abs(A.var(axis=1) / (0.5 * mu**2 * rho2_0) - 1)) > 0.5
+
+
+def test_models_on_one_gap_mask_share_one_compilation(count_compiles):
+    # the phase-scatter runs are padded per gap pattern, so every model on one gapped curve
+    # (and each sampler step) reuses one trace (blackjax's test_compilation)
+    y = _spiky_gaps(nf.simulate(nf.NoiseParams(N=0.01), 20_000, DT, seed=8), 8, 40)
+    av = nf.allan_variance(y, DT)
+    liks = [am.ModelLikelihood.from_av(am.AvarModel.make("QNBKR", extra, DT), av)
+            for extra in ((), (theory.MovingAverage(3),), (theory.Sinusoid(1e-3, 2.0),))]
+    xs = [np.tile(np.log10([1e-4, 0.01, 1e-3, 1e-4, 1e-6] + [1e-3, 2.0][:len(lk.names) - 5]),
+                  (8, 1)) for lk in liks]
+    liks[0].batch(xs[0])
+    with count_compiles() as compiled:
+        for _ in range(3):
+            for lk, x in zip(liks, xs):
+                lk.batch(x + 0.001)
+    assert [r.getMessage() for r in compiled if "_loglik" in r.getMessage()] == []
