@@ -9,7 +9,10 @@ study's MEMS-like gyro with 300 outliers of 10-50 sigma, masked by the detector 
   with the pair weights cached (columns only), for eq. (14) and for a model with a
   MovingAverage and a GaussMarkov term;
 * ``choose_model`` (auto's forward selection, two tensor builds per candidate model) with the
-  cache off (every build from scratch, as before the cache) and on.
+  cache off (every build from scratch, as before the cache) and on;
+* one likelihood call for 32 walkers (a sampler step), ms, gap-free and gapped, eq. (14) and
+  with a Sinusoid (whose phase scatter sums over the runs of valid windows, about one per
+  gap and tau).
 
 Run: ``python benchmarks/bench_gaps.py [--n 360000] [--taus 16]``. Timings on a shared
 2-core machine are noisy: compare the rows of one run.
@@ -35,6 +38,22 @@ def _timed(f):
     t0 = time.perf_counter()
     out = f()
     return time.perf_counter() - t0, out
+
+
+def _step_rows(av, eq14):
+    """(label, ms) of one 32-walker likelihood call on `av`, with and without its gap mask."""
+    out = []
+    sin = am.AvarModel.make("QNBKR", (theory.Sinusoid(1e-3, 2.0),), DT)
+    for label, mdl, x in (("eq. (14)", eq14, [2e-4, 0.01, 2e-3, 2e-4, 1e-7]),
+                          ("+ Sinusoid", sin, [2e-4, 0.01, 2e-3, 2e-4, 1e-7, 1e-3, 2.0])):
+        for gaps in ("gap-free", "gapped"):
+            lik = (am.ModelLikelihood.from_av(mdl, av) if gaps == "gapped" else
+                   am.ModelLikelihood.build(mdl, av.tau, av.n_samples, DT, av.avar))
+            xs = np.tile(np.log10(x), (32, 1))
+            lik.batch(xs)
+            sec, _ = _timed(lambda lik=lik, xs=xs: [lik.batch(xs + 1e-4 * k) for k in range(50)])
+            out.append((f"likelihood, 32 walkers, {label}, {gaps} (ms)", 1e3 * sec / 50))
+    return out
 
 
 def main():
@@ -74,6 +93,7 @@ def main():
                 ag._CACHE_PATTERNS = kept
             rows.append((f"choose_model ({len(steps)} steps, chose {mm.model.label()}), "
                          f"cache {label}", sec))
+    rows += _step_rows(av, eq14)
     width = max(len(r[0]) for r in rows)
     print(f"| {'what':<{width}} | seconds |\n|{'-' * (width + 2)}|---------|")
     for what, sec in rows:

@@ -181,7 +181,13 @@ def _moments_jax(xf, on, filt, ma_unit, tau, m, bunit, dt, runs, U0, T0):
         A2, f0 = v[10 + 2 * j], p10[11 + 2 * j]
         xx = math.pi * f0 * tau
         s = A2 * jnp.sin(xx) ** 4 / xx**2
-        V = V + jnp.diag(0.5 * s**2 * _phase_ratio2(2.0 * math.pi * f0 * dt, runs))
+        # the run sums cost n_tau x R (R ~ the number of gaps): skipped for a slot not in the
+        # model (`on` is not batched, so this stays a branch under vmap)
+        phase = jax.lax.cond(on[10 + 2 * j] > 0,
+                             lambda sf: 0.5 * sf[0]**2 * _phase_ratio2(2.0 * math.pi * sf[1] * dt,
+                                                                       runs),
+                             lambda sf: jnp.zeros_like(sf[0]), (s, f0))
+        V = V + jnp.diag(phase)
         ms = ms + s
     infl = jnp.sqrt(1.0 + 2.0 * ms / mean_g)
     V = V * infl[:, None] * infl[None, :]
