@@ -2,30 +2,28 @@
 
 The second Bayesian path (the first is :func:`noisefit.avar_posterior`): the exact Gaussian
 likelihood of the samples themselves (:mod:`noisefit.statespace`), sampled with the same
-emcee driver, priors, stopping rule, warnings and :class:`~noisefit.posterior.Posterior` as
-the AVAR path (:func:`noisefit.posterior.sample_posterior`), started from the maximum-likelihood
+emcee driver (:func:`noisefit.sampler.sample`, with its independence proposal), priors,
+stopping rule, warnings and :class:`~noisefit.posterior.Posterior` as the AVAR path,
+started from the maximum-likelihood
 point found with the JAX gradient (scipy L-BFGS-B on log10 parameters, inside the prior box).
 The likelihood is :class:`noisefit.statespace.Log10Kalman` (batch, value and gradient, drift).
 
-Long records: block means
-    The sampler calls the likelihood for the whole ensemble at every step (a few thousand
-    steps), so the default works on block means when the record is longer than
-    ``max_samples`` (32768): ``m = ceil(n / max_samples)`` consecutive samples are averaged
-    (one hour at 100 Hz: m = 11, 32727 block means of 0.11 s).
-    Block means are interval means again (over ``m dt``), so the same model applies exactly
-    for Q, N, K and R (and for B with its Gauss-Markov basis refitted at ``m dt``). What
-    changes is which taus inform the fit: only ``tau >= m dt``. Long-tau terms (B, K, R) lose
-    almost nothing; N is then estimated from ``n/m`` block means instead of n samples (its
-    relative sd grows from about ``1/sqrt(2n)`` to ``1/sqrt(2n/m)``), and Q, whose AVAR
-    3 Q^2/tau^2 matters only at the shortest taus, usually becomes an upper limit. On the
-    20-minute records of benchmarks/calibration_kalman.py (block of 4) the 90% intervals of
-    N and Q are about 2x and 5x wider (in log width) than the AVAR path's, those of B and K
-    about equal, R's slightly narrower. ``block=1`` filters every sample (exact
-    full-resolution posterior; the cost per likelihood call is proportional to n: one hour
-    at 100 Hz with block=1 takes several times the 3-minute budget; ``max_samples=65536``
-    took 2 minutes on the development machine). The block size used is in
-    ``Posterior.fit.block``.
-    A spectral (Whittle) fast path is not implemented.
+Every sample, by default
+    The likelihood of the whole record is the fast exact filter (:mod:`noisefit.kalman_fast`):
+    about 5 ms per parameter point for one hour at 100 Hz (360,000 samples). The sampler
+    keeps the number of points small (:func:`noisefit.sampler.sample` with
+    ``proposal="independence"``): a mixture-of-t independence proposal fitted to a pilot
+    (population of the posterior), mixed with DE moves, gives autocorrelation times of 3-4
+    steps on near-Gaussian posteriors instead of 20-60, and 16 walkers suffice; the drift's
+    GLS slope comes out of the same filter pass (sampler blobs). One hour at 100 Hz then takes
+    about a minute on 2 cores (benchmarks/bench_kalman.py), and every tau from dt up informs
+    the fit, so Q and N are as well resolved as the data allow.
+    Above ``max_samples`` (2^21, 5.8 hours at 100 Hz) the default works on block means:
+    ``m = ceil(n / max_samples)`` consecutive samples are averaged. Block means are interval
+    means again (over ``m dt``), so the same model applies exactly for Q, N, K and R (and for
+    B with its Gauss-Markov basis refitted at ``m dt``); only taus ``>= m dt`` then inform
+    the fit (N from ``n/m`` block means, Q usually an upper limit). ``block=m`` forces a block
+    length; the one used is in ``Posterior.fit.block``.
 
 The rate ramp R
     The drift is a diffuse regression (so is the bias): the restricted likelihood does not
@@ -50,9 +48,10 @@ from typing import NamedTuple
 import numpy as np
 
 from noisefit.params import NoiseParams, parse_components
-from noisefit.posterior import Posterior, sample_posterior, upper_limits_from_avar
+from noisefit.posterior import Posterior, posterior_from_draws, upper_limits_from_avar
 from noisefit.predictive import AvarPredictive
 from noisefit.priors import LogUniformPrior, default_prior, to_params
+from noisefit.sampler import sample
 from noisefit.statespace import (
     Log10Kalman,
     TrendEstimate,
@@ -61,12 +60,12 @@ from noisefit.statespace import (
     extra_param_names,
     longest_run,
 )
-from noisefit.validation import as_generator, check_dt, check_series, check_units
+from noisefit.validation import as_generator, check_dt, check_level, check_series, check_units
 
 __all__ = ["MAX_SAMPLES", "kalman_posterior", "maximum_likelihood", "MaximumLikelihood",
            "KalmanFit", "block_length", "draw_rate_ramp", "default_extra_bounds"]
 
-MAX_SAMPLES = 32768
+MAX_SAMPLES = 2**21
 """Above this many samples the default posterior works on block means (module docstring)."""
 
 
@@ -150,7 +149,7 @@ def maximum_likelihood(lik: Log10Kalman, bounds, starts) -> MaximumLikelihood:
                              message=str(best.message), n_evaluations=n_eval, extra=terms)
 
 
-def kalman_posterior(y, dt: float, *, components="QNBKR", prior=None, walkers: int = 32,
+def kalman_posterior(y, dt: float, *, components="QNBKR", prior=None, walkers: int | None = None,
                      steps: int | None = None, seed=0, progress: bool = False,
                      block="auto", max_samples: int = MAX_SAMPLES, max_steps: int = 20000,
                      units: str | None = None, flicker_per_decade: float = 2.0,
@@ -169,7 +168,10 @@ def kalman_posterior(y, dt: float, *, components="QNBKR", prior=None, walkers: i
         of the AllanVariance of `y` (octave taus; with gaps, of the longest gap-free run),
         the same rule as the AVAR path. R is not sampled by emcee: its prior enters its
         draws given the others (module docstring).
-    walkers, steps, seed, progress, max_steps, level :
+    walkers : int, optional
+        Ensemble size; default ``max(16, 2 d + 2)`` for d sampled parameters (the
+        independence proposal, module docstring, needs no large ensemble).
+    steps, seed, progress, max_steps, level :
         As :func:`noisefit.avar_posterior` (``steps=None``: run until 50 autocorrelation
         times, ConvergenceWarning otherwise).
     block : "auto" or int
@@ -210,19 +212,23 @@ def kalman_posterior(y, dt: float, *, components="QNBKR", prior=None, walkers: i
     user_prior = prior
     prior, prior_r = _priors(prior, av, comps, names)
     prior, names, x_extra = _with_extra_terms(prior, user_prior, av, terms, names, n_used, m * dt)
+    walkers = _walkers(walkers, len(names))
     lik = build_loglik(yb, m * dt, components=comps, flicker_per_decade=flicker_per_decade,
-                       extra=terms).log10(names, max(1, int(walkers) // 2))
+                       extra=terms).log10(names, max(2, walkers // 4))
     rng = as_generator(seed)
     starts, how = _ml_starts(av, comps, names, prior, x_extra, int(walkers), rng)
     if progress:
         _say_compiling(yb.shape[0])
     ml = maximum_likelihood(lik, prior.log10_bounds, starts)
     t_ml = time.perf_counter() - t0
-    post = sample_posterior(lik.batch, names, prior, prior.clip(ml.x), walkers=walkers,
-                            steps=steps, max_steps=max_steps, seed=rng, progress=progress,
-                            method="kalman", units=units, level=level)
+    draws = sample(lik.batch_with_drift if "R" in comps else lik.batch, prior,
+                   prior.clip(ml.x), walkers=walkers, steps=steps, max_steps=max_steps,
+                   seed=rng, progress=progress, desc="kalman posterior",
+                   proposal="independence", pad=False)
+    post = posterior_from_draws(draws, prior, method="kalman", units=units,
+                                level=check_level(level))
     if "R" in comps:
-        post = _add_drift(post, lik, ml.trend, rng, prior_r)
+        post = _add_drift(post, draws.blobs, ml.trend, rng, prior_r)
     upper = upper_limits_from_avar(post.samples, post.names, av, prior=post.prior)
     fit = KalmanFit(block=m, dt_used=m * dt, n_used=n_used,
                     likelihood_method=lik.likelihood.method, ml=ml, ml_seconds=t_ml,
@@ -230,6 +236,15 @@ def kalman_posterior(y, dt: float, *, components="QNBKR", prior=None, walkers: i
                     start=how, seconds_total=time.perf_counter() - t0)
     return dataclasses.replace(post, fit=fit, upper_limits=upper, av=av,
                                predictive=AvarPredictive.from_samples(av, post.samples))
+
+
+def _walkers(walkers, d: int) -> int:
+    """The ensemble size: `walkers`, or ``max(16, 2 d + 2)`` (even) when None."""
+    if walkers is None:
+        return max(16, 2 * d + 2)
+    if isinstance(walkers, bool) or not isinstance(walkers, (int, np.integer)):
+        raise TypeError(f"walkers={walkers!r}: give an even integer >= {2 * d} or None")
+    return int(walkers)
 
 
 def _sampled_components(components) -> tuple[tuple, tuple]:
@@ -360,11 +375,12 @@ def _priors(prior, av, comps, names):
     return prior.subset(names), prior_r
 
 
-def _add_drift(post: Posterior, lik: Log10Kalman, trend, rng, prior_r) -> Posterior:
+def _add_drift(post: Posterior, blobs, trend, rng, prior_r) -> Posterior:
     """R draws appended to samples, chains and names (module docstring): for each posterior
-    draw theta_j of the sampled parameters, one draw of R given theta_j (:func:`draw_rate_ramp`)."""
+    draw theta_j of the sampled parameters, one draw of R given theta_j (:func:`draw_rate_ramp`)
+    from the GLS drift slope and sd at theta_j, `blobs` (walkers, draws, 2) of the sampler."""
     w, d_, _ = post.chains.shape
-    drift, sd = lik.drift(post.chains.reshape(w * d_, -1))
+    drift, sd = blobs[..., 0].reshape(-1), blobs[..., 1].reshape(-1)
     ok = np.isfinite(drift) & np.isfinite(sd)
     drift = np.where(ok, drift, trend.drift)  # a draw whose GLS fails: the ML point's
     sd = np.where(ok, sd, trend.drift_sd)

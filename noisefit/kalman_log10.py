@@ -31,7 +31,8 @@ class Log10Kalman:
     """The Kalman likelihood as the samplers see it: a function of log10 parameters.
 
     ``batch(X)``: (W, d) -> (W,) log-likelihoods, evaluated in chunks of exactly
-    ``batch_size`` rows (one compiled shape), -inf where not finite; ``value_and_grad(x)``:
+    ``batch_size`` rows (one compiled shape), -inf where not finite; ``batch_with_drift(X)``:
+    the same with the GLS drift slope and sd beside it; ``value_and_grad(x)``:
     log L and its JAX gradient at one point; ``drift(X)``: the GLS drift slope (u/s) and its
     sd at each row. One jit cache per record structure
     (:func:`noisefit.kalman_reml.compiled_likelihood`). `names` may include the extra terms'
@@ -70,6 +71,15 @@ class Log10Kalman:
         fn, args = self._fns()["batch"], self._args()
         out = in_batches(lambda c: fn(jnp.asarray(c), *args), X, self.batch_size)[0]
         return np.where(np.isnan(out), -np.inf, out)
+
+    def batch_with_drift(self, X) -> np.ndarray:
+        """(W, 3): the log-likelihood (as :meth:`batch`), the GLS drift slope (u/s) and its
+        sd (as :meth:`drift`) at each row, from one filter pass (a model with R)."""
+        from noisefit._batching import in_batches
+
+        fn, args = self._fns()["batch_drift"], self._args()
+        ll, drift, sd = in_batches(lambda c: fn(jnp.asarray(c), *args), X, self.batch_size)
+        return np.column_stack([np.where(np.isnan(ll), -np.inf, ll), drift, sd])
 
     def value_and_grad(self, x) -> tuple[float, np.ndarray]:
         v, g = self._fns()["value_grad"](jnp.asarray(x, dtype=jnp.float64), *self._args())

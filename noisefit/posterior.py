@@ -17,11 +17,11 @@ import numpy as np
 from noisefit.params import NAMES, NoiseParams
 from noisefit.priors import KNEE, LogUniformPrior, unit_curves
 from noisefit.results import MISFIT_P, PredictiveAVAR, format_value, result_frame
-from noisefit.sampler import SamplerInfo, sample
+from noisefit.sampler import Draws, SamplerInfo, sample
 from noisefit.validation import check_level
 
-__all__ = ["Posterior", "sample_posterior", "upper_limits_from_avar", "UPPER_LIMIT_SHARE",
-           "UPPER_LIMIT_QUANTILE", "UPPER_LIMIT_RULES"]
+__all__ = ["Posterior", "sample_posterior", "posterior_from_draws", "upper_limits_from_avar",
+           "UPPER_LIMIT_SHARE", "UPPER_LIMIT_QUANTILE", "UPPER_LIMIT_RULES"]
 
 # A term is an upper limit when the UPPER_LIMIT_QUANTILE quantile of its draws adds less than
 # one standard error sqrt(2/edf) of the AVAR at every tau (upper_limits_from_avar,
@@ -240,10 +240,12 @@ def sample_posterior(log_likelihood: Callable[[np.ndarray], np.ndarray], names: 
                      prior: LogUniformPrior, x0, *, walkers: int = 32, steps: int | None = None,
                      max_steps: int = 20000, seed=0, progress: bool = False,
                      method: str = "custom", units: str | None = None, level: float = 0.9,
-                     init: str = "laplace", ball: float = 1e-3) -> Posterior:
+                     init: str = "laplace", ball: float = 1e-3,
+                     proposal: str = "de") -> Posterior:
     """Sample ``prior + log_likelihood`` over log10 parameters (:func:`noisefit.sampler.sample`)
     and return a :class:`Posterior` (no upper limits, no predictive: the path wrappers add
-    them). `names` must be the prior's names (a prior with more is cut to them)."""
+    them). `names` must be the prior's names (a prior with more is cut to them); `proposal`
+    picks the moves (:func:`noisefit.sampler.sample`)."""
     names = tuple(names)
     if not isinstance(prior, LogUniformPrior):
         raise TypeError(f"prior must be a LogUniformPrior, not {type(prior).__name__}")
@@ -255,7 +257,17 @@ def sample_posterior(log_likelihood: Callable[[np.ndarray], np.ndarray], names: 
         prior = prior.subset(names)
     level = check_level(level)
     draws = sample(log_likelihood, prior, x0, walkers=walkers, steps=steps, max_steps=max_steps,
-                   seed=seed, progress=progress, desc=f"{method} posterior", init=init, ball=ball)
+                   seed=seed, progress=progress, desc=f"{method} posterior", init=init, ball=ball,
+                   proposal=proposal)
+    return posterior_from_draws(draws, prior, method=method, units=units, level=level)
+
+
+def posterior_from_draws(draws: Draws, prior: LogUniformPrior, *, method: str = "custom",
+                         units: str | None = None, level: float = 0.9) -> Posterior:
+    """The :class:`Posterior` of the driver's :class:`~noisefit.sampler.Draws` (no upper
+    limits, no predictive: the path wrappers add them)."""
+    level = check_level(level)
+    names = tuple(draws.names)
     flat = draws.chains.reshape(-1, len(names))
     samples = {n: np.zeros(flat.shape[0]) for n in NAMES}
     for k, n in enumerate(names):

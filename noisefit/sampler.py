@@ -11,6 +11,15 @@ DESnookerMove does not keep its target): on the AVAR posteriors (degenerate pair
 K-R and B-K in log space) they give autocorrelation times 2-3x shorter than the default
 stretch move.
 
+``proposal="independence"`` (the Kalman path's default, where one likelihood call filters
+10^5-10^6 samples): an independence Metropolis-Hastings move (:mod:`noisefit._independence`,
+a multivariate t around the posterior) 60%, DEMove 30%, snooker 10%. The t starts at the
+Laplace approximation and is refitted (mean and covariance) to the draws of each of
+``PILOT_STAGES`` pilot stages of ``PILOT_STAGE_STEPS`` steps; the pilot is discarded and the
+chain goes on from its last state with the proposal fixed (so the chain is Markov, and the target is kept by
+every move). Near-Gaussian posteriors then have autocorrelation times of 2-4 steps instead
+of 20-60, and the stopping rule below starts with chunks of ``FIRST_CHUNK_INDEPENDENCE``.
+
 Stopping (emcee's guideline, Goodman & Weare 2010; Foreman-Mackey et al. 2013): the chain is
 extended in chunks until it is at least ``N_TAU = 50`` integrated autocorrelation times long
 and the estimate is stable, or ``max_steps``; a :class:`ConvergenceWarning` says when it is
@@ -37,6 +46,16 @@ N_TAU = 50
 BURN_TAU = 3.0  # burn-in discarded: BURN_TAU autocorrelation times
 THIN_TAU = 0.5  # thinning: every THIN_TAU * tau steps
 TAU_STABLE = 0.1  # ... and the tau estimate changed by less than 10% since the last check
+FIRST_CHUNK = 500  # steps before the first autocorrelation estimate (DE moves)
+FIRST_CHUNK_INDEPENDENCE = 100  # ... with the independence move (tau of a few steps)
+PILOT_STAGES = 3  # pilot stages that fit the independence proposal (discarded)
+PILOT_STAGE_STEPS = 20
+PILOT_COMPONENTS = 4  # t components fitted to the pilot's draws (fewer with few draws)
+DEFENSIVE_SHARE = 0.2  # ... plus a broad component of this weight
+DEFENSIVE_INFLATE = 4.0  # ... with the draws' covariance x this
+FLOOR_SHARE = 0.2  # ... and components toward a term's floor (_floor_components)
+FLOOR_DROP = 10.0  # ... for terms whose log posterior at the floor is within this of the mode
+PROPOSALS = ("de", "independence")
 
 
 class ConvergenceWarning(UserWarning):
@@ -49,13 +68,16 @@ class StartInfo(NamedTuple):
     ``init`` "laplace" or "ball"; ``map`` (d,) log10 mode found (the start point for "ball");
     ``laplace_sd`` (d,) sd of the Laplace approximation (None for "ball");
     ``optimizer_evaluations``; ``fallback``: "" or what was used instead and why (the
-    optimiser failed, the Hessian was not negative definite, ...)."""
+    optimiser failed, the Hessian was not negative definite, ...); ``proposal``: the moves
+    (module docstring); ``pilot_steps``: steps of the discarded pilot (0 for "de")."""
 
     init: str
     map: np.ndarray
     laplace_sd: np.ndarray | None
     optimizer_evaluations: int
     fallback: str
+    proposal: str = "de"
+    pilot_steps: int = 0
 
 
 class SamplerInfo(NamedTuple):
@@ -77,18 +99,22 @@ class SamplerInfo(NamedTuple):
 
 class Draws(NamedTuple):
     """``chains`` (walkers, draws, d) log10 parameters after burn-in and thinning, ``lp``
-    (walkers, draws) log posterior, ``names`` (d,), ``info`` :class:`SamplerInfo`."""
+    (walkers, draws) log posterior, ``names`` (d,), ``info`` :class:`SamplerInfo`;
+    ``blobs`` (walkers, draws, b): what the likelihood returned beside its value at each
+    kept draw (None when it returns the value only)."""
 
     chains: np.ndarray
     lp: np.ndarray
     names: tuple
     info: SamplerInfo
+    blobs: np.ndarray | None = None
 
 
-def _log_prob(log_likelihood, prior: LogUniformPrior, walkers: int):
+def _log_prob(log_likelihood, prior: LogUniformPrior, walkers: int, pad: bool = True):
     """emcee's vectorised log-probability: rows outside the prior box are clipped into it
-    for the call and get -inf; every call is padded to `walkers` rows, so a jitted likelihood
-    compiles exactly once."""
+    for the call and get -inf; with `pad` every call is padded to `walkers` rows, so a jitted
+    likelihood compiles exactly once. A likelihood that returns (k, 1 + b) columns (its value,
+    then b blobs) gives (k, 1 + b): the log posterior, then the blobs (emcee keeps them)."""
     lb = prior.log10_bounds
     lo_b, hi_b = lb[:, 0], lb[:, 1]
 
@@ -96,12 +122,27 @@ def _log_prob(log_likelihood, prior: LogUniformPrior, walkers: int):
         k = x.shape[0]
         inside = np.all((x >= lo_b) & (x <= hi_b), axis=1)
         xc = np.clip(x, lo_b, hi_b)
-        if k < walkers:
+        if pad and k < walkers:
             xc = np.concatenate([xc, np.repeat(xc[:1], walkers - k, axis=0)])
-        ll = np.asarray(log_likelihood(xc), dtype=float)[:k]
-        return np.where(inside & ~np.isnan(ll), ll + prior.logpdf(xc[:k]), -np.inf)
+        out = np.asarray(log_likelihood(xc), dtype=float)[:k]
+        ll = out if out.ndim == 1 else out[:, 0]
+        lp = np.where(inside & ~np.isnan(ll), ll + prior.logpdf(xc[:k]), -np.inf)
+        return lp if out.ndim == 1 else np.column_stack([lp, out[:, 1:]])
 
     return log_prob
+
+
+def _value(v: np.ndarray) -> np.ndarray:
+    """The log posterior column of what :func:`_log_prob` returns."""
+    return v if v.ndim == 1 else v[:, 0]
+
+
+def _state(target, coords):
+    """An emcee State at `coords` with its log posterior and blobs (one call of `target`)."""
+    import emcee
+
+    v = target(coords)
+    return emcee.State(coords, log_prob=_value(v), blobs=None if v.ndim == 1 else v[:, 1:])
 
 
 def _check_args(prior, x0, walkers, steps):
@@ -125,11 +166,13 @@ def _check_args(prior, x0, walkers, steps):
 def sample(log_likelihood: Callable[[np.ndarray], np.ndarray], prior: LogUniformPrior, x0, *,
            walkers: int = 32, steps: int | None = None, max_steps: int = 20000, seed=0,
            progress: bool = False, desc: str = "posterior", init: str = "laplace",
-           ball: float = 1e-3) -> Draws:
+           ball: float = 1e-3, proposal: str = "de", pad: bool = True) -> Draws:
     """Sample ``prior + log_likelihood`` over log10 parameters (order ``prior.names``).
 
-    `log_likelihood`: vectorised callable, (W, d) log10 array -> (W,); -inf (not NaN) where
-    it cannot be evaluated; always called with W = `walkers` rows. `x0`: (d,) log10 start.
+    `log_likelihood`: vectorised callable, (W, d) log10 array -> (W,), or (W, 1 + b): the
+    value, then b blobs kept at each draw (``Draws.blobs``); -inf (not NaN) where it cannot
+    be evaluated; with `pad` (default) always called with W = `walkers` rows, else with the
+    rows to evaluate (for a likelihood that batches itself). `x0`: (d,) log10 start.
     ``init="laplace"`` (default): the posterior mode is found from x0 (L-BFGS-B inside the
     prior box, central-difference gradients as one batch) and the walkers are drawn from the
     Laplace approximation there, so the ensemble starts at the posterior's scale (one started
@@ -137,7 +180,9 @@ def sample(log_likelihood: Callable[[np.ndarray], np.ndarray], prior: LogUniform
     autocorrelation time looks short, and stops too early). ``init="ball"``: a ball of
     `ball` decades around x0. ``steps=None``: run until 50 autocorrelation times (module
     docstring), at most `max_steps`; an int: exactly that many. `progress`: a tqdm bar whose
-    total follows the current estimate of the steps needed.
+    total follows the current estimate of the steps needed. `proposal`: "de" (DE and snooker
+    moves) or "independence" (a t proposal fitted to the posterior, mixed with DE; needs
+    ``init="laplace"``; module docstring).
     """
     import emcee
 
@@ -148,36 +193,141 @@ def sample(log_likelihood: Callable[[np.ndarray], np.ndarray], prior: LogUniform
     progress = check_bool(progress, "progress")
     if init not in ("laplace", "ball"):
         raise ValueError(f"init={init!r}: use 'laplace' (default) or 'ball'")
+    if proposal not in PROPOSALS:
+        raise ValueError(f"proposal={proposal!r}: use 'de' (default) or 'independence'")
+    if proposal == "independence" and init != "laplace":
+        raise ValueError("proposal='independence' starts from the Laplace approximation: use "
+                         "init='laplace'")
     names, d = tuple(prior.names), len(prior.names)
     rng = as_generator(seed)
-    log_prob = _log_prob(log_likelihood, prior, walkers)
+    target = _log_prob(log_likelihood, prior, walkers, check_bool(pad, "pad"))
+
+    def log_prob(x):
+        return _value(target(x))
+
     x0 = prior.clip(x0, margin=ball)
     if progress:
         from tqdm.auto import tqdm
 
         tqdm.write(f"{desc}: finding the posterior mode and starting {walkers} walkers "
                    "(the first call compiles the likelihood)")
+    cov = None
     if init == "laplace":
-        start, lp_start, start_info = _laplace_start(log_prob, x0, prior, walkers, rng)
+        start, lp_start, start_info, cov = _laplace_start(log_prob, x0, prior, walkers, rng)
     else:
         start = prior.clip(x0 + ball * rng.standard_normal((walkers, d)), margin=ball)
         lp_start = log_prob(start)
         start_info = StartInfo("ball", x0, None, 0, "")
     start, lp_start = _repair_start(log_prob, start, lp_start, x0, prior, ball, rng)
 
+    t0 = time.perf_counter()
+    state = _state(target, start)
     moves = [(emcee.moves.DEMove(), 0.8), (SnookerMove(), 0.2)]
+    first_chunk = FIRST_CHUNK
+    if proposal == "independence":
+        moves, state, start_info = _pilot(target, state, start_info, cov, prior, rng)
+        first_chunk = FIRST_CHUNK_INDEPENDENCE
+    sampler = _ensemble(walkers, d, target, moves, rng)
+    n_done, tau = _run(sampler, state, steps, max_steps, progress, desc, first_chunk)
+    info = _info(sampler, names, tau, n_done, walkers, time.perf_counter() - t0, start_info, desc)
+    return _draws(sampler, names, info)
+
+
+def _draws(sampler, names, info: SamplerInfo) -> Draws:
+    """The kept draws (after burn-in and thinning) as walkers-first arrays."""
+    def walkers_first(a):
+        return None if a is None else np.ascontiguousarray(np.swapaxes(a, 0, 1))
+
+    chains = walkers_first(sampler.get_chain(discard=info.burn, thin=info.thin))
+    lp = walkers_first(sampler.get_log_prob(discard=info.burn, thin=info.thin))
+    blobs = walkers_first(sampler.get_blobs(discard=info.burn, thin=info.thin))
+    return Draws(chains=chains, lp=lp, names=names, blobs=blobs,
+                 info=info._replace(n_draws=int(chains.shape[0] * chains.shape[1])))
+
+
+def _ensemble(walkers: int, d: int, log_prob, moves, rng):
+    """An emcee EnsembleSampler (vectorised) whose legacy RandomState is seeded from `rng`."""
+    import emcee
+
     sampler = emcee.EnsembleSampler(walkers, d, log_prob, vectorize=True, moves=moves)
     # emcee draws its moves from a legacy RandomState; seed it from `seed` for reproducibility
     sampler.random_state = np.random.RandomState(int(rng.integers(2**31 - 1))).get_state()  # noqa: NPY002
-    t0 = time.perf_counter()
-    n_done, tau = _run(sampler, emcee.State(start, log_prob=lp_start), steps, max_steps,
-                       progress, desc)
-    info = _info(sampler, names, tau, n_done, walkers, time.perf_counter() - t0, start_info, desc)
-    chain = sampler.get_chain(discard=info.burn, thin=info.thin)  # (draws, walkers, d)
-    lp = sampler.get_log_prob(discard=info.burn, thin=info.thin)
-    chains = np.ascontiguousarray(np.swapaxes(chain, 0, 1))
-    return Draws(chains=chains, lp=np.ascontiguousarray(lp.T), names=names,
-                 info=info._replace(n_draws=int(chains.shape[0] * chains.shape[1])))
+    return sampler
+
+
+def _independence_moves(mixture):
+    import emcee
+
+    from noisefit._independence import IndependenceMove
+    from noisefit._snooker import SnookerMove
+
+    return [(IndependenceMove(mixture), 0.6), (emcee.moves.DEMove(), 0.3), (SnookerMove(), 0.1)]
+
+
+def _floor_components(target, x_map, cov, prior: LogUniformPrior):
+    """Proposal components toward the floor of each term whose posterior may reach it (a
+    term the data may not need): for parameter j with floor f_j (the log10 knee of its
+    prior, else its lower bound), if the log posterior at the mode with x_j = f_j is less
+    than FLOOR_DROP below the mode's, a t centred half-way from the mode to f_j in x_j, with
+    sd half that distance in x_j and the Laplace covariance in the others. Such posteriors
+    are a peak and a low plateau down to the floor (where the term is absent); the pilot
+    draws rarely visit the plateau, and an independence proposal must cover it."""
+    lb = prior.log10_bounds
+    floor = np.array([np.log10(prior.knee[n]) if n in prior.knee else lo
+                      for n, (lo, _) in zip(prior.names, lb)])
+    floor = np.clip(floor, lb[:, 0] + 1e-3, lb[:, 1])
+    d = x_map.size
+    pts = np.repeat(x_map[None], d + 1, axis=0)
+    pts[1 + np.arange(d), np.arange(d)] = floor
+    lp = _value(target(pts))
+    means, covs = [], []
+    for j in range(d):
+        gap = x_map[j] - floor[j]
+        if gap > 0 and np.isfinite(lp[0]) and lp[0] - lp[1 + j] < FLOOR_DROP:
+            m, c = x_map.copy(), cov.copy()
+            m[j] = floor[j] + 0.5 * gap
+            c[j, :] = c[:, j] = 0.0
+            c[j, j] = (0.5 * gap) ** 2
+            means.append(m)
+            covs.append(c)
+    return np.array(means).reshape(-1, d), np.array(covs).reshape(-1, d, d)
+
+
+def _pilot(target, state, start_info: StartInfo, cov, prior, rng):
+    """The independence proposal (module docstring): PILOT_STAGES pilot runs of
+    PILOT_STAGE_STEPS steps, the first with a t at the Laplace approximation, each next one
+    with a mixture of at most PILOT_COMPONENTS t's fitted to all pilot draws so far; always
+    with a defensive component (DEFENSIVE_SHARE of the weight, the draws' covariance x
+    DEFENSIVE_INFLATE) and the floor components of :func:`_floor_components` (FLOOR_SHARE).
+    Returns the production moves, the pilot's last state and the StartInfo that says so."""
+    from noisefit._independence import Mixture, fit_mixture, with_components, with_defensive
+
+    walkers, d = state.coords.shape
+    f_means, f_covs = _floor_components(target, start_info.map, cov, prior)
+
+    def widen(mix, x):
+        mix = with_components(mix, f_means, f_covs, FLOOR_SHARE)
+        return with_defensive(mix, x, DEFENSIVE_SHARE, DEFENSIVE_INFLATE)
+
+    mix = widen(Mixture.single(start_info.map, cov), state.coords)
+    accept, pts = [], []
+    for _ in range(PILOT_STAGES):
+        pilot = _ensemble(walkers, d, target, _independence_moves(mix), rng)
+        state = pilot.run_mcmc(state, PILOT_STAGE_STEPS, progress=False)
+        accept.append(float(np.mean(pilot.acceptance_fraction)))
+        pts.append(pilot.get_chain(flat=True))
+        x = np.concatenate(pts)
+        try:
+            mix = widen(fit_mixture(x, PILOT_COMPONENTS, rng), x)
+        except np.linalg.LinAlgError:   # draws that did not move along some direction
+            continue
+    steps = PILOT_STAGES * PILOT_STAGE_STEPS
+    text = (f"independence: a mixture of {mix.weights.size} t5's ({len(f_means)} toward a "
+            f"term's floor) fitted to the draws of {PILOT_STAGES} pilot stages of "
+            f"{PILOT_STAGE_STEPS} steps (acceptance " + ", ".join(f"{a:.2f}" for a in accept)
+            + ") 60%, DE 30%, snooker 10%")
+    return (_independence_moves(mix), state,
+            start_info._replace(proposal=text, pilot_steps=steps))
 
 
 def _repair_start(log_prob, start, lp_start, x0, prior, ball, rng):
@@ -197,11 +347,11 @@ def _repair_start(log_prob, start, lp_start, x0, prior, ball, rng):
     return start, lp_start
 
 
-def _run(sampler, state, steps, max_steps, progress, desc):
+def _run(sampler, state, steps, max_steps, progress, desc, first_chunk=FIRST_CHUNK):
     """Advance the chain in chunks until the stopping rule holds; (steps done, tau)."""
     d = sampler.ndim
     target = int(steps) if steps is not None else max_steps
-    chunk = min(target, 500)
+    chunk = min(target, first_chunk)
     bar = None
     if progress:
         from tqdm.auto import tqdm
@@ -222,7 +372,8 @@ def _run(sampler, state, steps, max_steps, progress, desc):
             if n_done >= need and np.all(np.abs(tau - tau_prev) <= TAU_STABLE * tau):
                 break
             # next chunk: what the current estimate says is missing, at least 20% more
-            chunk = int(min(max(need - n_done, 0.2 * n_done, 200), target - n_done) + 1)
+            chunk = int(min(max(need - n_done, 0.2 * n_done, 0.4 * first_chunk),
+                            target - n_done) + 1)
             if bar is not None:
                 bar.total = min(target, n_done + chunk)
                 bar.refresh()
@@ -263,7 +414,7 @@ def _laplace_start(log_prob, x0, prior, walkers, rng, h: float = 1e-3):
     fallback = "; ".join(f for f in (fallback, why) if f)
     start = _draw_inside(x_map, cov, lb, walkers, prior, rng)
     return start, log_prob(start), StartInfo("laplace", x_map, np.sqrt(np.diag(cov)), n_eval,
-                                             fallback)
+                                             fallback), cov
 
 
 def _mode(log_prob, x0, lb, walkers, h):

@@ -391,3 +391,89 @@ def test_summary_says_not_assessable_where_the_curve_contradicts_the_model():
     assert row["note"].startswith("not assessable: the model fails its predictive check")
     assert "tau = 0.01" in row["note"]
     assert good.summary().loc["N", "assessable"]
+
+
+def _log_gamma_moments():
+    """Mean, variance and excess kurtosis of ln g, g ~ Gamma(2) (closed forms, scipy.special)."""
+    import scipy.special as sp
+
+    var = sp.polygamma(1, 2)
+    return sp.digamma(2), var, sp.polygamma(3, 2) / var**2
+
+
+def test_independence_move_alone_keeps_the_target():
+    # the independence MH move with a deliberately misplaced and too narrow mixture proposal
+    # (it only changes how fast the chain mixes, not its target): x = ln g, g ~ Gamma(2) in
+    # four coordinates; mean and variance within 4 standard errors (as above)
+    import emcee
+
+    from noisefit._independence import IndependenceMove, Mixture
+
+    def log_prob(x):
+        return np.sum(2 * x - np.exp(x), axis=1)
+
+    mix = Mixture(np.array([0.7, 0.3]), np.array([[0.8] * 4, [-0.5] * 4]),
+                  np.stack([0.5 * np.eye(4), 0.7 * np.eye(4)]))
+    sampler = emcee.EnsembleSampler(16, 4, log_prob, vectorize=True, moves=[IndependenceMove(mix)])
+    sampler.random_state = np.random.RandomState(4).get_state()  # noqa: NPY002
+    sampler.run_mcmc(np.random.default_rng(1).normal(0.5, 0.5, (16, 4)), 6000, progress=False)
+    flat = sampler.get_chain(discard=500, flat=True)
+    ess = 16 * 5500 / sampler.get_autocorr_time(tol=0)
+    mean, var, excess = _log_gamma_moments()
+    assert np.all(np.abs(flat.mean(0) - mean) < 4 * np.sqrt(var / ess))
+    assert np.all(np.abs(flat.var(0) - var) < 4 * var * np.sqrt((2 + excess) / ess))
+
+
+def test_driver_with_independence_proposal_keeps_a_skewed_target():
+    # the driver's proposal="independence" (pilot-fitted mixture + DE + snooker, its own
+    # stopping rule) on the skewed log-gamma target of test_driver_keeps_a_skewed_target,
+    # in log10; 4 standard errors with the ESS from the autocorrelation time
+    names = ("N", "B", "K", "R")
+    prior = nfpriors.LogUniformPrior({n: (1e-4, 1e3) for n in names})
+    g = lambda x: 10.0 ** x  # noqa: E731
+    post = nfpost.sample_posterior(lambda x: np.sum(2 * np.log(g(x)) - g(x), axis=1), names,
+                                  prior, np.zeros(4), seed=6, method="test",
+                                  proposal="independence")
+    info = post.diagnostics
+    assert info.converged and info.start.pilot_steps > 0
+    assert max(info.autocorr_time.values()) < 10   # DE alone: about 15 steps here
+    flat = post.chains.reshape(-1, 4)
+    mean, var, excess = (m / np.log(10.0) ** p for m, p in zip(_log_gamma_moments(), (1, 2, 0)))
+    ess = np.array([info.ess[n] for n in names])
+    assert np.all(np.abs(flat.mean(0) - mean) < 4 * np.sqrt(var / ess))
+    assert np.all(np.abs(flat.var(0) - var) < 4 * var * np.sqrt((2 + excess) / ess))
+
+
+def test_blobs_are_kept_with_their_draws():
+    # a likelihood that returns (value, blob) columns: every kept draw carries the blob of
+    # its own position (here sum(x) and x[0]^2, computed independently from the chain)
+    from noisefit.sampler import sample
+
+    prior = nfpriors.LogUniformPrior({"N": (1e-4, 1.0), "K": (1e-7, 1e-1)})
+    mu = np.array([-2.0, -4.0])
+
+    def loglik(x):
+        return np.column_stack([-0.5 * np.sum(((x - mu) / 0.1) ** 2, axis=1), x.sum(1), x[:, 0] ** 2])
+
+    for proposal in ("de", "independence"):
+        draws = sample(loglik, prior, mu, walkers=8, steps=300, seed=3, proposal=proposal, pad=False)
+        assert draws.blobs.shape == (*draws.chains.shape[:2], 2)
+        np.testing.assert_array_equal(draws.blobs[..., 0], draws.chains.sum(-1))
+        np.testing.assert_array_equal(draws.blobs[..., 1], draws.chains[..., 0] ** 2)
+
+
+def test_fit_mixture_recovers_a_two_component_mixture():
+    # 4000 draws of 0.3 N((-1, 0), 0.2^2 I) + 0.7 N((1, 1), 0.4^2 I): the EM weights within 4
+    # binomial standard errors, the means within 4 standard errors sd / sqrt(n_k)
+    from noisefit._independence import fit_mixture
+
+    rng = np.random.default_rng(7)
+    n = 4000
+    first = rng.uniform(size=n) < 0.3
+    x = np.where(first[:, None], rng.normal([-1, 0], 0.2, (n, 2)), rng.normal([1, 1], 0.4, (n, 2)))
+    mix = fit_mixture(x, 2, np.random.default_rng(0))
+    k = np.argsort(mix.means[:, 0])
+    w, m = mix.weights[k], mix.means[k]
+    assert abs(w[0] - 0.3) < 4 * np.sqrt(0.3 * 0.7 / n)
+    np.testing.assert_allclose(m[0], [-1, 0], atol=4 * 0.2 / np.sqrt(0.3 * n))
+    np.testing.assert_allclose(m[1], [1, 1], atol=4 * 0.4 / np.sqrt(0.7 * n))
