@@ -176,10 +176,13 @@ def main(argv=None):
             post = nf.kalman_posterior(yp, DT, units="deg/s")
         total = time.perf_counter() - t0
         d, f = post.diagnostics, post.fit  # SamplerInfo and KalmanFit
-        print(f"  total {total:.1f} s (target < 180 s: {'met' if total < 180 else 'NOT met'}); ML start "
-              f"{f.ml_seconds:.1f} s, emcee {d.seconds:.1f} s for {d.n_steps} steps "
-              f"({1e3 * d.seconds / d.n_steps:.0f} ms/step), converged {d.converged}, "
-              f"block {f.block} ({f.n_used} block means of {f.dt_used:.2f} s)")
+        print(f"  total {total:.1f} s (target < 60 s: {'met' if total < 60 else 'NOT met'}); ML start "
+              f"{f.ml_seconds:.1f} s, emcee {d.seconds:.1f} s for {d.n_steps} steps + "
+              f"{d.start.pilot_steps} pilot ({1e3 * d.seconds / d.n_steps:.0f} ms/step, "
+              f"{d.walkers} walkers), tau " + ", ".join(f"{k} {v:.1f}" for k, v in
+                                                       d.autocorr_time.items())
+              + f", converged {d.converged}, block {f.block} ({f.n_used} samples of "
+              f"{f.dt_used:.2f} s)\n  proposal: {d.start.proposal}")
         for w in caught:
             print(f"  warning: {w.category.__name__}: {w.message}")
         iv = post.interval(0.9)

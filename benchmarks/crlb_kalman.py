@@ -9,7 +9,8 @@ degrees of freedom). Also printed: the finite-sample bound from the information 
 the mean over replicates of the inverse of minus the Hessian of the log-likelihood at the
 truth (jax.hessian, log parameters), which needs no asymptotics; and beside it the spread of
 the AVAR path on the same records: lsq_fit (edf weights) and, when available, the median of
-avar_posterior (the first --avar-n replicates; it is slower).
+avar_posterior (the first --avar-n replicates; it is slower), and the posterior median of
+kalman_posterior on every sample (its default; the first --kalman-n replicates).
 
     python benchmarks/crlb_kalman.py --n 100          # a few minutes
 """
@@ -54,6 +55,8 @@ def main(argv=None):
     ap.add_argument("--N", type=float, default=3e-3)
     ap.add_argument("--tau-c", type=float, default=10.0, help="corner time sqrt(3) N / K, s")
     ap.add_argument("--avar-n", type=int, default=30, help="replicates also run through avar_posterior")
+    ap.add_argument("--kalman-n", type=int, default=30,
+                    help="replicates also run through kalman_posterior (every sample)")
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)
 
@@ -71,7 +74,7 @@ def main(argv=None):
     x_true = np.log10([N, K])
     bounds = np.stack([x_true - 2, x_true + 2], axis=1)
     rng = np.random.default_rng(args.seed)
-    est = {"kalman": [], "lsq_fit": [], "avar_posterior": []}
+    est = {"kalman": [], "kalman_posterior": [], "lsq_fit": [], "avar_posterior": []}
     hess_cov = []
     t0 = time.perf_counter()
     for r in range(args.n):
@@ -94,6 +97,10 @@ def main(argv=None):
             if r < args.avar_n:
                 post = avar_posterior(av, components="NK", seed=r)
                 est["avar_posterior"].append([np.median(post.samples["N"]), np.median(post.samples["K"])])
+            if r < args.kalman_n:
+                post = nf.kalman_posterior(y, dt, components="NK", seed=r)
+                est["kalman_posterior"].append([np.median(post.samples["N"]),
+                                                np.median(post.samples["K"])])
         if (r + 1) % 10 == 0:
             print(f"  {r + 1} replicates, {time.perf_counter() - t0:.0f} s", flush=True)
     info_sd = np.sqrt(np.mean(np.stack(hess_cov), axis=0).diagonal())

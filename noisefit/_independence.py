@@ -26,7 +26,7 @@ import numpy as np
 from emcee.moves import MHMove
 
 __all__ = ["IndependenceMove", "Mixture", "fit_mixture", "sample_mixture", "log_q", "with_defensive",
-           "with_components"]
+           "with_components", "floor_components"]
 
 DF = 5.0
 _FLOOR = 0.02       # each component's covariance >= this share of the draws' covariance
@@ -134,6 +134,36 @@ def with_components(mix: Mixture, means, covs, share: float) -> Mixture:
     return Mixture(np.concatenate([(1.0 - share) * mix.weights, np.full(k, share / k)]),
                    np.vstack([mix.means, means]),
                    np.concatenate([mix.chols, np.linalg.cholesky(np.asarray(covs))]))
+
+
+def floor_components(values, x_map, cov, prior, drop: float):
+    """Proposal components toward the floor of each term whose posterior may reach it (a
+    term the data may not need): for parameter j with floor f_j (the log10 knee of its
+    prior, else its lower bound), if the log posterior (`values`: rows -> log posterior) at
+    the mode with x_j = f_j is less than `drop` below the mode's, a t centred half-way from
+    the mode to f_j in x_j, with sd half that distance in x_j and the Laplace covariance
+    `cov` in the others (log10 parameters). Such posteriors
+    are a peak and a low plateau down to the floor (where the term is absent); the pilot
+    draws rarely visit the plateau, and an independence proposal must cover it."""
+    lb = prior.log10_bounds
+    floor = np.array([np.log10(prior.knee[n]) if n in prior.knee else lo
+                      for n, (lo, _) in zip(prior.names, lb)])
+    floor = np.clip(floor, lb[:, 0] + 1e-3, lb[:, 1])
+    d = x_map.size
+    pts = np.repeat(x_map[None], d + 1, axis=0)
+    pts[1 + np.arange(d), np.arange(d)] = floor
+    lp = values(pts)
+    means, covs = [], []
+    for j in range(d):
+        gap = x_map[j] - floor[j]
+        if gap > 0 and np.isfinite(lp[0]) and lp[0] - lp[1 + j] < drop:
+            m, c = x_map.copy(), cov.copy()
+            m[j] = floor[j] + 0.5 * gap
+            c[j, :] = c[:, j] = 0.0
+            c[j, j] = (0.5 * gap) ** 2
+            means.append(m)
+            covs.append(c)
+    return np.array(means).reshape(-1, d), np.array(covs).reshape(-1, d, d)
 
 
 class IndependenceMove(MHMove):

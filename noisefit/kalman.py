@@ -202,6 +202,7 @@ def kalman_posterior(y, dt: float, *, components="QNBKR", prior=None, walkers: i
 
     t0 = time.perf_counter()
     comps, names = _sampled_components(components)
+    level = check_level(level)
     dt = check_dt(dt)
     y = check_series(y, "y")
     units = check_units(units)
@@ -209,26 +210,18 @@ def kalman_posterior(y, dt: float, *, components="QNBKR", prior=None, walkers: i
     yb, n_used = _usable_blocks(y, m)
     terms = _check_extra_for_block(extra, m)
     av = allan_variance(longest_run(y), dt, units=units)
-    user_prior = prior
-    prior, prior_r = _priors(prior, av, comps, names)
+    prior, prior_r, user_prior = (*_priors(prior, av, comps, names), prior)
     prior, names, x_extra = _with_extra_terms(prior, user_prior, av, terms, names, n_used, m * dt)
     walkers = _walkers(walkers, len(names))
     lik = build_loglik(yb, m * dt, components=comps, flicker_per_decade=flicker_per_decade,
                        extra=terms).log10(names, max(2, walkers // 4))
     rng = as_generator(seed)
     starts, how = _ml_starts(av, comps, names, prior, x_extra, int(walkers), rng)
-    if progress:
-        _say_compiling(yb.shape[0])
+    _say_compiling(yb.shape[0]) if progress else None
     ml = maximum_likelihood(lik, prior.log10_bounds, starts)
     t_ml = time.perf_counter() - t0
-    draws = sample(lik.batch_with_drift if "R" in comps else lik.batch, prior,
-                   prior.clip(ml.x), walkers=walkers, steps=steps, max_steps=max_steps,
-                   seed=rng, progress=progress, desc="kalman posterior",
-                   proposal="independence", pad=False)
-    post = posterior_from_draws(draws, prior, method="kalman", units=units,
-                                level=check_level(level))
-    if "R" in comps:
-        post = _add_drift(post, draws.blobs, ml.trend, rng, prior_r)
+    post = _sample(lik, prior, prior_r, ml, rng, walkers=walkers, steps=steps,
+                   max_steps=max_steps, progress=progress, units=units, level=level)
     upper = upper_limits_from_avar(post.samples, post.names, av, prior=post.prior)
     fit = KalmanFit(block=m, dt_used=m * dt, n_used=n_used,
                     likelihood_method=lik.likelihood.method, ml=ml, ml_seconds=t_ml,
@@ -236,6 +229,20 @@ def kalman_posterior(y, dt: float, *, components="QNBKR", prior=None, walkers: i
                     start=how, seconds_total=time.perf_counter() - t0)
     return dataclasses.replace(post, fit=fit, upper_limits=upper, av=av,
                                predictive=AvarPredictive.from_samples(av, post.samples))
+
+
+def _sample(lik: Log10Kalman, prior, prior_r, ml: MaximumLikelihood, rng, **kw) -> Posterior:
+    """The sampler's posterior of the emcee names (independence proposal, started at the
+    maximum likelihood), with R drawn at each kept draw from the GLS slope and sd that the
+    same likelihood calls returned (blobs) when prior_r is given (R in the model)."""
+    units, level = kw.pop("units"), kw.pop("level")
+    draws = sample(lik.batch if prior_r is None else lik.batch_with_drift, prior,
+                   prior.clip(ml.x), seed=rng, desc="kalman posterior",
+                   proposal="independence", pad=False, **kw)
+    post = posterior_from_draws(draws, prior, method="kalman", units=units, level=level)
+    if prior_r is None:
+        return post
+    return _add_drift(post, draws.blobs, ml.trend, rng, prior_r)
 
 
 def _walkers(walkers, d: int) -> int:

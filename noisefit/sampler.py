@@ -13,12 +13,14 @@ stretch move.
 
 ``proposal="independence"`` (the Kalman path's default, where one likelihood call filters
 10^5-10^6 samples): an independence Metropolis-Hastings move (:mod:`noisefit._independence`,
-a multivariate t around the posterior) 60%, DEMove 30%, snooker 10%. The t starts at the
-Laplace approximation and is refitted (mean and covariance) to the draws of each of
-``PILOT_STAGES`` pilot stages of ``PILOT_STAGE_STEPS`` steps; the pilot is discarded and the
-chain goes on from its last state with the proposal fixed (so the chain is Markov, and the target is kept by
-every move). Near-Gaussian posteriors then have autocorrelation times of 2-4 steps instead
-of 20-60, and the stopping rule below starts with chunks of ``FIRST_CHUNK_INDEPENDENCE``.
+a mixture of multivariate t's fitted to the posterior) 60%, DEMove 30%, snooker 10%. The
+mixture starts as a t at the Laplace approximation and is refitted to all draws of
+``PILOT_STAGES`` pilot stages of ``PILOT_STAGE_STEPS`` steps, always with a broad defensive
+component and components toward the floor of each term the data may not need; the pilot
+is discarded and the chain goes on from its last state with the proposal fixed (so the
+chain is Markov, and every move keeps the target). Near-Gaussian posteriors then have
+autocorrelation times of about 3 steps instead of 20-60 (a term pressed against its prior
+floor: 10-40), and the stopping rule below starts with chunks of FIRST_CHUNK_INDEPENDENCE.
 
 Stopping (emcee's guideline, Goodman & Weare 2010; Foreman-Mackey et al. 2013): the chain is
 extended in chunks until it is at least ``N_TAU = 50`` integrated autocorrelation times long
@@ -53,7 +55,7 @@ PILOT_STAGE_STEPS = 20
 PILOT_COMPONENTS = 4  # t components fitted to the pilot's draws (fewer with few draws)
 DEFENSIVE_SHARE = 0.2  # ... plus a broad component of this weight
 DEFENSIVE_INFLATE = 4.0  # ... with the draws' covariance x this
-FLOOR_SHARE = 0.2  # ... and components toward a term's floor (_floor_components)
+FLOOR_SHARE = 0.2  # ... and components toward a term's floor (_independence.floor_components)
 FLOOR_DROP = 10.0  # ... for terms whose log posterior at the floor is within this of the mode
 PROPOSALS = ("de", "independence")
 
@@ -264,52 +266,25 @@ def _independence_moves(mixture):
     return [(IndependenceMove(mixture), 0.6), (emcee.moves.DEMove(), 0.3), (SnookerMove(), 0.1)]
 
 
-def _floor_components(target, x_map, cov, prior: LogUniformPrior):
-    """Proposal components toward the floor of each term whose posterior may reach it (a
-    term the data may not need): for parameter j with floor f_j (the log10 knee of its
-    prior, else its lower bound), if the log posterior at the mode with x_j = f_j is less
-    than FLOOR_DROP below the mode's, a t centred half-way from the mode to f_j in x_j, with
-    sd half that distance in x_j and the Laplace covariance in the others. Such posteriors
-    are a peak and a low plateau down to the floor (where the term is absent); the pilot
-    draws rarely visit the plateau, and an independence proposal must cover it."""
-    lb = prior.log10_bounds
-    floor = np.array([np.log10(prior.knee[n]) if n in prior.knee else lo
-                      for n, (lo, _) in zip(prior.names, lb)])
-    floor = np.clip(floor, lb[:, 0] + 1e-3, lb[:, 1])
-    d = x_map.size
-    pts = np.repeat(x_map[None], d + 1, axis=0)
-    pts[1 + np.arange(d), np.arange(d)] = floor
-    lp = _value(target(pts))
-    means, covs = [], []
-    for j in range(d):
-        gap = x_map[j] - floor[j]
-        if gap > 0 and np.isfinite(lp[0]) and lp[0] - lp[1 + j] < FLOOR_DROP:
-            m, c = x_map.copy(), cov.copy()
-            m[j] = floor[j] + 0.5 * gap
-            c[j, :] = c[:, j] = 0.0
-            c[j, j] = (0.5 * gap) ** 2
-            means.append(m)
-            covs.append(c)
-    return np.array(means).reshape(-1, d), np.array(covs).reshape(-1, d, d)
-
-
 def _pilot(target, state, start_info: StartInfo, cov, prior, rng):
     """The independence proposal (module docstring): PILOT_STAGES pilot runs of
     PILOT_STAGE_STEPS steps, the first with a t at the Laplace approximation, each next one
     with a mixture of at most PILOT_COMPONENTS t's fitted to all pilot draws so far; always
     with a defensive component (DEFENSIVE_SHARE of the weight, the draws' covariance x
-    DEFENSIVE_INFLATE) and the floor components of :func:`_floor_components` (FLOOR_SHARE).
+    DEFENSIVE_INFLATE) and the components toward a term's floor
+    (:func:`noisefit._independence.floor_components`, FLOOR_SHARE of the weight).
     Returns the production moves, the pilot's last state and the StartInfo that says so."""
-    from noisefit._independence import Mixture, fit_mixture, with_components, with_defensive
+    from noisefit import _independence as ind
 
     walkers, d = state.coords.shape
-    f_means, f_covs = _floor_components(target, start_info.map, cov, prior)
+    f_means, f_covs = ind.floor_components(lambda x: _value(target(x)), start_info.map, cov,
+                                           prior, FLOOR_DROP)
 
     def widen(mix, x):
-        mix = with_components(mix, f_means, f_covs, FLOOR_SHARE)
-        return with_defensive(mix, x, DEFENSIVE_SHARE, DEFENSIVE_INFLATE)
+        mix = ind.with_components(mix, f_means, f_covs, FLOOR_SHARE)
+        return ind.with_defensive(mix, x, DEFENSIVE_SHARE, DEFENSIVE_INFLATE)
 
-    mix = widen(Mixture.single(start_info.map, cov), state.coords)
+    mix = widen(ind.Mixture.single(start_info.map, cov), state.coords)
     accept, pts = [], []
     for _ in range(PILOT_STAGES):
         pilot = _ensemble(walkers, d, target, _independence_moves(mix), rng)
@@ -318,7 +293,7 @@ def _pilot(target, state, start_info: StartInfo, cov, prior, rng):
         pts.append(pilot.get_chain(flat=True))
         x = np.concatenate(pts)
         try:
-            mix = widen(fit_mixture(x, PILOT_COMPONENTS, rng), x)
+            mix = widen(ind.fit_mixture(x, PILOT_COMPONENTS, rng), x)
         except np.linalg.LinAlgError:   # draws that did not move along some direction
             continue
     steps = PILOT_STAGES * PILOT_STAGE_STEPS
