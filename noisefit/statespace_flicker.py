@@ -3,8 +3,9 @@
 **B** (flicker, PSD B^2 / (2 pi f)) has no finite state-space form; the Kalman model
 (:mod:`noisefit.statespace`) carries it as a sum of J first-order Gauss-Markov (AR(1))
 states with log-spaced correlation times ``T_j`` from below dt to beyond the record and
-stationary variances ``B^2 v_j`` (:func:`flicker_basis`): the AVAR of the sum matches
-``(2 ln2/pi) B^2`` (eq. (14), Siraya 2020; IEEE Std 952-1997 Annex C) within
+stationary variances ``B^2 v_j`` (:func:`flicker_basis`): the AVAR of the sum matches the
+exact discrete flicker AVAR ``B^2 flicker_unit(m)`` (which tends to eq. (14)'s
+``(2 ln2/pi) B^2``, Siraya 2020; IEEE Std 952-1997 Annex C) within
 :data:`FLICKER_TOLERANCE` for every ``m = tau/dt`` from 1 to half the record (the fit and
 the error achieved are in :class:`FlickerBasis`). The AVAR of each AR(1) term is the exact
 discrete form of design.md ("Numerical notes"), :func:`noisefit.theory.gauss_markov_avar`
@@ -64,18 +65,22 @@ def flicker_basis(n_span: int, per_decade: float = 2.0) -> FlickerBasis:
     """Gauss-Markov sum for flicker noise over a record of `n_span` samples.
 
     Corners: `per_decade` log-spaced correlation times per decade from 10^-0.5 dt to
-    10^0.5 n_span dt, plus four more in the first decade (10^-0.5 .. 10 dt, where the
-    discrete AVAR at m = 1, 2, 3 is hardest to flatten). Weights: the minimax (linear
-    program) fit of the sum's exact discrete AVAR to (2 ln2/pi) on every m from 1 to
-    n_span/2 (160 log-spaced m above 32, all m below), non-negative. Design.md's equal
-    weights ``A_i = ln10 B^2/(pi^2 p f_i)`` are the continuous-limit start; the discrete fit
-    is what makes m = 1..4 and the ends of the record flat.
+    10^0.5 n_span dt, plus four more in the first decade (10^-0.5 .. 10 dt). Weights: the
+    minimax (linear program) fit of the sum's exact discrete AVAR to the exact discrete
+    flicker AVAR (:func:`noisefit.theory.flicker_unit`, the Kasdin process that
+    :func:`noisefit.simulate` draws and the AVAR path's theory describes: 1.44 (2 ln2/pi)
+    at m = 1, 1.15 at m = 2, 1.05 at m = 4, tending to (2 ln2/pi)) on every m from 1 to
+    n_span/2 (160 log-spaced m above 32, all m below), in relative error, non-negative.
+    Design.md's equal weights ``A_i = ln10 B^2/(pi^2 p f_i)`` are the continuous-limit start.
 
-    Achieved (per_decade = 2, checked against theory.gauss_markov_avar on every m in the
-    tests): 0.61% max error with 5, 7, 8, 10, 11, 13 terms for n_span = 2^6, 2^10, 2^12,
-    2^15, 2^17, 2^20 (the LP keeps only the corners it needs and spreads the error evenly
-    over m; the floor is set by m = 1..3, where first-order terms cannot be flatter).
-    per_decade = 1: 2.0%; 3: 0.59%; 6: 0.55%.
+    Achieved (per_decade = 2, checked against flicker_unit on every m in the tests):
+    0.007% max error with 10, 11, 12, 14, 15, 17 terms for n_span = 2^6, 2^10, 2^12, 2^15,
+    2^17, 2^20. (Fitted to the flat (2 ln2/pi) instead, as before, the error was 0.61%
+    against the flat value but 31% against the process at m = 1: the Kalman path then read
+    the excess as white noise and N came out 1-2% high where B carries 5-10% of AVAR(dt),
+    benchmarks/calibration_kalman.py.) Block means of m samples (kalman_posterior above
+    max_samples) are fitted at their own spacing, ``flicker_unit(k)``, whereas their process
+    has ``flicker_unit(k m)``: exact for m = 1 only, a few percent at the first block taus.
     """
     from scipy.optimize import linprog
 
@@ -93,7 +98,10 @@ def flicker_basis(n_span: int, per_decade: float = 2.0) -> FlickerBasis:
     extra = 10.0 ** np.linspace(-0.5, 1.0, 6)
     T = np.unique(np.round(np.concatenate([base, extra]), 12))
     m = _fit_grid(m_max)
-    G = np.stack([_ar1_avar_exact(t, m) for t in T], axis=1) / FLICKER_COEF
+    # relative to the exact discrete flicker AVAR (theory.flicker_unit: 1.44 FLICKER_COEF at
+    # m = 1, 1.15 at m = 2, 1.05 at m = 4), the process noisefit.simulate draws and the AVAR
+    # path's theory describes; the flat (2 ln2/pi) would leave the excess to N
+    G = np.stack([_ar1_avar_exact(t, m) for t in T], axis=1) / theory.flicker_unit(m)[:, None]
     k = len(T)
     ones = np.ones((len(m), 1))
     res = linprog(np.r_[np.zeros(k), 1.0],

@@ -228,7 +228,9 @@ def test_flicker_basis_avar_matches_eq14(n_span):
     tau = m * DT
     total = sum(np.asarray(theory.gauss_markov_avar(math.sqrt(v), T * DT, tau, dt=DT))
                 for T, v in zip(basis.T, basis.variance))
-    rel = np.abs(total / theory.FLICKER_COEF - 1.0)
+    # against the exact discrete flicker AVAR (closed form, tests/test_theory.py checks it
+    # against the double sum): what noisefit.simulate draws and the AVAR path assumes
+    rel = np.abs(total / theory.flicker_unit(m) - 1.0)
     assert rel.max() < ss.FLICKER_TOLERANCE            # the issue: within 1% at every tau
     assert rel.max() == pytest.approx(basis.max_error, abs=2e-4)   # documented error is the real one
     assert len(basis.T) <= 2 * math.log10(n_span) + 6
@@ -236,7 +238,8 @@ def test_flicker_basis_avar_matches_eq14(n_span):
 
 def test_model_flicker_avar_against_theory_eq14():
     """The B block of the model's matrices: AVAR of the AR(1) states (phi, innovation
-    variance from the matrices) against (2 ln2/pi) B^2, via the AR(1) formula of design.md."""
+    variance from the matrices) against the exact discrete flicker AVAR B^2 flicker_unit(m)
+    (which tends to (2 ln2/pi) B^2), via the AR(1) formula of design.md."""
     model = ss.build_model("B", DT, 4096)
     B = 0.003
     mats = model.matrices(NoiseParams(B=B))
@@ -247,7 +250,7 @@ def test_model_flicker_avar_against_theory_eq14():
     T = -DT / np.log(phi)
     total = sum(np.asarray(theory.gauss_markov_avar(math.sqrt(v), t, m * DT, dt=DT))
                 for t, v in zip(T, var))
-    np.testing.assert_allclose(total, theory.FLICKER_COEF * B**2, rtol=ss.FLICKER_TOLERANCE)
+    np.testing.assert_allclose(total, theory.flicker_unit(m) * B**2, rtol=ss.FLICKER_TOLERANCE)
 
 
 # ------------------------------------------------------------------ trend and validation
