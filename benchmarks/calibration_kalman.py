@@ -15,12 +15,11 @@ Each dataset is analysed by
 * ``avar_matched`` / ``avar_default``: avar_posterior on the AVAR of the same series, for the
   interval widths (``--runs`` picks a subset of the four).
 
-kalman_posterior uses its defaults: 120,000 samples > MAX_SAMPLES, so it works on block
-means of 4 samples (0.04 s); --block 1 filters every sample (the full-resolution intervals,
-about 3x slower). Rows are appended to a CSV as they come (resumable; --shard
-k/K splits the datasets across processes); --report prints the tables.
+kalman_posterior uses its defaults: every sample (120,000 <= MAX_SAMPLES); --block m
+analyses block means of m samples instead. Rows are appended to a CSV as they come
+(resumable; --shard k/K splits the datasets across processes); --report prints the tables.
 
-    python benchmarks/calibration_kalman.py --n 50            # run (hours on 2 cores)
+    python benchmarks/calibration_kalman.py --n 50            # run (about an hour on 2 cores)
     python benchmarks/calibration_kalman.py --report
 """
 
