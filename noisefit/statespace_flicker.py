@@ -21,7 +21,6 @@ from typing import NamedTuple
 import numpy as np
 
 from noisefit import theory
-from noisefit.theory import FLICKER_COEF
 
 __all__ = ["FLICKER_TOLERANCE", "FlickerBasis", "flicker_basis", "flicker_span"]
 
