@@ -25,7 +25,7 @@ from typing import NamedTuple
 import numpy as np
 from emcee.moves import MHMove
 
-__all__ = ["IndependenceMove", "Mixture", "fit_mixture", "sample_mixture", "log_q", "with_defensive",
+__all__ = ["IndependenceMove", "Mixture", "fit_mixture", "log_q", "with_defensive",
            "with_components", "floor_components"]
 
 DF = 5.0
@@ -70,14 +70,6 @@ def _gauss_logpdf(x, mean, cov) -> np.ndarray:
     from scipy.stats import multivariate_normal
 
     return multivariate_normal(mean, cov, allow_singular=True).logpdf(x).reshape(-1)
-
-
-def sample_mixture(mix: Mixture, n: int, rng, df: float = DF) -> np.ndarray:
-    """`n` draws (n, d) from the mixture of t's (`rng` a numpy Generator)."""
-    d = mix.means.shape[1]
-    comp = rng.choice(mix.weights.size, size=n, p=mix.weights)
-    z = np.einsum("nij,nj->ni", mix.chols[comp], rng.standard_normal((n, d)))
-    return mix.means[comp] + z / np.sqrt(rng.chisquare(df, n) / df)[:, None]
 
 
 def _weighted_cov(x, w) -> np.ndarray:
