@@ -16,8 +16,12 @@ the workers need noisefit installed and read the files at the same paths).
 Each worker process imports noisefit once (which turns on JAX's float64 mode, the one place
 where it is set, so x64 holds inside the workers too), then keeps its JAX compilations and the
 numba kernels (cached on disk) for every later task: the compile cost is paid once per worker,
-not once per task. ``FleetResult.table`` records, per task, the worker process (``pid``) and how
-many tasks that process ran before it (``worker_task``), so the cost of a worker's first task
+not once per task. The local cluster's workers run :func:`warm_up` as they start (the dask
+preload :func:`dask_setup`; on a cluster of your own start the workers with
+``dask worker tcp://host:8786 --preload noisefit.fleet``): the modules and numba kernels a task
+loads are loaded before the first task, which then pays only its JAX compilations.
+``FleetResult.table`` records, per task, the worker process (``pid``) and how many tasks that
+process ran before it (``worker_task``), so the cost of a worker's first task
 against the rest is read straight off the table (``FleetResult.compile_cost()``; figures in
 ``benchmarks/README.md``).
 
@@ -73,7 +77,7 @@ from noisefit.fleet_tasks import (  # noqa: F401  (public names kept at their ol
 from noisefit.params import NAMES
 
 __all__ = ["analyze_many", "executor_for", "FleetResult", "Simulated", "SerialExecutor", "task_seed", "Task",
-           "load_store"]
+           "load_store", "warm_up", "dask_setup"]
 
 
 # --------------------------------------------------------------------------------------------
@@ -183,6 +187,41 @@ TASK_ERRORS = (ValueError, TypeError, OSError, ArithmeticError, np.linalg.LinAlg
                MemoryError, RuntimeError)
 
 
+#: what a task loads on first use beyond ``import noisefit.fleet`` (emcee, scipy.signal and
+#: the AVAR kernels are each 0.2-2 s): :func:`warm_up` loads them before a worker's first task
+TASK_MODULES = ("emcee", "scipy.optimize", "scipy.signal", "scipy.stats", "noisefit.simulation",
+                "noisefit.avar", "noisefit.avar_path", "noisefit.avar_likelihood", "noisefit.sampler",
+                "noisefit.posterior", "noisefit.kalman")
+
+
+def warm_up() -> float:
+    """Load in this process what a task needs before its first one: the modules of
+    :data:`TASK_MODULES`, and the numba AVAR kernels from their disk cache (one AVAR of 4,096
+    simulated samples). Returns the seconds it took. Nothing here changes a later task's
+    results (no global random state is touched); JAX compilations of the tasks' own shapes are
+    still paid by the first task (set ``JAX_COMPILATION_CACHE_DIR`` to keep them on disk across
+    runs: benchmarks/README.md measures both)."""
+    import importlib
+
+    t0 = time.perf_counter()
+    for name in TASK_MODULES:
+        importlib.import_module(name)
+    from noisefit.avar import allan_variance
+    from noisefit.params import NoiseParams
+    from noisefit.simulation import simulate
+
+    with _one_numba_thread():
+        allan_variance(simulate(NoiseParams(N=1e-3, B=1e-4, K=1e-5), 4096, 0.01, seed=0), 0.01)
+    return time.perf_counter() - t0
+
+
+def dask_setup(worker) -> None:
+    """The dask preload hook: ``dask worker --preload noisefit.fleet`` (and every local cluster
+    of :func:`executor_for`) runs :func:`warm_up` in each worker as it starts, before it takes
+    a task, so that its first task costs what the later ones do plus its JAX compilations."""
+    worker.noisefit_warm_up_s = warm_up()
+
+
 def _lost_task_errors() -> tuple:
     """What a future raises when its task, not the task's code, was lost: the worker was
     killed (dask's KilledWorker), the connection or the pool broke, the task was cancelled."""
@@ -213,7 +252,8 @@ def executor_for(executor=None, scheduler=None, n_workers=None):
     """``(executor, description)`` for a run, as a context manager: `executor` as given (a
     concurrent.futures.Executor, a distributed.Client, "serial"), else a client of the dask
     cluster at `scheduler` (tcp://host:port), else a local dask cluster of `n_workers`
-    processes with one thread each (default: one per core), closed on exit. The executor layer
+    processes with one thread each (default: one per core; each warmed up at its start by the
+    preload :func:`dask_setup`), closed on exit. The executor layer
     of :func:`analyze_many`, and of the calibration studies in benchmarks/."""
     if executor is not None and scheduler is not None:
         raise ValueError("give executor= or scheduler=, not both")
@@ -244,7 +284,7 @@ def executor_for(executor=None, scheduler=None, n_workers=None):
         return
     n = int(n_workers or os.cpu_count() or 1)
     with LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
-                      silence_logs=40) as cluster, Client(cluster) as client:
+                      silence_logs=40, preload=["noisefit.fleet"]) as cluster, Client(cluster) as client:
         yield client.get_executor(), f"dask local cluster, {n} workers"
 
 

@@ -27,8 +27,10 @@ def client():
     import distributed
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
+        # the local cluster analyze_many starts (fleet.executor_for): warmed up by the preload
         cluster = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                                           dashboard_address=None, silence_logs=40)
+                                           dashboard_address=None, silence_logs=40,
+                                           preload=["noisefit.fleet"])
         c = distributed.Client(cluster)
     yield c
     c.close()
@@ -56,6 +58,16 @@ def test_two_worker_cluster_equals_serial_bit_for_bit(client):
         assert np.array_equal(a["logprior"], b["logprior"]), key
     cols = [f"{n}_{s}" for n in "NBK" for s in ("median", "lo", "hi")]
     assert np.array_equal(serial.table[cols].to_numpy(), par.table[cols].to_numpy())
+
+
+def test_preload_warms_each_worker_before_its_first_task(client):
+    def loaded(dask_worker):
+        return (getattr(dask_worker, "noisefit_warm_up_s", None),
+                [m for m in fleet.TASK_MODULES if m not in sys.modules])
+
+    for warm_s, missing in client.run(loaded).values():
+        assert warm_s is not None and warm_s > 0, "dask_setup ran in the worker"
+        assert missing == [], missing
 
 
 def test_store_resume_skips_finished_and_records_failures(tmp_path):
