@@ -23,6 +23,7 @@ from __future__ import annotations
 import dataclasses
 
 from noisefit import theory
+from noisefit import units as _units
 
 __all__ = ["AvarModel", "EXTRA_PARAMS", "MA_MAX_L", "GM_PEAK", "SIN_PEAK", "param_unit"]
 
@@ -36,11 +37,9 @@ SIN_PEAK = 0.525     # max of sin^4(x)/x^2 (x = 1.166)
 
 
 def param_unit(name: str, units: str | None) -> str:
-    """Unit of a dotted extra parameter (``u`` replaced by the data's rate units)."""
-    field = name.split(".", 1)[1]
-    u = units or "u"
-    return {"sigma": u, "A": u, "Tc": "s", "f0": "Hz", "a": "1",
-            "h1": f"({u})^2 s^2"}.get(field, "")
+    """Unit of a dotted extra parameter (``u`` replaced by the data's rate units):
+    :func:`noisefit.units.param_unit`."""
+    return _units.param_unit(name, units or "u")
 
 
 def _as_term(t, dt):

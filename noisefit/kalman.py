@@ -20,10 +20,11 @@ Every sample, by default
     the fit, so Q and N are as well resolved as the data allow.
     Above ``max_samples`` (2^21, 5.8 hours at 100 Hz) the default works on block means:
     ``m = ceil(n / max_samples)`` consecutive samples are averaged. Block means are interval
-    means again (over ``m dt``), so the same model applies exactly for Q, N, K and R (and for
-    B with its Gauss-Markov basis refitted at ``m dt``); only taus ``>= m dt`` then inform
-    the fit (N from ``n/m`` block means, Q usually an upper limit). ``block=m`` forces a block
-    length; the one used is in ``Posterior.fit.block``.
+    means again (over ``m dt``), so the same model applies exactly for Q, N, K and R, and for
+    B with its Gauss-Markov basis fitted to the block means' own flicker AVAR
+    (``flicker_unit(k m)`` at k blocks, ``statespace.flicker_basis(averaged=m)``); only
+    taus ``>= m dt`` then inform the fit (N from ``n/m`` block means, Q usually an upper
+    limit). ``block=m`` forces a block length; the one used is in ``Posterior.fit.block``.
 
 The rate ramp R
     The drift is a diffuse regression (so is the bias): the restricted likelihood does not
@@ -214,10 +215,10 @@ def kalman_posterior(y, dt: float, *, components="QNBKR", prior=None, walkers: i
     prior, names, x_extra = _with_extra_terms(prior, user_prior, av, terms, names, n_used, m * dt)
     walkers = _walkers(walkers, len(names))
     lik = build_loglik(yb, m * dt, components=comps, flicker_per_decade=flicker_per_decade,
-                       extra=terms).log10(names, max(2, walkers // 4))
+                       extra=terms, averaged=m).log10(names, max(2, walkers // 4))
     rng = as_generator(seed)
     starts, how = _ml_starts(av, comps, names, prior, x_extra, int(walkers), rng)
-    _say_compiling(yb.shape[0]) if progress else None
+    _say_compiling(yb.shape[0], progress)
     ml = maximum_likelihood(lik, prior.log10_bounds, starts)
     t_ml = time.perf_counter() - t0
     post = _sample(lik, prior, prior_r, ml, rng, walkers=walkers, steps=steps,
@@ -308,8 +309,11 @@ def _with_extra_terms(prior, user_prior, av, terms, names, n_used: int, dt_used:
     return prior, names, x_extra
 
 
-def _say_compiling(n: int) -> None:
-    """The progress line before the maximum-likelihood search (which compiles the filter)."""
+def _say_compiling(n: int, progress: bool) -> None:
+    """With `progress`, the line before the maximum-likelihood search (which compiles the
+    filter for `n` samples)."""
+    if not progress:
+        return
     from tqdm.auto import tqdm
 
     tqdm.write(f"kalman posterior: maximum likelihood (compiling the filter for {n} samples)")

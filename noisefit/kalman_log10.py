@@ -74,7 +74,7 @@ class Log10Kalman:
 
     def batch_with_drift(self, X) -> np.ndarray:
         """(W, 3): the log-likelihood (as :meth:`batch`), the GLS drift slope (u/s) and its
-        sd (as :meth:`drift`) at each row, from one filter pass (a model with R)."""
+        sd (u/s) at each row, from one filter pass (a model with R)."""
         from noisefit._batching import in_batches
 
         fn, args = self._fns()["batch_drift"], self._args()
@@ -86,8 +86,7 @@ class Log10Kalman:
         return -float(v), -np.asarray(g, dtype=np.float64)
 
     def drift(self, X) -> tuple[np.ndarray, np.ndarray]:
-        from noisefit._batching import in_batches
-
-        fn, args = self._fns()["drift"], self._args()
-        drift, sd = in_batches(lambda c: fn(jnp.asarray(c), *args), X, self.batch_size)
-        return drift, sd
+        """The GLS drift slope (u/s) and its sd at each row (a model with R): the last two
+        columns of :meth:`batch_with_drift`."""
+        out = self.batch_with_drift(X)
+        return out[:, 1], out[:, 2]

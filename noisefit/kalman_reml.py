@@ -109,8 +109,8 @@ def compiled_likelihood(st: RecordStructure, names: tuple | None = None) -> dict
     """The one jit cache of the Kalman path, per record structure (every dataset of that
     shape reuses it): ``loglik`` and ``trend`` of NoiseParams; with `names` (sampled log10
     parameters, :func:`noisefit.priors.to_params`) also ``batch`` (vmapped loglik),
-    ``value_grad`` (of minus loglik) and ``drift`` (vmapped GLS slope and sd, u/s), and with
-    a drift column ``batch_drift`` (loglik, slope and sd from the same filter pass).
+    ``value_grad`` (of minus loglik), and with a drift column ``batch_drift`` (vmapped
+    loglik, GLS drift slope and its sd in u/s, from the same filter pass).
 
     With extra terms every function of `names` takes a third argument, ``base``: the
     likelihood's build-time terms, whose fields not in `names` keep their values (an
@@ -140,10 +140,6 @@ def compiled_likelihood(st: RecordStructure, names: tuple | None = None) -> dict
         scale = drift_scale(st)
         return beta[1] * scale, jnp.sqrt(cov[1, 1]) * scale
 
-    def drift(x, data, *base):
-        params, terms = at(x, base)
-        return slope(*trend(params, data, terms))
-
     def with_drift(x, data, *base):
         params, terms = at(x, base)
         sums = _sums_for(st, params, data, terms)
@@ -154,7 +150,6 @@ def compiled_likelihood(st: RecordStructure, names: tuple | None = None) -> dict
     if st.p == 2:
         fns["batch_drift"] = jax.jit(jax.vmap(with_drift, in_axes=axes))
     fns["value_grad"] = jax.jit(jax.value_and_grad(lambda x, data, *base: -one(x, data, *base)))
-    fns["drift"] = jax.jit(jax.vmap(drift, in_axes=axes))
     return fns
 
 

@@ -139,11 +139,11 @@ def _value(v: np.ndarray) -> np.ndarray:
     return v if v.ndim == 1 else v[:, 0]
 
 
-def _state(target, coords):
-    """An emcee State at `coords` with its log posterior and blobs (one call of `target`)."""
+def _state(coords, v):
+    """An emcee State at `coords` from what the target returned there (`v`: the log
+    posterior, then any blobs)."""
     import emcee
 
-    v = target(coords)
     return emcee.State(coords, log_prob=_value(v), blobs=None if v.ndim == 1 else v[:, 1:])
 
 
@@ -215,15 +215,14 @@ def sample(log_likelihood: Callable[[np.ndarray], np.ndarray], prior: LogUniform
                    "(the first call compiles the likelihood)")
     cov = None
     if init == "laplace":
-        start, lp_start, start_info, cov = _laplace_start(log_prob, x0, prior, walkers, rng)
+        start, start_info, cov = _laplace_start(log_prob, x0, prior, walkers, rng)
     else:
         start = prior.clip(x0 + ball * rng.standard_normal((walkers, d)), margin=ball)
-        lp_start = log_prob(start)
         start_info = StartInfo("ball", x0, None, 0, "")
-    start, lp_start = _repair_start(log_prob, start, lp_start, x0, prior, ball, rng)
+    start, v_start = _repair_start(target, start, x0, prior, ball, rng)
 
     t0 = time.perf_counter()
-    state = _state(target, start)
+    state = _state(start, v_start)
     moves = [(emcee.moves.DEMove(), 0.8), (SnookerMove(), 0.2)]
     first_chunk = FIRST_CHUNK
     if proposal == "independence":
@@ -305,21 +304,24 @@ def _pilot(target, state, start_info: StartInfo, cov, prior, rng):
             start_info._replace(proposal=text, pilot_steps=steps))
 
 
-def _repair_start(log_prob, start, lp_start, x0, prior, ball, rng):
-    """Walkers with -inf probability are moved to random draws near x0 (growing balls)."""
+def _repair_start(target, start, x0, prior, ball, rng):
+    """The start ensemble and what `target` returns there (log posterior, then any blobs),
+    after walkers with -inf probability are moved to random draws near x0 (growing balls)."""
     d = start.shape[1]
+    v = target(start)
     for k in range(10):
-        bad = ~np.isfinite(lp_start)
+        bad = ~np.isfinite(_value(v))
         if not bad.any():
-            return start, lp_start
+            return start, v
         wide = ball * 10.0 ** (k + 1)
         start[bad] = prior.clip(x0 + wide * rng.standard_normal((bad.sum(), d)), margin=ball)
-        lp_start = log_prob(start)
+        v = target(start)
+    lp_start = _value(v)
     if not np.all(np.isfinite(lp_start)):
         raise ValueError(f"the log-likelihood is -inf around the start point x0 = {x0} "
                          f"({prior.names}, log10) for {np.sum(~np.isfinite(lp_start))} of "
                          f"{start.shape[0]} walkers: check the data and the prior bounds")
-    return start, lp_start
+    return start, v
 
 
 def _run(sampler, state, steps, max_steps, progress, desc, first_chunk=FIRST_CHUNK):
@@ -388,8 +390,7 @@ def _laplace_start(log_prob, x0, prior, walkers, rng, h: float = 1e-3):
     cov, why = _laplace_cov(lambda X: in_batches(log_prob, X, walkers)[0], x_map, lb, h)
     fallback = "; ".join(f for f in (fallback, why) if f)
     start = _draw_inside(x_map, cov, lb, walkers, prior, rng)
-    return start, log_prob(start), StartInfo("laplace", x_map, np.sqrt(np.diag(cov)), n_eval,
-                                             fallback), cov
+    return start, StartInfo("laplace", x_map, np.sqrt(np.diag(cov)), n_eval, fallback), cov
 
 
 def _mode(log_prob, x0, lb, walkers, h):

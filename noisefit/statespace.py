@@ -156,7 +156,7 @@ class KalmanLikelihood:
 
 def build_loglik(y, dt: float, *, components="QNBKR", method: str = "auto",
                  flicker_per_decade: float = 2.0, n_span: int | None = None,
-                 block: int = BLOCK, extra=()) -> KalmanLikelihood:
+                 block: int = BLOCK, extra=(), averaged: int = 1) -> KalmanLikelihood:
     """Validate a series and build its Kalman likelihood (:class:`KalmanLikelihood`).
 
     `y` (n,) rate samples in ``u`` (interval means, design.md), NaN = missing sample (gap);
@@ -165,7 +165,8 @@ def build_loglik(y, dt: float, *, components="QNBKR", method: str = "auto",
     block length of the fast path; `extra`: terms beyond eq. (14) (as in
     :func:`kalman_loglik`): their kinds, order and MovingAverage L fix the model, their
     values are the likelihood's defaults (``lik(params)``; ``lik(params, extra=terms)`` for
-    other values, traced).
+    other values, traced); `averaged`: samples of the process per sample of `y` when `y`
+    holds block means (the flicker basis then fits their AVAR, :func:`flicker_basis`).
     """
     terms = theory.check_extra(extra)
     comps = parse_components(components)
@@ -179,7 +180,8 @@ def build_loglik(y, dt: float, *, components="QNBKR", method: str = "auto",
     if block < 2:
         raise ValueError(f"block={block}: use a block length >= 2 (64 is the default)")
     model = build_model(comps, dt, n if n_span is None else int(n_span),
-                        flicker_per_decade=float(flicker_per_decade), extra=terms)
+                        flicker_per_decade=float(flicker_per_decade), extra=terms,
+                        averaged=averaged)
     if model.n_states == 0:
         raise ValueError(f"components={''.join(comps)!r}: the Kalman model needs at least one "
                          "stochastic term (N, Q, B or K)")

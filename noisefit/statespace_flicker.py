@@ -60,7 +60,7 @@ def _fit_grid(m_max: int) -> np.ndarray:
 
 
 @functools.lru_cache(maxsize=32)
-def flicker_basis(n_span: int, per_decade: float = 2.0) -> FlickerBasis:
+def flicker_basis(n_span: int, per_decade: float = 2.0, averaged: int = 1) -> FlickerBasis:
     """Gauss-Markov sum for flicker noise over a record of `n_span` samples.
 
     Corners: `per_decade` log-spaced correlation times per decade from 10^-0.5 dt to
@@ -77,13 +77,20 @@ def flicker_basis(n_span: int, per_decade: float = 2.0) -> FlickerBasis:
     2^17, 2^20. (Fitted to the flat (2 ln2/pi) instead, as before, the error was 0.61%
     against the flat value but 31% against the process at m = 1: the Kalman path then read
     the excess as white noise and N came out 1-2% high where B carries 5-10% of AVAR(dt),
-    benchmarks/calibration_kalman.py.) Block means of m samples (kalman_posterior above
-    max_samples) are fitted at their own spacing, ``flicker_unit(k)``, whereas their process
-    has ``flicker_unit(k m)``: exact for m = 1 only, a few percent at the first block taus.
+    benchmarks/calibration_kalman.py.)
+
+    `averaged`: each sample of the record is the mean of `averaged` samples of the flicker
+    process (block means, kalman_posterior above max_samples). The AVAR of block means at k
+    blocks is the process's AVAR at k * averaged samples, so the sum is fitted to
+    ``flicker_unit(k * averaged)`` on the block grid (1.44 (2 ln2/pi) at k = 1 only when
+    averaged = 1; 1.05 for averaged = 4, say), not to the flicker of samples at the block
+    spacing.
     """
     from scipy.optimize import linprog
 
-    n_span = int(n_span)
+    n_span, averaged = int(n_span), int(averaged)
+    if averaged < 1:
+        raise ValueError(f"averaged={averaged}: give the number of samples per block mean (>= 1)")
     if n_span < 8:
         raise ValueError(f"n_span={n_span}: the flicker basis needs a record of >= 8 samples")
     m_max = max(2, n_span // 2)
@@ -100,7 +107,8 @@ def flicker_basis(n_span: int, per_decade: float = 2.0) -> FlickerBasis:
     # relative to the exact discrete flicker AVAR (theory.flicker_unit: 1.44 FLICKER_COEF at
     # m = 1, 1.15 at m = 2, 1.05 at m = 4), the process noisefit.simulate draws and the AVAR
     # path's theory describes; the flat (2 ln2/pi) would leave the excess to N
-    G = np.stack([_ar1_avar_exact(t, m) for t in T], axis=1) / theory.flicker_unit(m)[:, None]
+    G = (np.stack([_ar1_avar_exact(t, m) for t in T], axis=1)
+         / theory.flicker_unit(m * averaged)[:, None])
     k = len(T)
     ones = np.ones((len(m), 1))
     res = linprog(np.r_[np.zeros(k), 1.0],

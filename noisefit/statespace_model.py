@@ -240,24 +240,27 @@ def _trend_block(dt: float, kappa: float) -> tuple:
 
 @functools.lru_cache(maxsize=64)
 def _build_model(components="QNBKR", dt: float = 1.0, n: int = 1024, *,
-                 flicker_per_decade: float = 2.0, extra: tuple = ()) -> StateSpaceModel:
+                 flicker_per_decade: float = 2.0, extra: tuple = (),
+                 averaged: int = 1) -> StateSpaceModel:
     comps = parse_components(components)
     dt = check_dt(dt)
     if any(is_filter(kind) for kind, _ in extra) and "N" not in comps:
         raise ValueError("a filter (MovingAverage, LowPass) acts on the white rate noise N: "
                          "add N to components")
-    basis = flicker_basis(flicker_span(n), float(flicker_per_decade)) if "B" in comps else None
+    basis = (flicker_basis(flicker_span(n), float(flicker_per_decade), int(averaged))
+             if "B" in comps else None)
     return StateSpaceModel(components=comps, dt=dt, flicker=basis, n_span=flicker_span(n),
                            extra=extra)
 
 
 def build_model(components="QNBKR", dt: float = 1.0, n: int = 1024, *,
-                flicker_per_decade: float = 2.0, extra=()) -> StateSpaceModel:
+                flicker_per_decade: float = 2.0, extra=(), averaged: int = 1) -> StateSpaceModel:
     """The StateSpaceModel for `components`, sample interval `dt` (s) and a record of `n`
-    samples (the flicker basis spans ``flicker_span(n)`` samples). Cached.
+    samples (the flicker basis spans ``flicker_span(n)`` samples; `averaged` > 1: each
+    sample is a block mean of that many process samples, :func:`flicker_basis`). Cached.
 
     `extra`: terms beyond eq. (14) (noisefit.theory GaussMarkov, Sinusoid, and at most one
     filter MovingAverage / LowPass on N), or their :func:`extra_spec`; only their kinds and
     the MovingAverage L are part of the model, their values go to :meth:`StateSpaceModel.matrices`."""
     return _build_model(components, dt, n, flicker_per_decade=flicker_per_decade,
-                        extra=extra_spec(extra) if extra else ())
+                        extra=extra_spec(extra) if extra else (), averaged=int(averaged))

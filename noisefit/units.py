@@ -188,9 +188,21 @@ def _same(a, b) -> bool:
 _PARAM_SUFFIX = {"Q": "*s", "N": "*sqrt(s)", "B": "", "K": "/sqrt(s)", "R": "/s"}
 
 
+def _extra_field_unit(field: str, u: str) -> str:
+    """Unit of a field of a term beyond eq. (14) (``GaussMarkov.sigma`` u, ``.Tc`` s,
+    ``Sinusoid.A`` u, ``.f0`` Hz, ``LowPass.a`` 1, ``FlickerPM.h1`` u^2 s^2)."""
+    return {"sigma": u, "A": u, "Tc": "s", "f0": "Hz", "a": "1",
+            "h1": f"({u})^2 s^2"}.get(field, "")
+
+
 def param_unit(name: str, rate_unit: str) -> str:
-    """The unit of parameter `name` (Q, N, B, K, R) for data in `rate_unit`, e.g. ``'deg/s*sqrt(s)'``."""
+    """The unit of parameter `name` for data in `rate_unit`: Q, N, B, K, R (e.g.
+    ``'(deg/s)*sqrt(s)'`` for N), or a dotted parameter of a term beyond eq. (14) such as
+    ``'GaussMarkov.Tc'`` (``'s'``; "" for a field without a unit table entry)."""
+    if "." in name:
+        return _extra_field_unit(name.split(".", 1)[1], rate_unit)
     if name not in _PARAM_SUFFIX:
-        raise ValueError(f"unknown parameter {name!r}; expected one of Q, N, B, K, R")
+        raise ValueError(f"unknown parameter {name!r}; expected one of Q, N, B, K, R or a "
+                         "term's dotted parameter such as 'GaussMarkov.Tc'")
     suffix = _PARAM_SUFFIX[name]
     return f"({rate_unit}){suffix}" if suffix else rate_unit

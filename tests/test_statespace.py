@@ -313,3 +313,25 @@ def test_scale_outside_float64_range_is_named():
         ss.build_loglik(np.full(100, 3.0), DT, components="N")
     with pytest.raises(TypeError, match="complex"):
         ss.build_loglik(y + 1j, DT, components="NK")
+
+
+@pytest.mark.parametrize("averaged", [4, 11])
+def test_flicker_basis_of_block_means(averaged):
+    """Block means of `averaged` samples: their AVAR at k blocks is the process's at
+    k * averaged samples (averaging nests), so the basis, sampled at the block spacing, must
+    follow flicker_unit(k * averaged) (1.05 and 1.02 (2 ln2/pi) at k = 1), not the flicker of
+    samples at that spacing (1.44 at k = 1). The oracle is the closed form of flicker_unit
+    (tests/test_theory.py checks it against the double sum)."""
+    n_span = 2**12
+    basis = ss.flicker_basis(n_span, averaged=averaged)
+    k = np.arange(1, n_span // 2 + 1)
+    total = sum(np.asarray(theory.gauss_markov_avar(math.sqrt(v), T * DT, k * DT, dt=DT))
+                for T, v in zip(basis.T, basis.variance))
+    rel = np.abs(total / theory.flicker_unit(k * averaged) - 1.0)
+    assert rel.max() < ss.FLICKER_TOLERANCE
+    assert rel.max() == pytest.approx(basis.max_error, abs=2e-4)
+    # and the block model's B block carries it (the matrices, not only the basis)
+    model = ss.build_model("B", averaged * DT, n_span, averaged=averaged)
+    assert model.flicker == basis
+    with pytest.raises(ValueError, match="averaged"):
+        ss.flicker_basis(n_span, averaged=0)

@@ -43,3 +43,13 @@ def test_kinds_and_errors():
         parse(3)
     with pytest.raises(ValueError, match="unknown parameter"):
         param_unit("X", "deg/s")
+
+
+def test_param_units_of_terms_beyond_eq14():
+    # the dotted parameters of the extra terms, in the data's rate units (the summary's
+    # unit column); the eq. (14) names keep their suffixes
+    assert param_unit("GaussMarkov.sigma", "deg/s") == "deg/s"
+    assert param_unit("GaussMarkov.Tc", "deg/s") == "s"
+    assert param_unit("Sinusoid.f0", "deg/s") == "Hz"
+    assert param_unit("FlickerPM.h1", "1") == "(1)^2 s^2"
+    assert param_unit("N", "deg/s") == "(deg/s)*sqrt(s)"
