@@ -65,7 +65,7 @@ from noisefit.params import NAMES, NoiseParams
 
 __all__ = ["H_NAMES", "H_UNITS", "H_TABLE", "h_to_model", "h_to_params", "params_to_h",
            "h_frame", "mvar",
-           "component_mvar", "mdev", "hvar", "component_hvar", "nyquist_fh"]
+           "component_mvar", "mdev", "hvar", "component_hvar", "nyquist_fh", "posterior"]
 
 #: The power-law coefficients, SP 1065 order (white PM .. RW FM), and the drift.
 H_NAMES = ("h2", "h1", "h0", "h-1", "h-2", "D")
@@ -362,3 +362,37 @@ def hvar(params, tau, *, dt: float, extra=()) -> np.ndarray:
     sampled at ``dt`` (s), at ``tau`` = m dt (s), u^2 (the drift R drops out), plus flicker PM
     where `extra` holds a FlickerPM term. NumPy."""
     return sum(component_hvar(params, tau, dt=dt, extra=extra).values())
+
+
+# ------------------------------------------------------------------------------------------
+# The posterior of a clock from its phase
+# ------------------------------------------------------------------------------------------
+
+def posterior(phase, tau0: float, *, deviations=("adev", "mdev"), components="QN",
+              flicker_pm: bool = True, taus="octave", units: str | None = None, **kwargs):
+    """Posterior of a clock's noise from its phase (time error) record `phase` (s, or
+    `units`) at spacing `tau0` (s), from its overlapping ADEV curve alone
+    (``deviations=("adev",)``: :func:`noisefit.avar_posterior` with ``extra=("FlickerPM",)``)
+    or jointly from ADEV and MDEV with their cross-covariance (the default:
+    :func:`noisefit.joint_posterior.adev_mdev_posterior`), both at `taus` (octave: m = 1, 2,
+    4, .. up to N/4) and under the same prior. `components`: letters of "QNBKR" (white PM =
+    Q, white FM = N, flicker FM = B, RW FM = K, drift = R); `flicker_pm`: add h1 (f_h =
+    1/(2 tau0)). Further keywords (walkers, steps, seed, prior, level, ...) go to the
+    posterior. :func:`h_frame` gives the result as h-coefficients."""
+    from noisefit.avar import allan_variance
+    from noisefit.deviations import deviation
+
+    kinds = tuple(deviations) if not isinstance(deviations, str) else (deviations,)
+    if kinds not in (("adev",), ("adev", "mdev")):
+        raise ValueError(f"deviations = {deviations!r}: use ('adev',) or ('adev', 'mdev')")
+    av = allan_variance(phase, tau0, taus=taus, data_type="phase", units=units)
+    if kinds == ("adev",):
+        from noisefit.avar_path import avar_posterior
+
+        return avar_posterior(av, components=components,
+                              extra=("FlickerPM",) if flicker_pm else (), **kwargs)
+    from noisefit.joint_posterior import adev_mdev_posterior
+
+    md = deviation(phase, tau0, kind="mdev", data_type="phase", units=units, alpha=0,
+                   taus=np.asarray(av.tau)[np.asarray(av.m) <= (int(av.n_samples) + 1) // 3])
+    return adev_mdev_posterior(av, md, components=components, flicker_pm=flicker_pm, **kwargs)

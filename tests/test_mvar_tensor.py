@@ -42,22 +42,30 @@ def _phase_covariances(n, dt):
 
 
 def _weights(kind, m, n):
-    """(M, n+1) window weights on x: second differences (AVAR) or their m-average (MVAR)."""
+    """(M, n+1) window weights on x: second differences (AVAR), their m-average (MVAR), or
+    third differences (HVAR), scaled so that A = W^T W is the estimator's matrix."""
+    if kind == "hvar":
+        M = n - 3 * m + 1
+        W = np.zeros((M, n + 1))
+        for k in range(M):
+            W[k, [k, k + m, k + 2 * m, k + 3 * m]] = [-1.0, 3.0, -3.0, 1.0]
+        return W / np.sqrt(6.0 * m * m * M)
     M = n - 2 * m + 1 if kind == "avar" else n - 3 * m + 2
     W = np.zeros((M, n + 1))
     for k in range(M):
         for a in range(1 if kind == "avar" else m):
             W[k, [k + a, k + a + m, k + a + 2 * m]] += np.array([1.0, -2.0, 1.0]) / (
                 1 if kind == "avar" else m)
-    return W / np.sqrt(2.0 * m * m * M)      # A = W^T W is the estimator's matrix
+    return W / np.sqrt(2.0 * m * m * M)
 
 
-def bruteforce(m_avar, m_mvar, n, dt):
+def bruteforce(m_avar, m_mvar, n, dt, m_hvar=()):
     """T[i, j, c, d] = 2 tr(A_i S_c A_j S_d) with A = W^T W, and the ramp's cross terms
     2 mu^T A_i S_c A_j mu (W mu first: the second differences of the ramp are exact)."""
     S, mu = _phase_covariances(n, dt)
     order = ["Q", "N", "B", "K", None, "F"]
     W = [_weights("avar", m, n) for m in m_avar] + [_weights("mvar", m, n) for m in m_mvar]
+    W += [_weights("hvar", m, n) for m in m_hvar]
     k = len(W)
     T = np.zeros((k, k, 6, 6))
     for i in range(k):
@@ -88,10 +96,11 @@ def _close(T, ref, rtol):
 @pytest.mark.parametrize("dt", [1.0, 0.25])
 def test_joint_tensor_matches_bruteforce(dt):
     n = 40
-    m_a, m_m = [1, 2, 5, 9], [1, 3, 4, 7]
-    T = joint_tensor(m_a, m_m, n, dt, f_h=0.5 / dt)
-    ref = bruteforce(m_a, m_m, n, dt)
+    m_a, m_m, m_h = [1, 2, 5, 9], [1, 3, 4, 7], [1, 2, 6]
+    T = joint_tensor(m_a, m_m, n, dt, m_hvar=m_h, f_h=0.5 / dt)
+    ref = bruteforce(m_a, m_m, n, dt, m_hvar=m_h)
     _close(T, ref, 1e-10)
+    assert np.all(T[8:, :, 4, :] == 0)        # no drift in the Hadamard variance
 
 
 def test_avar_block_is_the_avar_bruteforce():
@@ -105,13 +114,19 @@ def test_avar_block_is_the_avar_bruteforce():
 
 
 def test_smoothed_lag_covariance_is_the_double_sum():
+    # MVAR x MVAR: two boxcars
     rng = np.random.default_rng(1)
     C = rng.standard_normal((2, 30))
     wi, wj = 4, 3
-    D = smoothed_lag_covariance(C, wi, wj)
+    D = smoothed_lag_covariance(C, "mvar", wi, "mvar", wj)
     ref = [[sum(C[r, t + (wi - 1) + b - a] for a in range(wi) for b in range(wj)) / (wi * wj)
             for t in range(30 - wi - wj + 2)] for r in range(2)]
     np.testing.assert_allclose(D, ref, rtol=1e-13)
+    # HVAR x MVAR: -1 at 0, +1 at m (left) against a boxcar (right)
+    D = smoothed_lag_covariance(C, "hvar", 2, "mvar", 3)
+    ref = [[sum(al * C[r, t + 2 + b - a] for a, al in ((0, -1.0), (2, 1.0)) for b in range(3)) / 3
+            for t in range(30 - 2 - 2)] for r in range(2)]
+    np.testing.assert_allclose(D, ref, rtol=1e-12)
 
 
 def test_means_match_the_mvar_curve():
@@ -129,9 +144,9 @@ def test_bad_factors_raise():
         joint_tensor([1], [1], 40, 1.0, components="QX")
 
 
-def _estimates(y, m_a, m_m):
-    """(reps, k) overlapping AVAR (SP 1065 eq. (11)) and MVAR (eq. (14)) of rate records
-    `y` (n, reps), straight from the definitions (x = cumsum(y), x_0 = 0)."""
+def _estimates(y, m_a, m_m, m_h=()):
+    """(reps, k) overlapping AVAR (SP 1065 eq. (11)), MVAR (eq. (14)) and HVAR (eq. (18)) of
+    rate records `y` (n, reps), straight from the definitions (x = cumsum(y), x_0 = 0)."""
     n = y.shape[0]
     x = np.concatenate([np.zeros((1, y.shape[1])), np.cumsum(y, axis=0)])
     out = []
@@ -143,6 +158,9 @@ def _estimates(y, m_a, m_m):
         c = np.concatenate([np.zeros((1, z.shape[1])), np.cumsum(z, axis=0)])
         u = (c[m:] - c[:-m]) / m
         out.append(np.mean(u**2, axis=0) / (2 * m * m))
+    for m in m_h:
+        u = x[3 * m:] - 3 * x[2 * m: n + 1 - m] + 3 * x[m: n + 1 - 2 * m] - x[: n + 1 - 3 * m]
+        out.append(np.mean(u**2, axis=0) / (6 * m * m))
     return np.stack(out, axis=1)
 
 
@@ -151,25 +169,28 @@ def test_estimators_are_the_librarys():
     from noisefit.deviations import deviation
 
     y = np.random.default_rng(5).standard_normal((300, 1))
-    est = _estimates(y, [1, 4, 16], [1, 4, 16])[0]
+    est = _estimates(y, [1, 4, 16], [1, 4, 16], [1, 4, 16])[0]
     taus = np.array([1.0, 4.0, 16.0])
     np.testing.assert_allclose(est[:3], allan_variance(y[:, 0], 1.0, taus=taus).avar,
                                rtol=1e-12)
     md = deviation(y[:, 0], 1.0, kind="mdev", data_type="freq", taus=taus, alpha=0)
-    np.testing.assert_allclose(est[3:], md.var, rtol=1e-12)
+    np.testing.assert_allclose(est[3:6], md.var, rtol=1e-12)
+    hd = deviation(y[:, 0], 1.0, kind="hdev", data_type="freq", taus=taus, alpha=0)
+    np.testing.assert_allclose(est[6:], hd.var, rtol=1e-12)
 
 
 @pytest.mark.slow
 def test_joint_covariance_monte_carlo():
     from noisefit import simulate
 
-    # every term at once, drift included, on 4000 records of 256 samples (fixed seed)
+    # every term at once, drift included, on 4000 records of 256 samples (fixed seed):
+    # the 9 x 9 covariance of AVAR, MVAR and HVAR at m = 1, 4, 16
     p = NoiseParams(Q=0.3, N=1.0, B=0.5, K=0.05, R=0.01)
     h1 = 2.0
-    m_a = m_m = [1, 4, 16]
+    m_a = m_m = m_h = [1, 4, 16]
     y = simulate(p, 256, 1.0, seed=3, channels=4000, extra=(theory.FlickerPM(h1),))
-    est = _estimates(y, m_a, m_m)
-    T = joint_tensor(m_a, m_m, 256, 1.0, f_h=0.5)
+    est = _estimates(y, m_a, m_m, m_h)
+    T = joint_tensor(m_a, m_m, 256, 1.0, m_hvar=m_h, f_h=0.5)
     v = np.array([p.Q**2, p.N**2, p.B**2, p.K**2, p.R**2, h1])
     V = np.einsum("ijcd,c,d->ij", T, v, v)
     d = est - est.mean(axis=0)
@@ -183,6 +204,7 @@ def test_joint_covariance_monte_carlo():
 
     extra = (theory.FlickerPM(h1, f_h=0.5),)
     mean = np.concatenate([theory.avar(p, np.array(m_a, float), dt=1.0, extra=extra),
-                           clock.mvar(p, np.array(m_m, float), dt=1.0, extra=extra)])
+                           clock.mvar(p, np.array(m_m, float), dt=1.0, extra=extra),
+                           clock.hvar(p, np.array(m_h, float), dt=1.0, extra=extra)])
     zm = (est.mean(axis=0) - mean) / (est.std(axis=0) / np.sqrt(4000))
     assert np.max(np.abs(zm)) < 4.5, np.round(zm, 2)

@@ -1,0 +1,163 @@
+"""Joint ADEV + MDEV posterior against ADEV alone on simulated clocks (issue 15.3).
+
+A clock of white PM (h2) + flicker PM (h1, f_h = 1/(2 tau0)) + white FM (h0), tau0 = 1 s,
+2^17 phase intervals, octave taus (ADEV m = 1 .. 2^15, MDEV m = 2 .. 2^15). For each clock
+both posteriors are sampled under the same prior: ``avar_posterior(av, components="QN",
+extra=("FlickerPM",))`` (ADEV alone) and :func:`noisefit.joint_posterior.adev_mdev_posterior`
+(ADEV and MDEV with their cross-covariance). The joint tensor is built once for the design
+and reused (``likelihood=``).
+
+``--demo``: one clock at fixed h (the numbers of benchmarks/README.md), printing each
+coefficient's 90% interval from both posteriors.
+``--clocks K``: K clocks with h drawn from the prior, which is the matched prior of both
+posteriors (log-uniform, one decade per coefficient, no knee), one CSV row per clock with the
+truth, each posterior's 90% interval per coefficient and whether it covers the truth.
+
+Usage: python benchmarks/joint_adev_mdev.py --demo
+       python benchmarks/joint_adev_mdev.py --clocks 30 --seed 0 --out /work/runs/joint.csv
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+import sys
+import time
+
+import numpy as np
+
+from noisefit import allan_variance, avar_posterior, clock, simulate
+from noisefit.deviations import deviation
+from noisefit.joint_likelihood import JointLikelihood
+from noisefit.joint_posterior import adev_mdev_posterior
+from noisefit.priors import LogUniformPrior
+
+TAU0 = 1.0
+N_RATE = 2**17
+F_H = 0.5 / TAU0
+DEMO_H = {"h2": 1e-22, "h1": 3e-23, "h0": 1e-24}
+H_BOUNDS = {"h2": (3e-23, 3e-22), "h1": (1e-23, 1e-22), "h0": (3e-25, 3e-24)}
+COEFS = ("h2", "h1", "h0")
+
+
+def _param_bounds() -> LogUniformPrior:
+    """The matched prior in the model's parameters (each map from h is monotone)."""
+    q = tuple(clock.h_to_params({"h2": h}, f_h=F_H).Q for h in H_BOUNDS["h2"])
+    n = tuple(clock.h_to_params({"h0": h}, f_h=F_H).N for h in H_BOUNDS["h0"])
+    return LogUniformPrior({"Q": q, "N": n, "FlickerPM.h1": H_BOUNDS["h1"]})
+
+
+def _curves(h, seed):
+    params, extra = clock.h_to_model(h, f_h=F_H)
+    y = simulate(params, N_RATE, TAU0, seed=seed, extra=extra)
+    x = np.concatenate([[0.0], np.cumsum(y) * TAU0])          # phase, s
+    av = allan_variance(x, TAU0, data_type="phase")
+    md = deviation(x, TAU0, kind="mdev", data_type="phase", alpha=0)
+    return av, md
+
+
+def _intervals(post):
+    fr = clock.h_frame(post, f_h=F_H)
+    return {k: (float(fr.loc[k, "lo"]), float(fr.loc[k, "hi"])) for k in COEFS}
+
+
+def _one(h, seed, prior, lik):
+    av, md = _curves(h, seed)
+    t0 = time.perf_counter()
+    pa = avar_posterior(av, components="QN", extra=("FlickerPM",), prior=prior, seed=seed,
+                        max_steps=4000)
+    t1 = time.perf_counter()
+    x0 = np.log10([float(np.median(pa.samples[n])) for n in pa.names])   # ADEV's median
+    pj = adev_mdev_posterior(av, md, prior=prior, seed=seed, likelihood=lik, max_steps=4000,
+                             x0=x0)
+    t2 = time.perf_counter()
+    return _intervals(pa), _intervals(pj), (t1 - t0, t2 - t1)
+
+
+def _design_likelihood():
+    av, md = _curves(DEMO_H, 0)
+    t0 = time.perf_counter()
+    lik = JointLikelihood.from_curves(av, md, names=("Q", "N", "FlickerPM.h1"))
+    print(f"joint tensor: {len(lik.tau_a)} ADEV + {len(lik.tau_m)} MDEV taus, "
+          f"{time.perf_counter() - t0:.1f} s", flush=True)
+    return lik
+
+
+def demo(lik=None):
+    lik = _design_likelihood() if lik is None else lik
+    ia, ij, secs = _one(DEMO_H, 1, _param_bounds(), lik)
+    print(f"clock: {DEMO_H}, tau0 = {TAU0} s, n = {N_RATE}; sampling {secs[0]:.0f} s (ADEV), "
+          f"{secs[1]:.0f} s (joint)")
+    print("coef   truth      ADEV alone 90%              joint ADEV+MDEV 90%        width ratio")
+    for k in COEFS:
+        wa = math.log10(ia[k][1] / ia[k][0])
+        wj = math.log10(ij[k][1] / ij[k][0])
+        print(f"{k:4s} {DEMO_H[k]:.2e}  [{ia[k][0]:.3e}, {ia[k][1]:.3e}]  "
+              f"[{ij[k][0]:.3e}, {ij[k][1]:.3e}]  {wj / wa:.2f} (log widths)")
+    return lik
+
+
+def calibrate(clocks, seed, out, lik=None):
+    prior = _param_bounds()
+    lik = _design_likelihood() if lik is None else lik
+    rng = np.random.default_rng(seed)
+    fields = ["clock", "seed"] + [f"{k}_{w}" for k in COEFS for w in
+                                  ("true", "a_lo", "a_hi", "j_lo", "j_hi")]
+    with open(out, "w", newline="") as f:
+        wr = csv.writer(f)
+        wr.writerow(fields)
+        for c in range(clocks):
+            h = {k: 10 ** rng.uniform(*np.log10(H_BOUNDS[k])) for k in COEFS}
+            s = int(seed * 1000 + c)
+            ia, ij, secs = _one(h, s, prior, lik)
+            row = [c, s] + [v for k in COEFS for v in (h[k], *ia[k], *ij[k])]
+            wr.writerow(row)
+            f.flush()
+            print(f"clock {c}: {secs[0]:.0f} s + {secs[1]:.0f} s", flush=True)
+    summarise(out)
+
+
+def summarise(path):
+    rows = list(csv.DictReader(open(path)))
+    print(f"{len(rows)} clocks, 90% intervals")
+    for k in COEFS:
+        t = np.array([float(r[f"{k}_true"]) for r in rows])
+        cov = {}
+        width = {}
+        for w in ("a", "j"):
+            lo = np.array([float(r[f"{k}_{w}_lo"]) for r in rows])
+            hi = np.array([float(r[f"{k}_{w}_hi"]) for r in rows])
+            cov[w] = np.mean((lo <= t) & (t <= hi))
+            width[w] = np.log10(hi / lo)
+        se = math.sqrt(0.9 * 0.1 / len(rows))
+        ratio = np.median(width["j"] / width["a"])
+        print(f"{k}: coverage ADEV {cov['a']:.2f}, joint {cov['j']:.2f} (binomial sd {se:.2f}); "
+              f"median log-width ratio joint/ADEV {ratio:.2f}")
+
+
+def main(argv=None):
+    global N_RATE
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--demo", action="store_true")
+    ap.add_argument("--clocks", type=int, default=0)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", default="joint_adev_mdev.csv")
+    ap.add_argument("--summary", help="summarise an existing CSV and exit")
+    ap.add_argument("--n", type=int, default=N_RATE, help="rate samples per clock (2^17)")
+    a = ap.parse_args(argv)
+    N_RATE = a.n
+    if a.summary:
+        summarise(a.summary)
+    elif a.demo or a.clocks:
+        lik = demo() if a.demo else None
+        if a.clocks:
+            calibrate(a.clocks, a.seed, a.out, lik)
+    else:
+        ap.print_help()
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
