@@ -62,6 +62,11 @@ def _intervals(post):
     return {k: (float(fr.loc[k, "lo"]), float(fr.loc[k, "hi"])) for k in COEFS}
 
 
+def _h2_h1_correlation(post):
+    """Posterior correlation of log h2 and log h1 (= of log Q and log h1)."""
+    return float(np.corrcoef(np.log(post.samples["Q"]), np.log(post.samples["FlickerPM.h1"]))[0, 1])
+
+
 def _one(h, seed, prior, lik):
     av, md = _curves(h, seed)
     t0 = time.perf_counter()
@@ -72,7 +77,8 @@ def _one(h, seed, prior, lik):
     pj = adev_mdev_posterior(av, md, prior=prior, seed=seed, likelihood=lik, max_steps=4000,
                              x0=x0)
     t2 = time.perf_counter()
-    return _intervals(pa), _intervals(pj), (t1 - t0, t2 - t1)
+    corr = (_h2_h1_correlation(pa), _h2_h1_correlation(pj))
+    return _intervals(pa), _intervals(pj), (t1 - t0, t2 - t1, *corr)
 
 
 def _design_likelihood():
@@ -95,6 +101,7 @@ def demo(lik=None):
         wj = math.log10(ij[k][1] / ij[k][0])
         print(f"{k:4s} {DEMO_H[k]:.2e}  [{ia[k][0]:.3e}, {ia[k][1]:.3e}]  "
               f"[{ij[k][0]:.3e}, {ij[k][1]:.3e}]  {wj / wa:.2f} (log widths)")
+    print(f"posterior correlation of log h2 and log h1: ADEV {secs[2]:+.2f}, joint {secs[3]:+.2f}")
     return lik
 
 

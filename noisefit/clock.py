@@ -373,18 +373,20 @@ def posterior(phase, tau0: float, *, deviations=("adev", "mdev"), components="QN
     """Posterior of a clock's noise from its phase (time error) record `phase` (s, or
     `units`) at spacing `tau0` (s), from its overlapping ADEV curve alone
     (``deviations=("adev",)``: :func:`noisefit.avar_posterior` with ``extra=("FlickerPM",)``)
-    or jointly from ADEV and MDEV with their cross-covariance (the default:
-    :func:`noisefit.joint_posterior.adev_mdev_posterior`), both at `taus` (octave: m = 1, 2,
-    4, .. up to N/4) and under the same prior. `components`: letters of "QNBKR" (white PM =
-    Q, white FM = N, flicker FM = B, RW FM = K, drift = R); `flicker_pm`: add h1 (f_h =
+    or jointly with MDEV and/or HDEV, cross-covariances included (``("adev", "mdev")``, the
+    default, ``("adev", "hdev")``, ``("adev", "mdev", "hdev")``:
+    :func:`noisefit.joint_posterior.adev_mdev_posterior`), every curve at `taus` (octave: m =
+    1, 2, 4, .. up to N/4) and under the same prior. `components`: letters of "QNBKR" (white
+    PM = Q, white FM = N, flicker FM = B, RW FM = K, drift = R); `flicker_pm`: add h1 (f_h =
     1/(2 tau0)). Further keywords (walkers, steps, seed, prior, level, ...) go to the
     posterior. :func:`h_frame` gives the result as h-coefficients."""
     from noisefit.avar import allan_variance
     from noisefit.deviations import deviation
 
-    kinds = tuple(deviations) if not isinstance(deviations, str) else (deviations,)
-    if kinds not in (("adev",), ("adev", "mdev")):
-        raise ValueError(f"deviations = {deviations!r}: use ('adev',) or ('adev', 'mdev')")
+    kinds = (deviations,) if isinstance(deviations, str) else tuple(deviations)
+    if kinds not in (("adev",), ("adev", "mdev"), ("adev", "hdev"), ("adev", "mdev", "hdev")):
+        raise ValueError(f"deviations = {deviations!r}: use ('adev',), ('adev', 'mdev'), "
+                         "('adev', 'hdev') or ('adev', 'mdev', 'hdev')")
     av = allan_variance(phase, tau0, taus=taus, data_type="phase", units=units)
     if kinds == ("adev",):
         from noisefit.avar_path import avar_posterior
@@ -393,6 +395,8 @@ def posterior(phase, tau0: float, *, deviations=("adev", "mdev"), components="QN
                               extra=("FlickerPM",) if flicker_pm else (), **kwargs)
     from noisefit.joint_posterior import adev_mdev_posterior
 
-    md = deviation(phase, tau0, kind="mdev", data_type="phase", units=units, alpha=0,
-                   taus=np.asarray(av.tau)[np.asarray(av.m) <= (int(av.n_samples) + 1) // 3])
-    return adev_mdev_posterior(av, md, components=components, flicker_pm=flicker_pm, **kwargs)
+    short = np.asarray(av.tau)[np.asarray(av.m) <= (int(av.n_samples) + 1) // 3 - 1]
+    curves = {k: deviation(phase, tau0, kind=k, data_type="phase", units=units, alpha=0,
+                           taus=short) for k in kinds[1:]}
+    return adev_mdev_posterior(av, curves.get("mdev"), hd=curves.get("hdev"),
+                               components=components, flicker_pm=flicker_pm, **kwargs)

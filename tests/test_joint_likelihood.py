@@ -105,3 +105,17 @@ def test_clock_posterior_is_the_two_paths():
     j = clock.posterior(x, 1.0, **kw)
     k = adev_mdev_posterior(av, md, **kw)
     np.testing.assert_array_equal(j.samples["FlickerPM.h1"], k.samples["FlickerPM.h1"])
+
+
+@pytest.mark.slow
+def test_adev_hdev_posterior_holds_the_truth():
+    # white FM + random-walk FM + drift: HDEV sees no drift, ADEV does; the joint posterior's
+    # 99.9% intervals hold the truth (fixed seed)
+    p = NoiseParams(N=1e-11, K=3e-13, R=2e-15)
+    x = np.concatenate([[0.0], np.cumsum(simulate(p, 8192, 1.0, seed=11))])
+    post = clock.posterior(x, 1.0, deviations=("adev", "hdev"), components="NKR",
+                           flicker_pm=False, seed=2, max_steps=3000)
+    assert post.method == "avar+hdev" and post.fit.tau_mdev == () and len(post.fit.tau_hdev) > 5
+    iv = post.interval(0.999)
+    for name in ("N", "K", "R"):
+        assert iv[name][0] < getattr(p, name) < iv[name][1], (name, iv[name])
