@@ -2,7 +2,7 @@
 median and 95th percentile over simulated lots, and pooled vs unpooled per-unit error.
 
     python benchmarks/calibration_fleet.py --mode gaussian --sizes 10,30,100 --lots 100
-    python benchmarks/calibration_fleet.py --mode avar --sizes 10 --lots 20 [--scheduler tcp://...]
+    python benchmarks/calibration_fleet.py --mode avar --sizes 10 --lots 20 [--scheduler tcp://...] [--out rows.csv]
 
 --mode gaussian: each unit's log10 parameter is observed through a Gaussian likelihood
   (sd 0.1-0.4 decade, as the AVAR posteriors of one-hour recordings give for N, B, K) with
@@ -19,6 +19,7 @@ import argparse
 import math
 import time
 import warnings
+from pathlib import Path
 
 import numpy as np
 from scipy import stats
@@ -48,38 +49,50 @@ def gaussian_lot(J, rng):
     return units, {"N": x}
 
 
-def run(mode, sizes, lots, seed, scheduler):
+def lot_rows(mode, J, lot, seed, ex):
+    """The rows of one simulated lot of `J` units: coverage of the population median and 95th
+    percentile, mean squared log10 error of the unpooled and pooled per-unit medians."""
     from noisefit import fleet, population
 
+    rng = np.random.default_rng([seed, J, lot])
+    if mode == "gaussian":
+        units, truth = gaussian_lot(J, rng)
+        names = ["N"]
+    else:
+        from noisefit.params import NoiseParams
+        names = ["N", "B", "K"]
+        truth = {n: MU[n] + SD[n] * rng.standard_normal(J) for n in names}
+        src = {f"u{i:03d}": fleet.Simulated(NoiseParams(**{n: 10 ** truth[n][i] for n in names}),
+                                            90000, 0.01, seed=int(rng.integers(2**31)))
+               for i in range(J)}
+        res = fleet.analyze_many(src, components="NBK", executor=ex, seed=lot)
+        units = population.from_fleet(res)
+    f = population.fit(units, seed=lot)
+    sh = f.shrunken()
     rows = []
-    for J in sizes:
-        for lot in range(lots):
-            rng = np.random.default_rng([seed, J, lot])
-            if mode == "gaussian":
-                units, truth = gaussian_lot(J, rng)
-                names = ["N"]
-            else:
-                from noisefit.params import NoiseParams
-                names = ["N", "B", "K"]
-                truth = {n: MU[n] + SD[n] * rng.standard_normal(J) for n in names}
-                src = {f"u{i:03d}": fleet.Simulated(NoiseParams(**{n: 10 ** truth[n][i] for n in names}),
-                                                    90000, 0.01, seed=int(rng.integers(2**31)))
-                       for i in range(J)}
-                res = fleet.analyze_many(src, components="NBK", scheduler=scheduler, seed=lot)
-                units = population.from_fleet(res)
-            f = population.fit(units, seed=lot)
-            sh = f.shrunken()
-            for n in names:
-                pf = f.params[n]
-                s = sh[sh["param"] == n]
-                raw = np.log10(s["median"].to_numpy())
-                pooled = np.log10(s["pooled_median"].to_numpy())
-                rows.append(dict(J=J, lot=lot, param=n,
-                                 cover_median=_cover(pf.quantile_draws(0.5), MU[n]),
-                                 cover_q95=_cover(pf.quantile_draws(0.95), MU[n] + 1.6449 * SD[n]),
-                                 mse_raw=float(np.mean((raw - truth[n]) ** 2)),
-                                 mse_pooled=float(np.mean((pooled - truth[n]) ** 2))))
+    for n in names:
+        pf = f.params[n]
+        s = sh[sh["param"] == n]
+        raw = np.log10(s["median"].to_numpy())
+        pooled = np.log10(s["pooled_median"].to_numpy())
+        rows.append(dict(J=J, lot=lot, param=n,
+                         cover_median=_cover(pf.quantile_draws(0.5), MU[n]),
+                         cover_q95=_cover(pf.quantile_draws(0.95), MU[n] + 1.6449 * SD[n]),
+                         mse_raw=float(np.mean((raw - truth[n]) ** 2)),
+                         mse_pooled=float(np.mean((pooled - truth[n]) ** 2))))
     return rows
+
+
+def summarise(df):
+    """Per (lot size, parameter): lots, the two coverages, both MSEs, coverage's binomial SE."""
+    import pandas as pd
+
+    g = df.groupby(["J", "param"])
+    out = pd.DataFrame({"lots": g.size(), "cover_median_90": g["cover_median"].mean(),
+                        "cover_q95_90": g["cover_q95"].mean(), "mse_log_raw": g["mse_raw"].mean(),
+                        "mse_log_pooled": g["mse_pooled"].mean()})
+    out["cover_se"] = np.sqrt(0.9 * 0.1 / out["lots"])
+    return out
 
 
 def main():
@@ -88,21 +101,34 @@ def main():
     ap.add_argument("--sizes", default="10,30,100")
     ap.add_argument("--lots", type=int, default=100)
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--scheduler")
+    ap.add_argument("--scheduler", help="dask scheduler address (--mode avar); default a local cluster")
+    ap.add_argument("--workers", type=int, help="local cluster workers (--mode avar; default one per core)")
+    ap.add_argument("--out", help="CSV of every lot's rows, appended as each lot finishes")
     args = ap.parse_args()
     warnings.simplefilter("ignore")
+    import contextlib
+
     import pandas as pd
 
+    from noisefit import fleet
+
     t0 = time.perf_counter()
-    rows = run(args.mode, [int(v) for v in args.sizes.split(",")], args.lots, args.seed, args.scheduler)
-    df = pd.DataFrame(rows)
-    g = df.groupby(["J", "param"])
-    out = pd.DataFrame({"lots": g.size(), "cover_median_90": g["cover_median"].mean(),
-                        "cover_q95_90": g["cover_q95"].mean(), "mse_log_raw": g["mse_raw"].mean(),
-                        "mse_log_pooled": g["mse_pooled"].mean()})
-    out["cover_se"] = np.sqrt(0.9 * 0.1 / out["lots"])
+    rows = []
+    with contextlib.ExitStack() as stack:
+        ex = None
+        if args.mode == "avar":
+            ex, how = stack.enter_context(fleet.executor_for(scheduler=args.scheduler, n_workers=args.workers))
+            print(f"executor: {how}", flush=True)
+        for J in [int(v) for v in args.sizes.split(",")]:
+            for lot in range(args.lots):
+                new = lot_rows(args.mode, J, lot, args.seed, ex)
+                rows += new
+                if args.out:
+                    pd.DataFrame(new).to_csv(args.out, mode="a", index=False,
+                                             header=not Path(args.out).exists())
+            print(f"J = {J} done, {time.perf_counter() - t0:.0f} s", flush=True)
     print(f"mode {args.mode}, {time.perf_counter() - t0:.0f} s")
-    print(out.round(4).to_string())
+    print(summarise(pd.DataFrame(rows)).round(4).to_string())
 
 
 if __name__ == "__main__":
