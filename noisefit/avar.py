@@ -293,7 +293,7 @@ def _gapfree_sums(x, m, overlapping, *, identify, sx):
     idk = id_factors(n, m) if identify else np.zeros(m.size, dtype=np.int64)
     if overlapping and m.size <= FUSED_MAX_TAUS:
         alm, bem = group_trend(n, m, sx, float(x[n]))
-        sums, mom = overlapping_fused(x, m, idk, alm, bem)
+        sums, mom = overlapping_fused(x, m, idk, alm, bem, True)
         return sums, (identify_alpha(x, m, idk, sx, mom) if identify else None)
     if overlapping:
         bins, nb = balanced_bins((n - 2 * m + 1).astype(np.float64))

@@ -106,33 +106,52 @@ def _sq_block(x, m, lo, hi):  # pragma: no cover - compiled
     return s
 
 
+@njit(inline="always", cache=True)
+def _accumulate(acc, jf, w0, w1, w2, w3):  # pragma: no cover - compiled
+    """acc + (w0, j w0, w0 w0, w0 w1, w0 w2, w0 w3): one group's share of the moments."""
+    a0, a1, p0, p1, p2, p3 = acc
+    return a0 + w0, a1 + jf * w0, p0 + w0 * w0, p1 + w0 * w1, p2 + w0 * w2, p3 + w0 * w3
+
+
 @njit(fastmath=_FM, cache=True)
 def _moments(xs, j0, T, al, be):  # pragma: no cover - compiled
-    """Raw moments of the group sums for the lag-1 noise id, j = j0 .. j0 + T - 1.
+    """Raw moments of the group sums for the lag-1 noise id, j = j0 .. j0 + T - 1, for m = 1.
 
-    ``xs[t] = x[(j0 + t) m]`` (contiguous for m = 1, so that case vectorizes); the group sum
-    w_j = x[(j+1) m] - x[j m] less the record's linear trend (al + be j) is w'_j. Returns
+    ``xs[t] = x[j0 + t]`` (contiguous, so the loop vectorizes); the group sum
+    w_j = x[j+1] - x[j] less the record's linear trend (al + be j) is w'_j. Returns
     sum w'_j, sum j w'_j and sum w'_j w'_{j+l} for l = 0..3."""
-    a0 = 0.0
-    a1 = 0.0
-    p0 = 0.0
-    p1 = 0.0
-    p2 = 0.0
-    p3 = 0.0
+    acc = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    jf = float(j0)  # a float counter (exact below 2^53): int64 -> float does not vectorize
+    for t in range(T):
+        c = al + be * jf
+        acc = _accumulate(acc, jf, xs[t + 1] - xs[t] - c, xs[t + 2] - xs[t + 1] - (c + be),
+                          xs[t + 3] - xs[t + 2] - (c + 2.0 * be), xs[t + 4] - xs[t + 3] - (c + 3.0 * be))
+        jf += 1.0
+    return acc
+
+
+@njit(fastmath=_FM, cache=True)
+def _moments_strided(x, m, j0, T, al, be):  # pragma: no cover - compiled
+    """`_moments` for a stride m > 1: the same sums, with w'_j .. w'_{j+3} kept in a window
+    that moves by one group per step (one load of x and one group sum per step instead of
+    eight and four: a strided loop does not vectorize, so the loads are its cost)."""
+    acc = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    b = j0 * m
+    c = al + be * j0
+    w0 = x[b + m] - x[b] - c
+    w1 = x[b + 2 * m] - x[b + m] - (c + be)
+    w2 = x[b + 3 * m] - x[b + 2 * m] - (c + 2.0 * be)
+    xp = x[b + 3 * m]
     for t in range(T):
         jf = float(j0 + t)
-        c = al + be * jf
-        w0 = xs[t + 1] - xs[t] - c
-        w1 = xs[t + 2] - xs[t + 1] - (c + be)
-        w2 = xs[t + 3] - xs[t + 2] - (c + 2.0 * be)
-        w3 = xs[t + 4] - xs[t + 3] - (c + 3.0 * be)
-        a0 += w0
-        a1 += jf * w0
-        p0 += w0 * w0
-        p1 += w0 * w1
-        p2 += w0 * w2
-        p3 += w0 * w3
-    return a0, a1, p0, p1, p2, p3
+        xn = x[b + (t + 4) * m]
+        w3 = xn - xp - (al + be * (jf + 3.0))
+        xp = xn
+        acc = _accumulate(acc, jf, w0, w1, w2, w3)
+        w0 = w1
+        w1 = w2
+        w2 = w3
+    return acc
 
 
 @njit(cache=True)
@@ -143,15 +162,17 @@ def _moments_range(x, m, j0, j1, al, be):  # pragma: no cover - compiled
         return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
     if m == 1:
         return _moments(x[j0:j0 + T + 4], j0, T, al, be)
-    return _moments(x[j0 * m:(j0 + T + 3) * m + 1:m], j0, T, al, be)
+    return _moments_strided(x, m, j0, T, al, be)
 
 
 @njit(parallel=True, fastmath=_FM, cache=True)
-def overlapping_fused(x, ms, idk, alm, bem):  # pragma: no cover - compiled
-    """One blocked sweep for every m in ms: the overlapping sums of squared second differences
-    and, where idk[i] = K > 0, the noise-id moments of the K group sums (j <= K - 4; the last
-    three are edge terms, done by the noise id in `noisefit.avar_noise_id`). Partials per
-    block, added in block order, so the result does not depend on the number of threads."""
+def overlapping_fused(x, ms, idk, alm, bem, sums):  # pragma: no cover - compiled
+    """One blocked sweep for every m in ms (increasing): the overlapping sums of squared second
+    differences (zeros where ``sums`` is False: the moments alone, each block of x read once
+    for every m) and, where idk[i] = K > 0, the noise-id moments of the K group sums
+    (j <= K - 4; the last three are edge terms, done by the noise id in
+    `noisefit.avar_noise_id`). Partials per block, added in block order, so the result does
+    not depend on the number of threads."""
     N = x.shape[0]
     nm = ms.shape[0]
     nterm = N - 2 * ms[0]
@@ -163,7 +184,7 @@ def overlapping_fused(x, ms, idk, alm, bem):  # pragma: no cover - compiled
         for i in range(nm):
             m = ms[i]
             hi = min(lo + _BLOCK, N - 2 * m)
-            if hi > lo:
+            if sums and hi > lo:
                 part[b, i] = _sq_block(x, m, lo, hi)
             K = idk[i]
             if K > 0:
@@ -233,7 +254,7 @@ def nonoverlapping_sums(x, ms):  # pragma: no cover - compiled
 
 @njit(parallel=True, cache=True)
 def moments_binned(x, ms, idk, alm, bem, bins, nbins):  # pragma: no cover - compiled
-    """The noise-id moments of `overlapping_fused`, one strided pass per m."""
+    """The noise-id moments of `overlapping_fused`, one strided pass per m (for many taus)."""
     tot = np.zeros((ms.shape[0], 6))
     for w in prange(nbins):
         for i in range(ms.shape[0]):

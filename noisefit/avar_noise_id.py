@@ -19,12 +19,20 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from noisefit.avar_input import prepare
-from noisefit.avar_kernels import balanced_bins, centered_cumsum, moments_binned, valid_counts
+from noisefit.avar_kernels import (
+    FUSED_MAX_TAUS,
+    balanced_bins,
+    centered_cumsum,
+    moments_binned,
+    overlapping_fused,
+    valid_counts,
+)
 
-__all__ = ["noise_alpha", "id_factors", "group_trend", "identify_alpha", "gapped_identify_alpha"]
+__all__ = ["noise_alpha", "phase_noise_alpha", "id_factors", "group_trend", "identify_alpha",
+           "gapped_identify_alpha"]
 
 _MIN_ID_POINTS = 30  # Riley & Greenhall 2004: the lag-1 ACF needs about 30 averaged points
 _MIN_ID_PAIRS = 10  # with gaps: present lag-1 pairs needed at each difference order
@@ -101,7 +109,29 @@ def identify_alpha(x: np.ndarray, m: np.ndarray, idk: np.ndarray, sx: float, mom
     unless the fused sweep gave them)."""
     n = x.shape[0] - 1
     alm, bem = group_trend(n, m, sx, float(x[n]))
-    if mom is None:
+    return _trend_identify(x, m, idk, alm, bem, mom)
+
+
+def phase_noise_alpha(x: np.ndarray, m: np.ndarray) -> np.ndarray:
+    """`noise_alpha` of the frequency ``y[k] = x[k+1] - x[k]`` of a gap-free phase ``x``
+    (n + 1 finite points, any scale: r1 is scale-free) at each m, without forming y.
+
+    The centered cumulative sum of y that `identify_alpha` works on is
+    ``x[k] - x[0] - k ybar`` (``ybar = (x[n] - x[0]) / n``, so it ends at 0), and the noise id
+    reads it only through the group sums ``x[(j+1)m] - x[jm]``: x itself serves, with the mean
+    group sum ``m ybar`` added to the trend line removed from them (`group_trend`)."""
+    m = np.atleast_1d(np.asarray(m, dtype=np.int64))
+    n = x.shape[0] - 1
+    ybar = (x[n] - x[0]) / n
+    alm, bem = group_trend(n, m, _centered_phase_sum(x, ybar), 0.0)
+    return _trend_identify(x, m, id_factors(n, m), alm + m * ybar, bem, None)
+
+
+def _trend_identify(x, m, idk, alm, bem, mom) -> np.ndarray:
+    """Lag-1 alpha from the cumulative sum x and the trend al + be j of its m-group sums."""
+    if mom is None and m.size <= FUSED_MAX_TAUS:  # one blocked sweep: x is read once
+        _, mom = overlapping_fused(x, m, idk, alm, bem, False)
+    elif mom is None:
         bins, nb = balanced_bins(np.where(idk > 0, idk * np.where(m == 1, 1.0, 2.0), 0.0))
         mom = moments_binned(x, m, idk, alm, bem, bins, nb)
     deltas = _deltas_all(x, m, idk, alm, bem, mom)
@@ -169,6 +199,17 @@ def _alpha_from_deltas(deltas: np.ndarray, known: np.ndarray) -> np.ndarray:
 # --------------------------------------------------------------------------------------------
 # Compiled lag-1 autocorrelation of the detrended, differenced group sums (numba)
 # --------------------------------------------------------------------------------------------
+
+
+@njit(parallel=True, fastmath={"reassoc"}, cache=True)
+def _centered_phase_sum(x, ybar):  # pragma: no cover - compiled
+    """sum_{k=1}^{n-1} (x[k] - x[0] - k ybar): `centered_cumsum`'s second sum for y = diff(x)."""
+    n = x.shape[0] - 1
+    x0 = x[0]
+    s = 0.0
+    for k in prange(1, n):
+        s += x[k] - x0 - k * ybar
+    return s
 
 
 @njit(inline="always", cache=True)

@@ -16,7 +16,7 @@ import math
 
 import numpy as np
 
-from noisefit.avar_noise_id import noise_alpha as _avar_noise_alpha
+from noisefit.avar_noise_id import phase_noise_alpha
 from noisefit.clock_data import check_series
 from noisefit.deviation_kernels import count_terms, term_sums
 
@@ -45,8 +45,8 @@ def noise_id(x, m, *, kind: str = "adev", tau0: float = 1.0) -> np.ndarray:
     acf = (N - 1) // m >= _MIN_ACF_POINTS
     if acf.any():
         # the compiled lag-1 kernel of noisefit.avar (the same method on the same m-averaged
-        # frequencies, d <= 2, alpha clipped to -2..2); it is scale-free, so y = diff(x)
-        out[acf] = _avar_noise_alpha(np.diff(x), m[acf])
+        # frequencies, d <= 2, alpha clipped to -2..2), read from the phase (y = diff(x))
+        out[acf] = phase_noise_alpha(x, m[acf])
     for i, mi in enumerate(m):
         mi = int(mi)
         K = (N - 1) // mi
