@@ -10,6 +10,8 @@ ns, ps, fs) and frequency units ("1", ppm, ppb, ppt, or Hz with a nominal freque
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from noisefit.validation import check_dt
@@ -108,7 +110,9 @@ def check_series(values, name: str) -> np.ndarray:
     if arr.ndim != 1:
         raise ValueError(f"{name} has shape {arr.shape}; pass one 1-D series (one clock at a time)")
     arr = arr.astype(np.float64, copy=False)
-    bad = ~np.isfinite(arr)
+    if math.isfinite(float(np.add.reduce(arr))):  # a NaN or inf makes the sum NaN or inf
+        return arr
+    bad = ~np.isfinite(arr)  # (or a finite series whose sum overflows: it passes here)
     if bad.any():
         raise ValueError(f"{name} has {int(bad.sum())} NaN or infinite value(s), the first at index "
                          f"{int(np.flatnonzero(bad)[0])}; remove or fill the gaps first")
