@@ -101,6 +101,8 @@ def main():
     ap.add_argument("--sizes", default="10,30,100")
     ap.add_argument("--lots", type=int, default=100)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--first-lot", type=int, default=0, dest="first_lot",
+                    help="number of the first lot (lots are seeded by (seed, size, number))")
     ap.add_argument("--scheduler", help="dask scheduler address (--mode avar); default a local cluster")
     ap.add_argument("--workers", type=int, help="local cluster workers (--mode avar; default one per core)")
     ap.add_argument("--out", help="CSV of every lot's rows, appended as each lot finishes")
@@ -120,7 +122,7 @@ def main():
             ex, how = stack.enter_context(fleet.executor_for(scheduler=args.scheduler, n_workers=args.workers))
             print(f"executor: {how}", flush=True)
         for J in [int(v) for v in args.sizes.split(",")]:
-            for lot in range(args.lots):
+            for lot in range(args.first_lot, args.first_lot + args.lots):
                 new = lot_rows(args.mode, J, lot, args.seed, ex)
                 rows += new
                 if args.out:
