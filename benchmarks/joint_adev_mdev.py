@@ -9,6 +9,7 @@ and reused (``likelihood=``).
 
 ``--demo``: one clock at fixed h (the numbers of benchmarks/README.md), printing each
 coefficient's 90% interval from both posteriors.
+``--fisher``: the Gaussian Fisher bounds of both (mean part, at the truth) for three clocks.
 ``--clocks K``: K clocks with h drawn from the prior, which is the matched prior of both
 posteriors (log-uniform, one decade per coefficient, no knee), one CSV row per clock with the
 truth, each posterior's 90% interval per coefficient and whether it covers the truth.
@@ -143,6 +144,30 @@ def summarise(path):
               f"median log-width ratio joint/ADEV {ratio:.2f}")
 
 
+def fisher(n):
+    """Gaussian (mean-part) Fisher bounds on sd(log Q), sd(log N), sd(log h1) and corr(log Q,
+    log h1) from the ADEV curve alone and from ADEV + MDEV, at the truth, for three clocks
+    (white FM weak to strong against the PM terms), octave taus of n rate samples."""
+    ma = 2 ** np.arange(int(math.log2((n - 1) // 2)) + 1)
+    mm = ma[(ma >= 2) & (ma <= (n + 1) // 3)]
+    lik = JointLikelihood.build(ma * TAU0, mm * TAU0, n, TAU0, names=("Q", "N", "FlickerPM.h1"))
+    print(f"n = {n}: {ma.size} ADEV + {mm.size} MDEV taus")
+    for h0 in (1e-24, 1e-23, 1e-22):
+        h = dict(DEMO_H, h0=h0)
+        p = clock.h_to_params({"h2": h["h2"], "h0": h0}, f_h=F_H)
+        th = np.array([p.Q, p.N, h["h1"]])
+        mu, V = (a[0] for a in lik.moments(th[None]))
+        J = np.stack([(lik.moments((th * np.exp(1e-5 * e))[None])[0][0]
+                       - lik.moments((th * np.exp(-1e-5 * e))[None])[0][0]) / 2e-5
+                      for e in np.eye(3)], axis=1)
+        for name, k in (("ADEV", ma.size), ("joint", mu.size)):
+            C = np.linalg.inv(J[:k].T @ np.linalg.solve(V[:k, :k], J[:k]))
+            sd = np.sqrt(np.diag(C))
+            print(f"h0 = {h0:.0e}  {name:5s} sd(log Q, log N, log h1) = "
+                  f"{sd[0]:.4f} {sd[1]:.4f} {sd[2]:.4f}, corr(log Q, log h1) = "
+                  f"{C[0, 2] / sd[0] / sd[2]:+.3f}")
+
+
 def main(argv=None):
     global N_RATE
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
@@ -151,11 +176,14 @@ def main(argv=None):
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default="joint_adev_mdev.csv")
     ap.add_argument("--summary", help="summarise an existing CSV and exit")
+    ap.add_argument("--fisher", action="store_true", help="Fisher bounds, ADEV vs joint")
     ap.add_argument("--n", type=int, default=N_RATE, help="rate samples per clock (2^17)")
     a = ap.parse_args(argv)
     N_RATE = a.n
     if a.summary:
         summarise(a.summary)
+    elif a.fisher:
+        fisher(N_RATE)
     elif a.demo or a.clocks:
         lik = demo() if a.demo else None
         if a.clocks:
