@@ -26,17 +26,18 @@ quadratic forms) with the ramp's deterministic mean,
 
     Cov(var_i, var_j) = sum_lag npairs(lag) [2 D_ij(lag)^2 + 4 mu_i mu_j D_ij(lag)] / (norm_i norm_j),
 
-``norm = 2 m^2 M`` and ``npairs(lag) = #{(k, l): l - k = lag, k < M_i, l < M_j}`` (a trapezoid),
-the structure of :mod:`noisefit.avar_tensor`, assembled by its
+``norm = 2 m^2 M`` (``6 m^2 M`` and ``mu = 0`` for HVAR) and ``npairs(lag) = #{(k, l): l - k =
+lag, k < M_i, l < M_j}`` (a trapezoid), the structure of :mod:`noisefit.avar_tensor`, assembled by its
 :func:`~noisefit.avar_tensor.tensor_block`. Here the sum runs over *every* integer lag: C is
 evaluated on the integer grid and MVAR's boxcars are cumulative sums (extended precision),
-so the only approximation is lag_covariance's own (flicker FM far out by its multipole
-series, 1e-13). Q, N and K vanish outside ``[-2 m_j - s_j, 2 m_i + s_i]`` (s the largest offset a); flicker
-FM (B) reaches every lag; flicker PM's C, a fourth difference of ``-ln|h| / (4 pi^2 dt^2)``,
-falls as ``lag^-4`` and is summed to :data:`FPM_REACH` ``(m_i + m_j)`` lags past that support
-(beyond, under 1e-13 of its peak). The cost is one evaluation of flicker FM's C per lag of the
-record and per pair of factors (shared by the estimators at the same pair), about 0.5 s at
-n = 2^17 on one core; without flicker FM it scales with the factors, not the record.
+so the approximations are lag_covariance's own (flicker FM far out by its multipole series,
+1e-13) and flicker PM's cut below. Q, N and K vanish outside ``[-2 m_j - s_j, 2 m_i + s_i]``
+(s the largest offset a, :func:`filter_span`); flicker FM (B) reaches every lag; flicker
+PM's C, a fourth difference of ``-ln|h| / (4 pi^2 dt^2)``, falls as ``lag^-4`` and is summed
+to :data:`FPM_REACH` ``(m_i + m_j)`` lags past that support (beyond, under 1e-13 of its peak).
+The cost is one evaluation of flicker FM's C per lag of the record and per pair of factors
+(shared by the estimators at the same pair), about 0.5 s at n = 2^17 on one core; without
+flicker FM it scales with the factors (up to the record).
 
 Components and units: the tensor's slots are Q, N, B, K, R (NAMES order, per unit squared
 parameter) and, with ``f_h``, flicker PM in slot 5 per unit h1 (u^2 s^2), so that
