@@ -9,6 +9,8 @@ and reused (``likelihood=``).
 
 ``--demo``: one clock at fixed h (the numbers of benchmarks/README.md), printing each
 coefficient's 90% interval from both posteriors.
+``--hdev --clocks K``: the same for ADEV alone against ADEV + HDEV on clocks of white FM +
+RW FM + drift (h0, h-2, D drawn from HDEV_BOUNDS, the matched prior).
 ``--fisher``: the Gaussian Fisher bounds of both (mean part, at the truth) for three clocks.
 ``--clocks K``: K clocks with h drawn from the prior, which is the matched prior of both
 posteriors (log-uniform, one decade per coefficient, no knee), one CSV row per clock with the
@@ -126,10 +128,12 @@ def calibrate(clocks, seed, out, lik=None):
     summarise(out)
 
 
-def summarise(path):
+def summarise(path, coefs=None):
     rows = list(csv.DictReader(open(path)))
+    if coefs is None:      # the coefficients of the file: its "<h>_true" columns
+        coefs = tuple(c[:-5] for c in rows[0] if c.endswith("_true"))
     print(f"{len(rows)} clocks, 90% intervals")
-    for k in COEFS:
+    for k in coefs:
         t = np.array([float(r[f"{k}_true"]) for r in rows])
         cov = {}
         width = {}
@@ -137,11 +141,50 @@ def summarise(path):
             lo = np.array([float(r[f"{k}_{w}_lo"]) for r in rows])
             hi = np.array([float(r[f"{k}_{w}_hi"]) for r in rows])
             cov[w] = np.mean((lo <= t) & (t <= hi))
-            width[w] = np.log10(hi / lo)
+            width[w] = np.log10(hi / np.where(lo > 0, lo, np.nan))   # (0, q): an upper limit
         se = math.sqrt(0.9 * 0.1 / len(rows))
-        ratio = np.median(width["j"] / width["a"])
+        both = np.isfinite(width["j"] / width["a"])
+        ratio = np.median((width["j"] / width["a"])[both]) if both.any() else math.nan
         print(f"{k}: coverage ADEV {cov['a']:.2f}, joint {cov['j']:.2f} (binomial sd {se:.2f}); "
-              f"median log-width ratio joint/ADEV {ratio:.2f}")
+              f"median log-width ratio joint/ADEV {ratio:.2f} over {both.sum()} clocks "
+              f"(ADEV upper limits {np.sum(~np.isfinite(width['a']))}, joint "
+              f"{np.sum(~np.isfinite(width['j']))})")
+
+
+HDEV_BOUNDS = {"h0": (3e-25, 3e-24), "h-2": (1e-30, 1e-29), "D": (1e-16, 1e-15)}
+
+
+def calibrate_hdev(clocks, seed, out):
+    """ADEV alone against ADEV + HDEV on clocks of white FM + RW FM + drift (N, K, R), h
+    drawn from the matched prior HDEV_BOUNDS; one CSV row per clock as `calibrate`."""
+    prior = LogUniformPrior({c: tuple(getattr(clock.h_to_params({h: v}, f_h=F_H), c)
+                                      for v in HDEV_BOUNDS[h])
+                             for c, h in (("N", "h0"), ("K", "h-2"), ("R", "D"))})
+    rng = np.random.default_rng(seed)
+    lik, rows = None, []
+    for c in range(clocks):
+        h = {k: 10 ** rng.uniform(*np.log10(b)) for k, b in HDEV_BOUNDS.items()}
+        params = clock.h_to_params(h, f_h=F_H)
+        x = np.concatenate([[0.0], np.cumsum(simulate(params, N_RATE, TAU0, seed=seed * 1000 + c))])
+        av = allan_variance(x, TAU0, data_type="phase")
+        hd = deviation(x, TAU0, kind="hdev", data_type="phase", alpha=0,
+                       taus=av.tau[av.m <= N_RATE // 3])
+        if lik is None:
+            lik = JointLikelihood.from_curves(av, hd=hd, names=("N", "K", "R"))
+        pa = avar_posterior(av, components="NKR", prior=prior, seed=c, max_steps=4000)
+        x0 = np.log10([float(np.median(pa.samples[n])) for n in pa.names])
+        pj = adev_mdev_posterior(av, hd=hd, components="NKR", flicker_pm=False, prior=prior,
+                                 likelihood=lik, seed=c, max_steps=4000, x0=x0)
+        ia, ij = (clock.h_frame(p, f_h=F_H) for p in (pa, pj))
+        rows.append([c] + [v for k in HDEV_BOUNDS for v in (h[k], ia.loc[k, "lo"],
+                     ia.loc[k, "hi"], ij.loc[k, "lo"], ij.loc[k, "hi"])])
+        print(f"clock {c} done", flush=True)
+    with open(out, "w", newline="") as f:
+        wr = csv.writer(f)
+        wr.writerow(["clock"] + [f"{k}_{w}" for k in HDEV_BOUNDS for w in
+                                 ("true", "a_lo", "a_hi", "j_lo", "j_hi")])
+        wr.writerows(rows)
+    summarise(out, tuple(HDEV_BOUNDS))
 
 
 def fisher(n):
@@ -177,6 +220,8 @@ def main(argv=None):
     ap.add_argument("--out", default="joint_adev_mdev.csv")
     ap.add_argument("--summary", help="summarise an existing CSV and exit")
     ap.add_argument("--fisher", action="store_true", help="Fisher bounds, ADEV vs joint")
+    ap.add_argument("--hdev", action="store_true",
+                    help="with --clocks: ADEV vs ADEV + HDEV on white FM + RW FM + drift")
     ap.add_argument("--n", type=int, default=N_RATE, help="rate samples per clock (2^17)")
     a = ap.parse_args(argv)
     N_RATE = a.n
@@ -184,6 +229,8 @@ def main(argv=None):
         summarise(a.summary)
     elif a.fisher:
         fisher(N_RATE)
+    elif a.hdev and a.clocks:
+        calibrate_hdev(a.clocks, a.seed, a.out)
     elif a.demo or a.clocks:
         lik = demo() if a.demo else None
         if a.clocks:
