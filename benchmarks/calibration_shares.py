@@ -8,7 +8,7 @@ Per dataset and parameter a row: the truth; its *share* of the exact AVAR at its
 sensitive tau (the fitted tau where ``share / sqrt(2/edf)``, the term's contribution in
 standard errors of the AVAR estimate, is largest) and that significance ``z``; the draws'
 quantiles; and the upper-limit flag under each rule of
-:func:`noisefit.posterior.upper_limits_from_avar` (``knee``, the default; ``precision``;
+:func:`noisefit.posterior.upper_limits_from_avar` (``precision``, the default; ``knee``;
 ``share``, the former fixed 5% share). The reported 90% interval is (q05, q95), or (0, q90)
 for an upper limit, so the coverage of every rule is read from the same draws.
 
@@ -19,6 +19,12 @@ in every bin with at least 30 datasets.
     python benchmarks/calibration_shares.py --focus Q --seed 17 \
         --out benchmarks/results/calibration_shares_focusQ.csv      # Q at 0.5-30% of AVAR(dt)
     python benchmarks/calibration_shares.py --report --out A.csv --out B.csv   # pooled tables
+
+Prior experiments on the same datasets (same seeds): ``--knee-rule base`` (the default
+prior with its knee at base_c; the default since the change it measured), ``--knee-rule
+info`` (:class:`CurveInfoPrior`, each term's Jeffreys density from the curve's
+information), ``--knee-rule former`` (the knee at 0.1 det_c, the default until then),
+``--knee-factor F`` (the knee times F).
 """
 
 from __future__ import annotations
@@ -44,7 +50,7 @@ from noisefit.avar_path import avar_posterior  # noqa: E402
 from noisefit.classic import lsq_params  # noqa: E402
 from noisefit.params import NAMES  # noqa: E402
 from noisefit.posterior import UPPER_LIMIT_RULES, upper_limits_from_avar  # noqa: E402
-from noisefit.priors import unit_curves  # noqa: E402
+from noisefit.priors import LogUniformPrior, unit_curves  # noqa: E402
 from noisefit.sampler import ConvergenceWarning  # noqa: E402
 
 DEFAULT_OUT = HERE / "results" / "calibration_shares.csv"
@@ -90,7 +96,7 @@ def precision_quantile(samples, av, tau_range, q=0.05, draws=1000):
 
 
 FOCUS_SHARE = (0.005, 0.30)  # --focus Q: Q's share of AVAR(dt), log-uniform in this range
-FOCUS = {"": None, "knee_factor": 1.0}
+FOCUS = {"": None, "knee_factor": 1.0, "knee_rule": "default"}
 
 
 def focus_q(truth, rng):
@@ -105,6 +111,73 @@ def focus_q(truth, rng):
     return truth.replace(Q=q)
 
 
+KNEE_RULES = ("default", "former", "base", "info")
+FORMER_KNEE = 0.1  # the knee until the change: 0.1 det_c
+
+
+class CurveInfoPrior(LogUniformPrior):
+    """Experiment (--knee-rule info): each term's independence-Jeffreys density from the
+    curve's information, the rest of the AVAR held at the observed curve a(tau): per decade of
+    theta, p proportional to sqrt(sum_tau (edf/2) s_tau^2), s_tau = theta^2 u / (theta^2 u + a)
+    (the Fisher information of theta^2 under the gamma likelihood, times theta^2). Tabulated
+    on 801 points a term on the default prior's box; used through LogUniformPrior's interface
+    (logpdf, sample, clip, log10_bounds, subset)."""
+
+    def __init__(self, av, base):
+        LogUniformPrior.__init__(self, base.bounds)
+        tau, a = np.asarray(av.tau, float), np.asarray(av.avar, float)
+        w = np.maximum(np.asarray(av.edf, float), 1.0) / 2
+        units = unit_curves(tau, av.dt)
+        grid, lps = [], []
+        for n, (lo, hi) in base.bounds.items():
+            x = np.linspace(np.log10(lo), np.log10(hi), 801)
+            t2u = 10.0 ** (2 * x[:, None]) * units[n][None, :]
+            f = np.sqrt(np.sum(w * (t2u / (t2u + a)) ** 2, axis=1))
+            z = np.trapezoid(f, x)
+            grid.append(x)
+            lps.append(np.log(f / z))
+        object.__setattr__(self, "grid", grid)
+        object.__setattr__(self, "lp", lps)
+
+    def subset(self, names):
+        if tuple(names) != self.names:
+            raise ValueError("CurveInfoPrior: the experiment samples every term")
+        return self
+
+    def logpdf(self, x):
+        x = np.asarray(x, float)
+        lb = self.log10_bounds
+        inside = np.all((x >= lb[:, 0]) & (x <= lb[:, 1]), axis=-1)
+        lp = sum(np.interp(x[..., j], g, l) for j, (g, l) in enumerate(zip(self.grid, self.lp)))
+        return np.where(inside, lp, -np.inf)
+
+
+def experiment_prior(av, rule: str, factor: float):
+    """The prior of a paired experiment, on the default fitted taus: ``default`` the default
+    prior; ``base`` its knee at base_c = lo / PRIOR_LO (the term alone explains the AVAR at
+    its most constraining tau; what the default became); ``former`` its knee at FORMER_KNEE
+    det_c, det_c = min_tau sqrt(avar sqrt(2/edf) / unit) (the term adds one standard error
+    of the AVAR estimate at its most sensitive tau); ``info`` :class:`CurveInfoPrior`; the
+    knee times `factor`."""
+    from noisefit.avar_path import default_tau_range
+    from noisefit.priors import PRIOR_LO, default_prior
+
+    lo, hi = default_tau_range(av)
+    fit_av = av.select(tau_min=lo, tau_max=hi)
+    pr = default_prior(fit_av)
+    if rule == "info":
+        return CurveInfoPrior(fit_av, pr)
+    knee = dict(pr.knee)
+    if rule == "base":
+        knee = {n: b[0] / PRIOR_LO for n, b in pr.bounds.items()}
+    elif rule == "former":
+        units = unit_curves(fit_av.tau, fit_av.dt)
+        rel = np.sqrt(2.0 / np.maximum(np.asarray(fit_av.edf, float), 1.0))
+        knee = {n: FORMER_KNEE * float(np.min(np.sqrt(fit_av.avar * rel / units[n])))
+                for n in pr.names}
+    return LogUniformPrior(pr.bounds, {n: k * factor for n, k in knee.items()})
+
+
 def analyse(dataset: int, seed: int) -> list[dict]:
     rng = np.random.default_rng([seed, dataset])
     truth = _grades.draw_sensor(rng)
@@ -116,14 +189,8 @@ def analyse(dataset: int, seed: int) -> list[dict]:
         warnings.simplefilter("ignore", ConvergenceWarning)
         t0 = time.perf_counter()
         kw = {}
-        if FOCUS["knee_factor"] != 1.0:  # a prior experiment: the default prior, knee moved
-            from noisefit.avar_path import default_tau_range
-            from noisefit.priors import LogUniformPrior, default_prior
-
-            lo, hi = default_tau_range(av)
-            pr = default_prior(av.select(tau_min=lo, tau_max=hi))
-            kw["prior"] = LogUniformPrior(pr.bounds, {n: k * FOCUS["knee_factor"]
-                                                      for n, k in pr.knee.items()})
+        if FOCUS["knee_factor"] != 1.0 or FOCUS["knee_rule"] != "default":
+            kw["prior"] = experiment_prior(av, FOCUS["knee_rule"], FOCUS["knee_factor"])
         post = avar_posterior(av, seed=int(rng.integers(2**31)), **kw)
         sec = time.perf_counter() - t0
     tr = post.fit.tau_range
@@ -244,9 +311,14 @@ def main(argv=None) -> None:
                     help="Q: replace Q by a share of AVAR(dt) log-uniform in 0.5-30%%")
     ap.add_argument("--knee-factor", type=float, default=1.0,
                     help="experiment: the default prior with its knee times this factor")
+    ap.add_argument("--knee-rule", default="default", choices=KNEE_RULES,
+                    help="experiment: default = the default prior; base = knee at base_c; former = "
+                         "knee at 0.1 det_c (the default until 2026-12-17); info = each "
+                         "term's Jeffreys density from the curve's information")
     a = ap.parse_args(argv)
     FOCUS[""] = a.focus or None
     FOCUS["knee_factor"] = a.knee_factor
+    FOCUS["knee_rule"] = a.knee_rule
     outs = a.out or [DEFAULT_OUT]
     if a.report:
         report(outs)

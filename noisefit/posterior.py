@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from noisefit.params import NAMES, NoiseParams
-from noisefit.priors import KNEE, LogUniformPrior, unit_curves
+from noisefit.priors import LogUniformPrior, default_prior, unit_curves
 from noisefit.results import MISFIT_P, PredictiveAVAR, format_value, result_frame
 from noisefit.sampler import Draws, SamplerInfo, sample
 from noisefit.validation import check_level
@@ -296,10 +296,11 @@ def upper_limits_from_avar(samples: dict, names: Sequence[str], av, tau_range=No
 
     ``rule="knee"``: an upper limit when the 5% quantile of the draws is at or below the
     prior's knee, ``prior.knee[c]`` when `prior` gives one, else the default prior's
-    ``KNEE det_c = det_c / 10`` (:func:`noisefit.priors.default_prior` on the same taus).
-    Weaker: an absent term whose curve happens to sit one or two standard errors high (with N
-    free, the Q-N trade-off at m = 1-2) keeps its lower tail above the knee, and its
-    interval then excludes 0 (benchmarks/calibration_shares.py measures both rules).
+    (:func:`noisefit.priors.default_prior` on the same taus, ``KNEE base_c``). Measured with
+    the former knee (0.1 det_c) it was weaker: an absent term whose curve happens to sit one
+    or two standard errors high (with N free, the Q-N trade-off at m = 1-2) kept its lower
+    tail above the knee, and its interval then excluded 0 (benchmarks/calibration_shares.py
+    measures every rule).
 
     ``rule="share"``: the former fixed rule (at least 5% of the draws give the term less
     than UPPER_LIMIT_SHARE = 5% of the model AVAR at every tau), kept for comparisons.
@@ -327,14 +328,10 @@ def upper_limits_from_avar(samples: dict, names: Sequence[str], av, tau_range=No
     units = unit_curves(tau, av.dt)
     out = {}
     if rule == "knee":  # the default prior's knee unless `prior` has one
-        knees = dict(getattr(prior, "knee", None) or {})
-        for n in names:
-            knee = knees.get(n)
-            if knee is None:
-                knee = KNEE * float(np.min(np.sqrt(avar * rel_sd / units[n])))
-            q = float(np.quantile(np.asarray(samples[n], dtype=float), UPPER_LIMIT_QUANTILE))
-            out[n] = bool(q <= knee)
-        return out
+        knees = {**default_prior(av.select(tau[0], tau[-1]), "".join(names)).knee,
+                 **dict(getattr(prior, "knee", None) or {})}
+        return {n: bool(np.quantile(np.asarray(samples[n], dtype=float), UPPER_LIMIT_QUANTILE)
+                        <= knees[n]) for n in names}
     total = samples[NAMES[0]].shape[0]
     idx = np.linspace(0, total - 1, min(draws, total)).astype(int)
     comp = {n: np.asarray(samples[n], dtype=float)[idx, None] ** 2 * units[n][None, :]

@@ -163,9 +163,9 @@ class LogUniformPrior:
 # 100x at that tau (impossible for in-range data), at the bottom it is 1e-4 of it there.
 PRIOR_LO = 1e-2
 PRIOR_HI = 10.0
-# The knee (LogUniformPrior.knee) sits KNEE times below det_c, the value at which the term
-# adds one standard error of the AVAR estimate at its most sensitive tau.
-KNEE = 0.1
+# The knee (LogUniformPrior.knee) sits at KNEE times base_c: uniform in theta^2 below the
+# value at which the term alone explains the AVAR at its most constraining tau.
+KNEE = 1.0
 
 
 def default_prior(av, components="QNBKR") -> LogUniformPrior:
@@ -175,38 +175,42 @@ def default_prior(av, components="QNBKR") -> LogUniformPrior:
     for theta_c = 1 (:func:`noisefit.theory.component_avar` with ``dt``), and
 
         base_c = min over tau of sqrt(avar_hat(tau) / unit_c(tau))
-        det_c  = min over tau of sqrt(avar_hat(tau) sqrt(2 / edf(tau)) / unit_c(tau))
 
-    base_c is the value at which that term alone would explain the whole AVAR at its most
-    constraining tau; det_c the value at which it adds one standard error of the AVAR
-    estimate (relative sd sqrt(2 / edf), Greenhall's edf) at its most sensitive tau, i.e.
-    the smallest value the curve could detect. The bounds are ``(PRIOR_LO base_c, PRIOR_HI
-    base_c) = (1e-2 base_c, 10 base_c)``, and the density is log-uniform above the knee
-    ``KNEE det_c = 0.1 det_c`` and uniform in theta_c^2 below it
-    (:class:`LogUniformPrior`). So every value the data could tell apart gets the same prior
-    weight per decade, with a decade of margin, and no posterior of in-range data piles up
-    at either bound.
+    the value at which that term alone would explain the whole AVAR at its most
+    constraining tau. The bounds are ``(PRIOR_LO base_c, PRIOR_HI base_c) = (1e-2 base_c,
+    10 base_c)``; the density is log-uniform above the knee ``KNEE base_c = base_c`` and
+    uniform in theta_c^2 below it (:class:`LogUniformPrior`).
 
-    Why the knee: with a log-uniform density down to an arbitrary floor, a term that the
-    data only bound from above gets as much prior mass per decade below its detection level
-    as above it; its posterior then spreads over those decades, and its upper quantile
-    depends on how many there are. Over 200 simulated one-hour sensors
-    (benchmarks/calibration_avar.py) a plain log-uniform box of the same bounds covered the
-    truth of K and R in 79% and 77% of the 90% intervals; with the knee the floor no longer
-    matters. A term that the data do not support is reported as an upper limit
-    (:attr:`Posterior.upper_limits`). This is not a population prior: pass a ``prior`` that
-    says what is known about the sensor when coverage over a population matters.
+    Why there: Jeffreys' prior of a variance component. A term adds theta^2 unit(tau) to a
+    rest r(tau) of the AVAR; under the chi-square law of the estimate (edf) the Fisher
+    information of theta^2 at one tau is (edf/2) unit^2 / (theta^2 unit + r)^2, so the
+    density of log10(theta) is proportional to theta^2 / (theta^2 + r / unit): flat per
+    decade where the term dominates, uniform in theta^2 where it is a small share. With the
+    rest taken as the observed curve, r / unit = base_c^2 at the most constraining tau. The
+    sum of that information over every tau (the density sqrt(sum (edf/2) s_tau^2), s_tau the
+    share theta^2 unit / (theta^2 unit + avar_hat)) has the same shape, its knee 1-3 base_c,
+    and gave the same coverage (benchmarks/calibration_shares.py, --knee-rule info).
+
+    What it changes: the former knee, 0.1 times the detection level (about 0.005 base_c for
+    Q at m = 1 of a one-hour 100 Hz record, below the box), put as much prior mass per
+    decade under a weakly measured term as over it, so the posterior of a term a few
+    standard errors above zero grew a tail to 0.1x its truth and its interval fell below
+    the truth. On 86 paired one-hour sensors (calibration_shares.py) the coverage of the
+    90% intervals went, by the term's share of the AVAR at its most sensitive tau: Q 1-5%
+    0.75 -> 0.88, B 5-25% 0.82 -> 0.88, K > 25% 0.79 -> 0.94; the upper limits of absent
+    terms are 1.4-1.5x higher (median q90 / detection level: Q 1.23 -> 1.74, R 1.44 ->
+    2.15). A plain log-uniform box (no knee) is worse still for such terms (K 0.79, R 0.77
+    over 200 sensors, calibration_avar.py). A term the data do not support is reported as
+    an upper limit (:attr:`Posterior.upper_limits`). This is not a population prior: pass a
+    ``prior`` that says what is known about the sensor when coverage over a population
+    matters.
     """
     names = parse_components(components)
     tau, avar = check_one_channel(av, "default_prior")
     units = unit_curves(tau, av.dt)
-    edf = np.asarray(av.edf, dtype=float)
-    # a tau without a usable edf counts as a chi-square with 1 degree of freedom
-    rel_sd = np.sqrt(2.0 / np.where(np.isfinite(edf) & (edf > 0), np.maximum(edf, 1.0), 1.0))
     bounds, knee = {}, {}
     for n in names:
         base = float(np.min(np.sqrt(avar / units[n])))
-        det = float(np.min(np.sqrt(avar * rel_sd / units[n])))
         bounds[n] = (base * PRIOR_LO, base * PRIOR_HI)
-        knee[n] = KNEE * det
+        knee[n] = KNEE * base
     return LogUniformPrior(bounds, knee)

@@ -300,11 +300,12 @@ def test_upper_limit_precision_rule_on_constructed_draws():
 
 def test_upper_limit_knee_rule_on_constructed_draws():
     # rule="knee": an upper limit when the 5% quantile of the draws is at or below the knee,
-    # the prior's when given, else the default prior's (KNEE x the detection level
-    # min_tau sqrt(avar sqrt(2/edf) / unit), by hand from the closed form K^2 tau/3: < 1e-3).
+    # the prior's when given, else the default prior's (KNEE x base_K = min_tau sqrt(avar /
+    # unit), by hand from the closed form K^2 tau/3; its discrete correction is < 1e-3 at the
+    # last tau, m = 8192, where the minimum lies).
     av = _white_curve()
-    tau, rel = av.tau, np.sqrt(2.0 / av.edf)
-    knee = nfpriors.KNEE * np.min(np.sqrt(1e-4 / tau * rel / (tau / 3)))
+    tau = av.tau
+    knee = nfpriors.KNEE * np.min(np.sqrt(1e-4 / tau / (tau / 3)))
     assert nfpriors.default_prior(av, "NK").knee["K"] == pytest.approx(knee, rel=1e-3)
     for frac_low, expect in ((0.10, True), (0.02, False)):
         samples = _k_draws(1000, frac_low, 0.5 * knee, 5 * knee)
@@ -342,9 +343,15 @@ def test_default_prior_brackets_the_lsq_fit():
         lo, hi = prior.bounds[name]
         assert lo < getattr(fit, name) < hi
         assert hi / lo == pytest.approx(nfpriors.PRIOR_HI / nfpriors.PRIOR_LO)
-        # the knee sits below the lsq value of every identified term: it is a decade under
-        # the smallest detectable value (below lo for N, measured at edf 5e4: no effect)
-        assert prior.knee[name] < getattr(fit, name) / 3
+    # the knee is KNEE x the value at which the term alone reaches the observed AVAR at its
+    # most constraining tau, by hand from the closed forms N^2/tau (exact for white rate
+    # noise) and K^2 tau/3 (discrete correction < 1e-3 where avar * 3/tau is least, the long
+    # taus): the term at its knee touches the curve from below
+    tau, avar = av.tau, av.avar
+    for name, unit in (("N", 1.0 / tau), ("K", tau / 3.0)):
+        base = np.min(np.sqrt(avar / unit))
+        assert prior.knee[name] == pytest.approx(nfpriors.KNEE * base, rel=1e-3)
+        assert prior.bounds[name][0] == pytest.approx(nfpriors.PRIOR_LO * base, rel=1e-3)
 
 
 @pytest.mark.slow
