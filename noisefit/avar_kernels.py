@@ -167,7 +167,7 @@ def _moments_range(x, m, j0, j1, al, be):  # pragma: no cover - compiled
 
 @njit(parallel=True, fastmath=_FM, cache=True)
 def overlapping_fused(x, ms, idk, alm, bem, sums):  # pragma: no cover - compiled
-    """One blocked sweep for every m in ms (increasing): the overlapping sums of squared second
+    """One blocked sweep for every m in ms (each with n >= 2m + 1): the overlapping sums of squared second
     differences (zeros where ``sums`` is False: the moments alone, each block of x read once
     for every m) and, where idk[i] = K > 0, the noise-id moments of the K group sums
     (j <= K - 4; the last three are edge terms, done by the noise id in
@@ -175,7 +175,7 @@ def overlapping_fused(x, ms, idk, alm, bem, sums):  # pragma: no cover - compile
     not depend on the number of threads."""
     N = x.shape[0]
     nm = ms.shape[0]
-    nterm = N - 2 * ms[0]
+    nterm = N - 2 * ms.min()
     nblk = (nterm + _BLOCK - 1) // _BLOCK
     part = np.zeros((nblk, nm))
     mom = np.zeros((nblk, nm, 6))

@@ -129,11 +129,14 @@ def phase_noise_alpha(x: np.ndarray, m: np.ndarray) -> np.ndarray:
 
 def _trend_identify(x, m, idk, alm, bem, mom) -> np.ndarray:
     """Lag-1 alpha from the cumulative sum x and the trend al + be j of its m-group sums."""
-    if mom is None and m.size <= FUSED_MAX_TAUS:  # one blocked sweep: x is read once
-        _, mom = overlapping_fused(x, m, idk, alm, bem, False)
-    elif mom is None:
-        bins, nb = balanced_bins(np.where(idk > 0, idk * np.where(m == 1, 1.0, 2.0), 0.0))
-        mom = moments_binned(x, m, idk, alm, bem, bins, nb)
+    if mom is None:
+        mom = np.zeros((m.size, 6))
+        ok = idk > 0  # the taus with at least 30 groups (n >= 30 m)
+        if 0 < ok.sum() <= FUSED_MAX_TAUS:  # one blocked sweep: x is read once
+            mom[ok] = overlapping_fused(x, m[ok], idk[ok], alm[ok], bem[ok], False)[1]
+        elif ok.any():
+            bins, nb = balanced_bins(np.where(ok, idk * np.where(m == 1, 1.0, 2.0), 0.0))
+            mom = moments_binned(x, m, idk, alm, bem, bins, nb)
     deltas = _deltas_all(x, m, idk, alm, bem, mom)
     return _alpha_from_deltas(deltas, idk > 0)
 
