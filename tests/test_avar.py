@@ -301,6 +301,17 @@ def test_noise_id_matches_allantools():
         assert np.mean(ours == (0 if truth == "ramp" else truth)) >= 0.8  # and mostly the truth
 
 
+def test_noise_id_any_order_and_too_long_taus():
+    # the compiled moments sweep is sized by the smallest m and skips taus with < 30 groups:
+    # m in any order, with a tau of one group first, gives allantools' alpha at the others
+    y = np.cumsum(np.random.default_rng(11).standard_normal(3000)) + 20 * np.random.default_rng(12).standard_normal(3000)
+    m = np.array([2000, 64, 2, 1, 16, 8])
+    ours = noise_alpha(y, m)
+    for i in np.flatnonzero(m != 2000):
+        ref = int(np.clip(at_ci.autocorr_noise_id(y, int(m[i]), data_type="freq")[0], -2, 2))
+        assert ours[i] == ref, (m[i], ours[i], ref)
+
+
 def test_noise_id_fallback_for_long_taus():
     y = np.cumsum(np.random.default_rng(1).standard_normal(600))
     av = allan_variance(y, 1.0, taus="octave")
