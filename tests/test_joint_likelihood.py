@@ -12,7 +12,8 @@ from noisefit.joint_likelihood import JointLikelihood
 from noisefit.params import NoiseParams
 
 
-def test_loglik_is_the_copula_of_the_bruteforce_moments():
+@pytest.mark.slow
+def test_loglik_is_the_copula_of_the_bruteforce_moments():   # ~25 s: two JAX compilations
     # mean from the exact curves (theory.avar, clock.mvar, clock.hvar), covariance from the
     # brute-force 2 tr(A S B S); the likelihood's value must be that gamma copula's
     n, dt = 60, 0.5
