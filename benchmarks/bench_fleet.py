@@ -76,6 +76,9 @@ def _table(args, t_serial, t_start, t_par, t_dry, serial, par, loads):
         ("first task minus the later median: serial process / each worker",
          f"{float(serial.compile_cost()['compile_s'].iloc[0]):.1f} s / "
          + ", ".join(f"{v:.1f}" for v in cc["compile_s"]) + " s"),
+        ("task CPU time / task wall time, serial / parallel (1 = a core to itself)",
+         f"{serial.table['cpu_seconds'].sum() / serial.table['seconds'].sum():.2f} / "
+         f"{tab['cpu_seconds'].sum() / tab['seconds'].sum():.2f}"),
         ("worker idle per task (W x wall - task seconds) / units",
          f"{idle * 1e3:.0f} ms = {idle / task_s:.1%} of a task"),
         ("dry run", f"{args.dry} no-op tasks in {t_dry:.1f} s = {dry * 1e3:.2f} ms/task "

@@ -158,10 +158,12 @@ def _summary(post, level: float = 0.9) -> dict:
 
 def run_task(task: Task) -> dict:
     """Run one task; never raises for a bad channel: ``{"row": {...}, "draws": {...} or None}``
-    with ``row["status"]`` ``"ok"`` or ``"failed"`` and ``row["error"]`` the reason."""
+    with ``row["status"]`` ``"ok"`` or ``"failed"`` and ``row["error"]`` the reason;
+    ``row["seconds"]`` its wall time, ``row["cpu_seconds"]`` the CPU time of its process over it
+    (every thread)."""
     import noisefit  # noqa: F401  (float64 mode on in this process, once)
 
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     row: dict[str, Any] = dict(key=task.key, unit=task.unit, channel=task.channel, method=task.method,
                                seed=task.seed, pid=os.getpid(), worker_task=_WORKER["tasks"],
                                started=time.time())
@@ -178,6 +180,7 @@ def run_task(task: Task) -> dict:
     except TASK_ERRORS as err:  # a failed channel is recorded and does not stop the rest
         row.update(status="failed", error=f"{type(err).__name__}: {' '.join(str(err).split())}"[:500])
     row["seconds"] = time.perf_counter() - t0
+    row["cpu_seconds"] = time.process_time() - c0  # below `seconds` where the worker waited for a core
     return {"row": row, "draws": draws}
 
 
