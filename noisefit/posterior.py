@@ -296,7 +296,9 @@ def upper_limits_from_avar(samples: dict, names: Sequence[str], av, tau_range=No
 
     ``rule="knee"``: an upper limit when the 5% quantile of the draws is at or below the
     prior's knee, ``prior.knee[c]`` when `prior` gives one, else the default prior's
-    (:func:`noisefit.priors.default_prior` on the same taus, ``KNEE base_c``). Measured with
+    (:func:`noisefit.priors.default_prior` on the same taus, ``KNEE base_c``; with that knee
+    nearly every term's 5% quantile lies below it, so the rule is kept for comparisons
+    only). Measured with
     the former knee (0.1 det_c) it was weaker: an absent term whose curve happens to sit one
     or two standard errors high (with N free, the Q-N trade-off at m = 1-2) kept its lower
     tail above the knee, and its interval then excluded 0 (benchmarks/calibration_shares.py

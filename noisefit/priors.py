@@ -195,11 +195,14 @@ def default_prior(av, components="QNBKR") -> LogUniformPrior:
     Q at m = 1 of a one-hour 100 Hz record, below the box), put as much prior mass per
     decade under a weakly measured term as over it, so the posterior of a term a few
     standard errors above zero grew a tail to 0.1x its truth and its interval fell below
-    the truth. On 86 paired one-hour sensors (calibration_shares.py) the coverage of the
-    90% intervals went, by the term's share of the AVAR at its most sensitive tau: Q 1-5%
-    0.75 -> 0.88, B 5-25% 0.82 -> 0.88, K > 25% 0.79 -> 0.94; the upper limits of absent
-    terms are 1.4-1.5x higher (median q90 / detection level: Q 1.23 -> 1.74, R 1.44 ->
-    2.15). A plain log-uniform box (no knee) is worse still for such terms (K 0.79, R 0.77
+    the truth. On 100 paired one-hour sensors (benchmarks/calibration_shares.py) the
+    coverage of the 90% intervals went, by the term's share of the AVAR at its most
+    sensitive tau: Q 1-5% 0.71 -> 0.88, B 5-25% 0.84 -> 0.90, K > 25% 0.75 -> 0.93; over 279
+    sensors every share bin of Q, B 5-25% and > 25%, K and R > 25% are in 0.86-0.94. The
+    upper limits of absent terms are 1.4-1.5x higher (median q90 / detection level: Q 1.23
+    -> 1.74, R 1.44 -> 2.11). The cost: where Q is absent, its posterior now sits near its
+    detection level and the Q-N trade-off at m = 1-2 lowers N (N's coverage there 0.77 of
+    85, 0.85 over all 279). A plain log-uniform box (no knee) is worse still for such terms (K 0.79, R 0.77
     over 200 sensors, calibration_avar.py). A term the data do not support is reported as
     an upper limit (:attr:`Posterior.upper_limits`). This is not a population prior: pass a
     ``prior`` that says what is known about the sensor when coverage over a population
