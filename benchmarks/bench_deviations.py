@@ -13,6 +13,7 @@ Run: python benchmarks/bench_deviations.py [--n 10000000] [--rounds 2] [--slow 6
 from __future__ import annotations
 
 import argparse
+import os
 import platform
 import time
 
@@ -53,7 +54,8 @@ def main() -> None:
         D.deviation(x_small[:5000], 1.0, kind=kind)
 
     print(f"# {platform.processor() or platform.machine()}, numba threads "
-          f"{numba.get_num_threads()}, allantools {allantools.__version__}")
+          f"{numba.get_num_threads()}, allantools {allantools.__version__}, load average "
+          f"{os.getloadavg()[0]:.1f}")
     print(f"{'kind':7s} {'n':>9s} {'taus':>4s} {'noisefit s':>11s} {'alpha given s':>14s} "
           f"{'allantools s':>13s} {'ratio':>7s} {'max rel diff':>13s}")
     for kind in AT:
@@ -79,6 +81,7 @@ def main() -> None:
         diff = np.max(np.abs(ours / ref[1] - 1))
         print(f"{kind:7s} {x.size:9.0e} {taus.size:4d} {t_nf:11.3f} {t_nf0:14.3f} {t_at:13.2f} "
               f"{t_at / t_nf:7.1f} {diff:13.1e}{note}", flush=True)
+    print(f"# load average at the end {os.getloadavg()[0]:.1f}")
 
 
 if __name__ == "__main__":
