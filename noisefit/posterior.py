@@ -168,7 +168,7 @@ class Posterior:
         for n in self.names:
             med = float(np.median(self.samples[n]))
             row = {"parameter": n,
-                   "unit": _units.param_unit(n, self.units or "u") if n in NAMES else "",
+                   "unit": _units.param_unit(n, self.units or "u"),
                    "median": med, "lo": iv[n][0], "hi": iv[n][1],
                    "upper_limit": bool(self.upper_limits.get(n, False))}
             if has_datasheet(self.units) and n in NAMES:

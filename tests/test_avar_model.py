@@ -78,6 +78,7 @@ def test_posterior_with_extra_terms_and_auto():
     post = avar_posterior(av, components="QNB", extra=(theory.LowPass(0.5),), seed=1,
                              max_steps=2000)
     assert "LowPass.a" in post.names and "LowPass.a" in post.summary().index
+    assert post.summary().loc["LowPass.a", "unit"] == "1"     # the filter's a is a ratio
     assert post.fit.model == "QNB + LowPass"
     post = avar_posterior(av, components="QNB", extra=(theory.MovingAverage(8),), seed=1,
                              max_steps=2000)
