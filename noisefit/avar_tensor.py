@@ -44,7 +44,7 @@ from noisefit.avar_lagcov import (
 )
 from noisefit.params import NAMES
 
-__all__ = ["GAUSS_LEGENDRE", "covariance_tensor", "covariance_bruteforce", "tensor_block",
+__all__ = ["GAUSS_LEGENDRE", "covariance_tensor", "covariance_bruteforce", "pair_counts", "tensor_block",
            "nbk_columns"]
 
 GAUSS_LEGENDRE = np.polynomial.legendre.leggauss(8)
@@ -99,13 +99,13 @@ def _pair_points(mi: int, mj: int, Mi: int, Mj: int):
     return np.concatenate(lags), np.concatenate(wts), bps
 
 
-def _npairs(lag, Mi, Mj):
+def pair_counts(lag, Mi, Mj):
     """Number of (k, l) with l - k = lag, 0 <= k < Mi, 0 <= l < Mj (linear pieces, >= 0)."""
     return np.maximum(np.minimum(Mi - 1, Mj - 1 - lag) - np.maximum(0, -lag) + 1, 0.0)
 
 
 def _npairs_lin(lag, Mi, Mj):
-    """_npairs without the clip at zero beyond the record (linear continuation), used for the
+    """pair_counts without the clip at zero beyond the record (linear continuation), used for the
     Euler-Maclaurin derivative points that may fall one lag past the ends."""
     return np.minimum(Mi - 1, Mj - 1 - lag) - np.maximum(0, -lag) + 1
 
@@ -146,7 +146,7 @@ def _overlap_sums(mi, mj, Mi, Mj, dt, columns):
     bq, cq = quantization_lags(mi, mj, dt)
     ok = (bq >= -(Mi - 1)) & (bq <= Mj - 1)
     bq, cq = bq[ok], cq[ok]
-    npq = _npairs(bq, Mi, Mj)
+    npq = pair_counts(bq, Mi, Mj)
     Cb = columns(bq, mi, mj)                       # (r, nb)
     S[0, 0] = np.sum(npq * cq * cq)
     for a in range(r):
@@ -209,7 +209,7 @@ def _bruteforce_lags(mi, mj, Mi, Mj, overlapping):
     non-overlapping: enumerated from every pair of terms (s, t), ``lag = t m_j - s m_i``)."""
     if overlapping:
         lag = np.arange(-(Mi - 1), Mj, dtype=float)
-        return lag, _npairs(lag, Mi, Mj)
+        return lag, pair_counts(lag, Mi, Mj)
     every = (np.arange(Mj)[None, :] * mj - np.arange(Mi)[:, None] * mi).ravel()
     lag, npr = np.unique(every, return_counts=True)
     return lag.astype(float), npr.astype(float)

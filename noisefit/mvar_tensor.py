@@ -54,7 +54,7 @@ import numpy as np
 
 from noisefit.avar_flicker_pm import check_nyquist_fh
 from noisefit.avar_lagcov import lag_covariance, second_difference_offsets
-from noisefit.avar_tensor import tensor_block
+from noisefit.avar_tensor import pair_counts, tensor_block
 from noisefit.params import NAMES
 from noisefit.theory_flicker_pm import flicker_pm_gcov
 
@@ -149,11 +149,6 @@ def smoothed_lag_covariance(C, ki: str, mi: int, kj: str, mj: int) -> np.ndarray
     return C
 
 
-def _npairs(lag, Mi, Mj):
-    """#{(k, l): l - k = lag, 0 <= k < Mi, 0 <= l < Mj} (>= 0)."""
-    return np.maximum(np.minimum(Mi - 1, Mj - 1 - lag) - np.maximum(0, -lag) + 1, 0.0)
-
-
 def _reach(comps, mi, mj):
     """How far (lags) beyond the compact support a column can matter: every lag for flicker
     FM (its 1/lag^2 tail); ``FPM_REACH (m_i + m_j)`` for flicker PM alone (module docstring);
@@ -197,7 +192,7 @@ def _pair_sums(cache, ki, mi, kj, mj, n):
         hi = min(hi, 2 * mi + si + reach)
     C = cache.get(mi, mj, lo - si, hi + sj)
     D = smoothed_lag_covariance(C, ki, mi, kj, mj)
-    w = _npairs(np.arange(lo, hi + 1, dtype=float), Mi, Mj)
+    w = pair_counts(np.arange(lo, hi + 1, dtype=float), Mi, Mj)
     return (D * w) @ D.T, D @ w
 
 
