@@ -203,7 +203,7 @@ def _channel_avars(s, m: np.ndarray, gaps: dict, overlapping: bool, *, identify:
     cnt = None
     for j in range(c):
         col, jc = s.cols[j], 0
-        _, sx = centered_cumsum(col, jc, s.mean[j], s.scale[j], x)
+        sx = centered_cumsum(col, jc, s.mean[j], s.scale[j], x)
         if j in gaps:
             if cnt is None:
                 cnt = np.empty(n + 1, dtype=np.int32 if n < 2**31 - 1 else np.int64)

@@ -26,46 +26,84 @@ _BLOCK = 4096  # terms per block of the overlapping sweep: x[k .. k + 2m] stays 
 FUSED_MAX_TAUS = 128  # more taus than this (taus="all"): one streaming pass per tau instead
 
 
+_LANES = 4  # interleaved running sums per thread in `centered_cumsum`
+
+
+@njit(inline="always", cache=True)
+def _centered(v, p, mean):  # pragma: no cover - compiled
+    return 0.0 if v != v else v * p - mean
+
+
+@njit(parallel=True, fastmath=_FM, cache=True)
+def _sub_block_sums(y, col, mean, p, nsub):  # pragma: no cover - compiled
+    """Sums of the centered values y[i, col] p - mean (NaN counts 0) over nsub equal
+    sub-blocks (the last one shorter)."""
+    n = y.shape[0]
+    sub = (n + nsub - 1) // nsub
+    sums = np.zeros(nsub)
+    for b in prange(nsub):
+        s = 0.0
+        for i in range(b * sub, min(n, (b + 1) * sub)):
+            s += _centered(y[i, col], p, mean)
+        sums[b] = s
+    return sums
+
+
 @njit(parallel=True, cache=True)
 def centered_cumsum(y, col, mean, p, x):  # pragma: no cover - compiled
-    """x[0] = 0, x[k+1] = sum_{i<=k} (y[i, col] p - mean) (NaN samples count 0), in two
-    parallel passes over blocks. Returns (sum of squares of the centered values,
-    sum_{k=1}^{n-1} x[k]) (the latter gives the record's linear trend for the noise id).
+    """x[0] = 0, x[k+1] = sum_{i<=k} (y[i, col] p - mean) (NaN samples count 0). Returns
+    sum_{k=1}^{n-1} x[k] (which gives the record's linear trend for the noise id).
 
-    The block offsets are sums of the centered values, so a large offset in y (1 g, 10 MHz)
-    does not put rounding jumps of order eps * offset * block at the block boundaries.
+    Two parallel passes over sub-blocks: their sums, then each thread's running sums over
+    `_LANES` sub-blocks at once (interleaved, so that the additions of the prefix sum, a chain
+    of dependent adds in one lane, overlap). The sub-block offsets are sums of the centered
+    values, so a large offset in y (1 g, 10 MHz) does not put rounding jumps of order
+    eps * offset * block at the block boundaries. The sub-blocks depend on n only, so the
+    result does not depend on the number of threads.
     """
     n = y.shape[0]
-    nblk = max(1, min(n // 65536, 64))
-    blk = (n + nblk - 1) // nblk
-    sums = np.zeros(nblk)
-    sqs = np.zeros(nblk)
-    for b in prange(nblk):
-        s = 0.0
-        q = 0.0
-        for i in range(b * blk, min(n, (b + 1) * blk)):
-            v = y[i, col]
-            v = 0.0 if v != v else v * p - mean
-            s += v
-            q += v * v
-        sums[b] = s
-        sqs[b] = q
-    offs = np.zeros(nblk)
-    for b in range(1, nblk):
+    ntask = max(1, min(n // 65536, 64))
+    nsub = ntask * _LANES
+    sub = (n + nsub - 1) // nsub
+    sums = _sub_block_sums(y, col, mean, p, nsub)
+    offs = np.zeros(nsub)
+    for b in range(1, nsub):
         offs[b] = offs[b - 1] + sums[b - 1]
-    xs = np.zeros(nblk)
+    xs = np.zeros(nsub)
     x[0] = 0.0
-    for b in prange(nblk):
-        acc = offs[b]
-        t = 0.0
-        for i in range(b * blk, min(n, (b + 1) * blk)):
-            v = y[i, col]
-            v = 0.0 if v != v else v * p - mean
-            acc += v
-            x[i + 1] = acc
-            t += acc
-        xs[b] = t
-    return sqs.sum(), xs.sum() - x[n]
+    for t in prange(ntask):
+        s0 = t * _LANES
+        i0 = s0 * sub
+        i1, i2, i3 = i0 + sub, i0 + 2 * sub, i0 + 3 * sub
+        a0, a1, a2, a3 = offs[s0], offs[s0 + 1], offs[s0 + 2], offs[s0 + 3]
+        t0 = t1 = t2 = t3 = 0.0
+        common = max(0, min(sub, n - i3))  # every lane has this many samples
+        for k in range(common):
+            a0 += _centered(y[i0 + k, col], p, mean)
+            a1 += _centered(y[i1 + k, col], p, mean)
+            a2 += _centered(y[i2 + k, col], p, mean)
+            a3 += _centered(y[i3 + k, col], p, mean)
+            x[i0 + k + 1] = a0
+            x[i1 + k + 1] = a1
+            x[i2 + k + 1] = a2
+            x[i3 + k + 1] = a3
+            t0 += a0
+            t1 += a1
+            t2 += a2
+            t3 += a3
+        xs[s0], xs[s0 + 1], xs[s0 + 2], xs[s0 + 3] = t0, t1, t2, t3
+        for lane in range(_LANES):  # the rest of the last, shorter sub-blocks
+            lo = i0 + lane * sub
+            acc = offs[s0 + lane]
+            if common > 0:
+                acc = x[lo + common]
+            tt = 0.0
+            for i in range(lo + common, min(n, lo + sub)):
+                acc += _centered(y[i, col], p, mean)
+                x[i + 1] = acc
+                tt += acc
+            xs[s0 + lane] += tt
+    return xs.sum() - x[n]
 
 
 @njit(parallel=True, cache=True)

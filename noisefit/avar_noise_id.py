@@ -55,7 +55,7 @@ def noise_alpha(y, m) -> np.ndarray:
         raise ValueError("noise_alpha: y must be 1-D (one channel); loop over channels")
     n = s.y2.shape[0]
     x = np.empty(n + 1)
-    _, sx = centered_cumsum(s.cols[0], 0, s.mean[0], s.scale[0], x)
+    sx = centered_cumsum(s.cols[0], 0, s.mean[0], s.scale[0], x)
     if s.missing[0]:
         cnt = np.empty(n + 1, dtype=np.int64)
         valid_counts(s.cols[0], 0, cnt)
