@@ -21,6 +21,10 @@ analyses block means of m samples instead. Rows are appended to a CSV as they co
 
     python benchmarks/calibration_kalman.py --n 50            # run (about an hour on 2 cores)
     python benchmarks/calibration_kalman.py --report
+
+``--q-dominant`` keeps only the datasets where Q is at least half of AVAR(dt) (the datasets
+where the first default-prior run missed Q on both paths): with ``--runs avar_default`` a
+check of Q's coverage there on many datasets.
 """
 
 from __future__ import annotations
@@ -42,7 +46,7 @@ import _grades  # noqa: E402
 from _resumable import add_executor_args, run_datasets  # noqa: E402
 
 import noisefit as nf  # noqa: E402
-from noisefit import priors  # noqa: E402
+from noisefit import priors, theory  # noqa: E402
 from noisefit.params import NAMES  # noqa: E402
 from noisefit.sampler import ConvergenceWarning  # noqa: E402
 
@@ -54,9 +58,18 @@ FIELDS = ["dataset", "seed", "run", "param", "truth", "present", "median", "q05"
 RUNS = ("kalman_matched", "kalman_default", "avar_matched", "avar_default")
 
 
-def analyse(dataset: int, seed: int, runs: tuple[str, ...], kalman_kw: dict | None = None) -> list[dict]:
+def q_share(truth) -> float:
+    """Q's share of the exact AVAR at tau = dt."""
+    comp = theory.component_avar(truth, np.array([_grades.DT]), dt=_grades.DT)
+    return float(comp["Q"][0] / sum(float(v[0]) for v in comp.values()))
+
+
+def analyse(dataset: int, seed: int, runs: tuple[str, ...], kalman_kw: dict | None = None,
+            q_dominant: bool = False) -> list[dict]:
     rng = np.random.default_rng([seed, dataset])
     truth = _grades.draw_sensor(rng)
+    if q_dominant and q_share(truth) < 0.5:
+        return []
     y = nf.simulate(truth, N_SAMPLES, _grades.DT, seed=rng)
     present = [n for n in NAMES if getattr(truth, n) > 0]
     base = {"dataset": dataset, "seed": seed}
@@ -102,9 +115,9 @@ def analyse(dataset: int, seed: int, runs: tuple[str, ...], kalman_kw: dict | No
 
 
 def run(n: int, seed: int, out: Path, shard: tuple[int, int], runs: tuple[str, ...],
-        kalman_kw: dict | None = None, **executor) -> None:
-    run_datasets(functools.partial(analyse, runs=runs, kalman_kw=kalman_kw), FIELDS, n, seed, out,
-                 shard, **executor)
+        kalman_kw: dict | None = None, q_dominant: bool = False, **executor) -> None:
+    run_datasets(functools.partial(analyse, runs=runs, kalman_kw=kalman_kw, q_dominant=q_dominant),
+                 FIELDS, n, seed, out, shard, **executor)
 
 
 def report(outs: list[Path]) -> None:
@@ -177,6 +190,9 @@ def main(argv=None):
     ap.add_argument("--block", default="auto", help="kalman_posterior block ('auto' or an int; "
                     "1 = every sample, slow)")
     ap.add_argument("--max-samples", type=int, default=None, help="kalman_posterior max_samples")
+    ap.add_argument("--q-dominant", action="store_true",
+                    help="only the datasets where Q is at least half of the AVAR at tau = dt (the "
+                    "others are drawn and skipped, so dataset numbers match a full run)")
     ap.add_argument("--report", action="store_true")
     add_executor_args(ap)
     args = ap.parse_args(argv)
@@ -194,7 +210,8 @@ def main(argv=None):
     unknown = sorted(set(runs) - set(RUNS))
     if unknown:
         ap.error(f"--runs: unknown {unknown}; choose among {', '.join(RUNS)}")
-    run(args.n, args.seed, outs[0], (k, K), runs, kw, scheduler=args.scheduler, workers=args.workers)
+    run(args.n, args.seed, outs[0], (k, K), runs, kw, args.q_dominant, scheduler=args.scheduler,
+        workers=args.workers)
 
 
 if __name__ == "__main__":

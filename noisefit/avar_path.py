@@ -14,11 +14,12 @@ from typing import NamedTuple
 
 import numpy as np
 
+from noisefit.avar_q_average import average_with_q_free, q_unresolved
 from noisefit.params import parse_components
 from noisefit.posterior import Posterior, sample_posterior, upper_limits_from_avar
 from noisefit.predictive import AvarPredictive
 from noisefit.priors import LogUniformPrior, default_prior, unit_curves
-from noisefit.validation import check_one_channel, check_units
+from noisefit.validation import as_generator, check_one_channel, check_units
 
 __all__ = ["avar_posterior", "default_tau_range", "filter_deficit", "AvarFit"]
 
@@ -31,12 +32,14 @@ FILTERS = ("LowPass", "MovingAverage")  # the filter families tried at a filtere
 class AvarFit(NamedTuple):
     """What the AVAR path did: ``tau_range`` (s) the likelihood used, ``n_tau_fit`` taus,
     ``likelihood_build_seconds`` (the covariance tensor), ``start`` how the start point was
-    found."""
+    found, ``q_average`` whether the draws average the fits with Q and without it (Q an
+    upper limit under the default prior: :mod:`noisefit.avar_q_average`)."""
 
     tau_range: tuple
     n_tau_fit: int
     likelihood_build_seconds: float
     start: str
+    q_average: bool = False
 
 
 def default_tau_range(av) -> tuple[float, float]:
@@ -214,7 +217,8 @@ def _five_term_posterior(av, names, *, prior, walkers, steps, seed, progress, ta
         raise ValueError(f"tau_min/tau_max = {t_lo}, {t_hi} s leave {fit_av.tau.size} taus for "
                          f"{len(names)} components; widen the range (the curve spans "
                          f"{av.tau[0]:g} .. {av.tau[-1]:g} s)")
-    if prior is None:
+    default = prior is None
+    if default:
         prior = default_prior(fit_av, names)
     elif not isinstance(prior, LogUniformPrior):
         raise TypeError(f"prior must be a LogUniformPrior, not {type(prior).__name__}")
@@ -223,15 +227,26 @@ def _five_term_posterior(av, names, *, prior, walkers, steps, seed, progress, ta
     t0 = time.perf_counter()
     lik = AvarLikelihood.from_av(fit_av, names=names)
     t_build = time.perf_counter() - t0
+    rng = as_generator(seed)  # the first run draws what seed alone gives
+    run = dict(walkers=walkers, steps=steps, max_steps=max_steps, progress=progress,
+               method="avar", units=units, level=level)
     x0, how = _start_point(fit_av, names, prior)
-    post = sample_posterior(lik.batch, names, prior, x0, walkers=walkers, steps=steps,
-                            max_steps=max_steps, seed=seed, progress=progress, method="avar",
-                            units=units, level=level)
+    raw = sample_posterior(lik.batch, names, prior, x0, seed=rng, **run)
     tau_range = (float(fit_av.tau[0]), float(fit_av.tau[-1]))
     fit = AvarFit(tau_range=tau_range, n_tau_fit=int(fit_av.tau.size),
                   likelihood_build_seconds=t_build, start=how)
     lik_all = lik if fit_av.tau.size == av.tau.size else None
-    return _finish(post, av, fit, tau_range, lik_all)
+    post = _finish(raw, av, fit, tau_range, lik_all)
+    if not (default and q_unresolved(post)):
+        return post
+    # Q unresolved under the default prior: average with the fit without Q (avar_q_average)
+    names0 = tuple(n for n in names if n != "Q")
+    prior0 = prior.subset(names0)
+    lik0 = AvarLikelihood.from_av(fit_av, names=names0)
+    x00, _ = _start_point(fit_av, names0, prior0)
+    raw0 = sample_posterior(lik0.batch, names0, prior0, x00, seed=rng, **run)
+    return _finish(average_with_q_free(raw, raw0), av, fit._replace(q_average=True), tau_range,
+                   lik_all)
 
 
 def _model_posterior(av, components, *, extra, candidates, prior, walkers, steps, seed, progress,

@@ -23,8 +23,9 @@ breakpoints ``p m_i - q m_j`` (where some argument of G vanishes), and elsewhere
 summand is smooth, as the integral over ``[A - 1/2, B + 1/2]`` (8-point Gauss-Legendre on
 sub-intervals doubling away from the breakpoints) with the first Euler-Maclaurin correction
 ``-(f'(B + 1/2) - f'(A - 1/2)) / 24``. Flicker's tail is summed over every lag of the record.
-Against the brute-force double sum (:func:`covariance_bruteforce`) the tensor agrees to ~1e-9
-relative (tests/test_avar_likelihood.py), and against Monte Carlo within its standard error.
+Against the brute-force double sum (:func:`covariance_bruteforce`) the tensor agrees to 1.7e-8
+of the diagonal scale at worst (the flicker blocks; n = 700 and 3000, tests/test_avar_likelihood.py
+asserts 1e-6), and against Monte Carlo within its standard error.
 
 Further Gaussian components (a filtered white noise, Gauss-Markov terms: :mod:`noisefit.avar_model`)
 enter the same quadrature through their lag-covariance columns (``columns`` of

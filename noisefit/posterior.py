@@ -231,6 +231,9 @@ class Posterior:
                 text += (f"   | {r['datasheet']} " + format_value(
                     r["ds_median"], r["ds_lo"], r["ds_hi"], r["ds_unit"], bool(r["upper_limit"])))
             lines.append(text)
+        if getattr(self.fit, "q_average", False):
+            lines.append("  Q unresolved (an upper limit): the draws average the fits with Q and "
+                         "without it, equal weights")
         if "predictive_check" in df.index:
             lines.append("  predictive check: " + df.loc["predictive_check", "note"])
         return "\n".join(lines)
