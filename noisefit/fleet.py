@@ -120,9 +120,15 @@ def _posterior(task: Task, y, dt, units):
 def draws_of(post) -> dict[str, np.ndarray]:
     """What the store keeps of a Posterior: log10 draws (S, d), the unit prior's marginal log
     densities of each parameter at those draws (S, d; the prior is a product over parameters),
-    the names and the prior's bounds and knees (rate units; knee 0 = none)."""
+    the names and the prior's bounds and knees (rate units; knee 0 = none). Where the draws
+    average the fits with Q and without it (``fit.q_average``), Q is left out: half its draws
+    sit at the prior's floor, an atom the unit prior's density does not describe, so the
+    population fit cannot reweight them (:mod:`noisefit.avar_q_average`)."""
     names = tuple(post.names)
     x = np.asarray(post.chains, dtype=float).reshape(-1, len(names))
+    if getattr(post.fit, "q_average", False):
+        keep = [j for j, n in enumerate(names) if n != "Q"]
+        names, x = tuple(names[j] for j in keep), x[:, keep]
     prior = post.prior
     lp = np.column_stack([prior.subset([n]).logpdf(x[:, [j]]) for j, n in enumerate(names)])
     return {"names": np.array(names), "log10": x, "logprior": lp,

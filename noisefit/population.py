@@ -101,7 +101,7 @@ def unit_draws(post, unit: str = "", channel: str = "") -> UnitDraws:
     from noisefit.fleet import draws_of
 
     d = draws_of(post)
-    return UnitDraws(unit, channel, tuple(post.names), d["log10"], d["logprior"],
+    return UnitDraws(unit, channel, tuple(str(n) for n in d["names"]), d["log10"], d["logprior"],
                      np.log10(d["prior_bounds"]), post.units or "")
 
 

@@ -59,3 +59,19 @@ def test_a_resolved_q_or_a_given_prior_is_not_averaged():
     # the default prior passed explicitly: the same single run, draw for draw
     given = nf.avar_posterior(av, seed=2, prior=default_prior(av))
     np.testing.assert_array_equal(post.chains, given.chains)
+
+
+def test_population_fit_leaves_out_the_q_of_an_averaged_unit(no_q):
+    # half the Q draws sit at the prior's floor, an atom the unit prior's density does not
+    # describe: the store and the population fit keep N, B, K, R only
+    from noisefit.fleet import draws_of
+    from noisefit.population import unit_draws
+
+    _, post = no_q
+    d = draws_of(post)
+    assert tuple(d["names"]) == ("N", "B", "K", "R") and d["log10"].shape[1] == 4
+    u = unit_draws(post)
+    assert u.names == ("N", "B", "K", "R")
+    np.testing.assert_array_equal(u.log10[:, 0], post.chains[:, :, 1].reshape(-1))
+    np.testing.assert_array_equal(u.logprior[:, 0],
+                                  post.prior.subset(["N"]).logpdf(u.log10[:, [0]]))
