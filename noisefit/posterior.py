@@ -84,7 +84,8 @@ class Posterior:
     def interval(self, level: float | None = None) -> dict[str, tuple[float, float] | None]:
         """Equal-tailed credible intervals ``{name: (lo, hi)}`` in rate units at `level`
         (default :attr:`level`). For an upper-limit term the interval is ``(0, q_level)``, the
-        one-sided bound. Components that were not sampled give None."""
+        one-sided bound, over the draws where the term is present (`_where_present`).
+        Components that were not sampled give None."""
         level = self.level if level is None else check_level(level)
         out: dict[str, tuple[float, float] | None] = {}
         for n in (*NAMES, *[m for m in self.names if m not in NAMES]):
@@ -93,11 +94,22 @@ class Posterior:
                 continue
             s = self.samples[n]
             if self.upper_limits.get(n, False):
-                out[n] = (0.0, float(np.quantile(s, level)))
+                out[n] = (0.0, float(np.quantile(self._where_present(n, s), level)))
             else:
                 lo, hi = np.quantile(s, [(1 - level) / 2, (1 + level) / 2])
                 out[n] = (float(lo), float(hi))
         return out
+
+    def _where_present(self, name: str, s: np.ndarray) -> np.ndarray:
+        """The draws of `name` above its prior's lower bound. Draws exactly at the bound are
+        those of a fit without the term (:mod:`noisefit.avar_q_average` puts Q there), so an
+        upper limit is the term's bound where it is present (a sampler's own draws never sit
+        on the bound)."""
+        bounds = getattr(self.prior, "bounds", None) or {}
+        if name not in bounds:
+            return s
+        present = s[s > bounds[name][0] * (1 + 1e-12)]
+        return present if present.size else s
 
     @property
     def intervals(self) -> dict[str, tuple[float, float] | None]:

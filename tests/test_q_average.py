@@ -49,6 +49,9 @@ def test_unresolved_q_averages_the_two_fits_draw_for_draw(no_q):
     np.testing.assert_array_equal(post.chains[w1:, :, 0], np.log10(prior.bounds["Q"][0]))
     np.testing.assert_allclose(post.samples["N"], 10.0 ** post.chains[:, :, 1].reshape(-1))
     assert "average the fits with Q and without it" in str(post)
+    # Q's upper limit is the bound of the fit with Q (the draws at the floor stand for none)
+    bound = np.quantile(10.0 ** runs[0].chains[:, -t:, 0].reshape(-1), post.level)
+    assert post.interval()["Q"] == (0.0, pytest.approx(bound, rel=1e-12))
 
 
 def test_a_resolved_q_or_a_given_prior_is_not_averaged():
