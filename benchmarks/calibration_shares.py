@@ -9,7 +9,7 @@ sensitive tau (the fitted tau where ``share / sqrt(2/edf)``, the term's contribu
 standard errors of the AVAR estimate, is largest) and that significance ``z``; the draws'
 quantiles; and the upper-limit flag under each rule of
 :func:`noisefit.posterior.upper_limits_from_avar` (``precision``, the default; ``knee``;
-``share``, the former fixed 5% share). The reported 90% interval is (q05, q95), or (0, q90)
+``share``, the former fixed 5% share). The reported 90% interval is (q05, q95), or (0, q90p)
 for an upper limit, so the coverage of every rule is read from the same draws.
 
 Bins of the share: absent (truth 0), < 1%, 1-5%, 5-25%, > 25%. Target: coverage 0.86-0.94
@@ -213,17 +213,29 @@ def analyse(dataset: int, seed: int) -> list[dict]:
                "corr_QN": corr, "converged": post.diagnostics.converged,
                "n_steps": post.diagnostics.n_steps, "seconds": sec, "tau_min": tr[0]}
         row.update({f"q{round(100 * qq):02d}": v for qq, v in zip(QUANTS, q)})
+        # the 90% quantile over the draws where the term is present: the reported upper
+        # limit (Posterior.interval; it differs from q90 where the draws average a fit
+        # without Q, noisefit.avar_q_average)
+        row["q90p"] = post.interval(0.9)[n][1] if post.upper_limits[n] else q[QUANTS.index(0.90)]
         row.update({f"ul_{r}": flags[r][n] for r in UPPER_LIMIT_RULES})
         rows.append(row)
     return rows
 
 
+def _q90p(df) -> np.ndarray:
+    """The upper-limit end: q90 over the draws where the term is present (q90 in CSVs made
+    before that column)."""
+    if "q90p" not in df.columns:
+        return df["q90"].to_numpy(float)
+    return np.where(df["q90p"].isna(), df["q90"], df["q90p"]).astype(float)
+
+
 def covered(df, rule: str) -> np.ndarray:
-    """The reported 90% interval covers the truth: (q05, q95), or (0, q90) for an upper limit."""
+    """The reported 90% interval covers the truth: (q05, q95), or (0, q90p) for an upper limit."""
     ul = df[f"ul_{rule}"].astype(str) == "True"
     t = df["truth"].to_numpy(float)
     two = (df["q05"].to_numpy(float) <= t) & (t <= df["q95"].to_numpy(float))
-    one = t <= df["q90"].to_numpy(float)
+    one = t <= _q90p(df)
     return np.where(ul, one, two)
 
 
@@ -278,7 +290,7 @@ def report(outs: list[Path]) -> None:
                 ul = (g[f"ul_{r}"].astype(str) == "True").to_numpy()
                 t = g["truth"].to_numpy(float)
                 low = np.mean(~ul & (t < g["q05"].to_numpy(float)))
-                high = np.mean(np.where(ul, t > g["q90"].to_numpy(float),
+                high = np.mean(np.where(ul, t > _q90p(g),
                                         t > g["q95"].to_numpy(float)))
                 cells.append(f"{c.mean():6.3f} +-{se:5.3f} {ul.mean():5.2f} {low:5.3f}/{high:5.3f}")
             print(f"{n:5s} {lab:7s} {len(g):4d} " + " ".join(cells))
