@@ -162,7 +162,9 @@ def avar_posterior(av, *, components="QNBKR", prior: LogUniformPrior | None = No
         ``"FlickerPM.h1"`` (h1 itself, u^2 s^2, not its square root). With
         extra terms (or "auto") every tau is fitted unless tau_min / tau_max say otherwise.
     prior : LogUniformPrior or None
-        Bounds per component in rate units; None: :func:`default_prior` of the fitted taus.
+        Bounds per component in rate units; None: :func:`default_prior` of the fitted taus,
+        and where Q is then an upper limit the draws average the fits with Q and without it,
+        equal weights (:mod:`noisefit.avar_q_average`, ``fit.q_average``).
     walkers, steps, seed, progress, max_steps
         emcee ensemble size; a fixed number of steps or None (run until 50 autocorrelation
         times, at most `max_steps`); seed of the start and the moves; progress bar.

@@ -19,7 +19,15 @@ Savage-Dickey ratio at Q^2 = 0) does not help: under the default prior's wide sl
 about 1000 : 1 for "no Q" in both groups (Lindley's paradox), which is the posterior without
 Q. The two models are therefore averaged with equal weights, the data being silent on
 which one holds: N's coverage 0.931 in both groups, 0.900 over all 271 sensors where N is
-more than 25% of the AVAR (0.852 with Q alone); B, K and R are unchanged to 0.01.
+more than 25% of the AVAR (0.852 with Q alone); B, K and R are unchanged to 0.01. On 180
+fresh sensors (seeds 18 and 19 --focus Q) with this module: N 0.864 (177), Q 0.88-0.93 in
+every share bin of at least 30 (benchmarks/README.md, calibration_shares.py).
+
+Only the eq. (14) path with the default prior averages (a prior of the caller's says what is
+known about Q; the filtered-start and extra-term models of :mod:`noisefit.avar_model` do
+not). Q's reported upper limit is its bound in the fit with Q
+(:meth:`noisefit.Posterior.interval` reads an upper limit over the draws where the term is
+present), a 95% bound of the average.
 
 The averaged posterior's draws are those of both runs, the same number from each; in the
 draws of the model without Q, Q sits at its prior's lower bound (1e-2 base_c: 1e-4 of the
