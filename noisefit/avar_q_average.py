@@ -19,9 +19,10 @@ Savage-Dickey ratio at Q^2 = 0) does not help: under the default prior's wide sl
 about 1000 : 1 for "no Q" in both groups (Lindley's paradox), which is the posterior without
 Q. The two models are therefore averaged with equal weights, the data being silent on
 which one holds: N's coverage 0.931 in both groups, 0.900 over all 271 sensors where N is
-more than 25% of the AVAR (0.852 with Q alone); B, K and R are unchanged to 0.01. On 180
-fresh sensors (seeds 18 and 19 --focus Q) with this module: N 0.864 (177), Q 0.88-0.93 in
-every share bin of at least 30 (benchmarks/README.md, calibration_shares.py).
+more than 25% of the AVAR (0.852 with Q alone); B, K and R are unchanged to 0.01. On 280
+fresh sensors (seeds 18, 19 --focus Q and 20) with this module: N 0.887 and 0.900 in the two
+averaged groups, but 0.846 over all, because N also misses where Q is detected (0.845 of 148,
+the fit with Q alone) (benchmarks/README.md, calibration_shares.py).
 
 Only the eq. (14) path with the default prior averages (a prior of the caller's says what is
 known about Q; the filtered-start and extra-term models of :mod:`noisefit.avar_model` do
