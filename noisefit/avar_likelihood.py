@@ -170,6 +170,15 @@ class AvarLikelihood:
         return cls.build(av.tau, av.n_samples, av.dt, avar=av.avar, names=names,
                          overlapping=getattr(av, "overlapping", True), mask=gap_mask(av))
 
+    def subset(self, names) -> AvarLikelihood:
+        """The same likelihood sampling only `names` (the tensor covers all five terms, so it
+        is reused, not rebuilt)."""
+        names = tuple(names)
+        bad = [n for n in names if n not in NAMES]
+        if bad:
+            raise ValueError(f"names {bad} are not noise parameters; use letters of 'QNBKR'")
+        return dataclasses.replace(self, names=names, _dev=None)
+
     # ---- JAX side ----------------------------------------------------------------------
     @property
     def _placement(self) -> np.ndarray:

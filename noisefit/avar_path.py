@@ -238,17 +238,16 @@ def _five_term_posterior(av, names, *, prior, walkers, steps, seed, progress, ta
     fit = AvarFit(tau_range=tau_range, n_tau_fit=int(fit_av.tau.size),
                   likelihood_build_seconds=t_build, start=how)
     lik_all = lik if fit_av.tau.size == av.tau.size else None
-    post = _finish(raw, av, fit, tau_range, lik_all)
-    if not (default and q_unresolved(post)):
-        return post
-    # Q unresolved under the default prior: average with the fit without Q (avar_q_average)
-    names0 = tuple(n for n in names if n != "Q")
-    prior0 = prior.subset(names0)
-    lik0 = AvarLikelihood.from_av(fit_av, names=names0)
-    x00, _ = _start_point(fit_av, names0, prior0)
-    raw0 = sample_posterior(lik0.batch, names0, prior0, x00, seed=rng, **run)
-    return _finish(average_with_q_free(raw, raw0), av, fit._replace(q_average=True), tau_range,
-                   lik_all)
+    upper = upper_limits_from_avar(raw.samples, raw.names, av, tau_range, prior=raw.prior)
+    if default and q_unresolved(raw.names, upper):
+        # Q unresolved under the default prior: average with the fit without Q (avar_q_average)
+        names0 = tuple(n for n in names if n != "Q")
+        prior0 = prior.subset(names0)
+        x00, _ = _start_point(fit_av, names0, prior0)
+        raw0 = sample_posterior(lik.subset(names0).batch, names0, prior0, x00, seed=rng, **run)
+        raw, fit = average_with_q_free(raw, raw0), fit._replace(q_average=True)
+        upper = upper_limits_from_avar(raw.samples, raw.names, av, tau_range, prior=raw.prior)
+    return _finish(raw, av, fit, upper, tau_range, lik_all)
 
 
 def _model_posterior(av, components, *, extra, candidates, prior, walkers, steps, seed, progress,
@@ -322,10 +321,9 @@ def _given_model(fit_av, components, extra, prior):
     return am.fit_max(fit_av, model, mprior, fixed_l=True)
 
 
-def _finish(post: Posterior, av, fit, tau_range, likelihood=None) -> Posterior:
+def _finish(post: Posterior, av, fit, upper: dict, tau_range, likelihood=None) -> Posterior:
     """The path's additions to a sampled posterior: fit info, upper limits, predictive."""
     import dataclasses
 
-    upper = upper_limits_from_avar(post.samples, post.names, av, tau_range, prior=post.prior)
     pred = AvarPredictive.from_samples(av, post.samples, tau_range, likelihood)
     return dataclasses.replace(post, fit=fit, upper_limits=upper, predictive=pred, av=av)

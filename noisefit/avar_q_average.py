@@ -42,15 +42,15 @@ import dataclasses
 
 import numpy as np
 
-from noisefit.posterior import Posterior
+from noisefit.posterior import Posterior, samples_from_chains
 
 __all__ = ["q_unresolved", "average_with_q_free"]
 
 
-def q_unresolved(post: Posterior) -> bool:
-    """True where the posterior samples Q and N and reports Q as an upper limit."""
-    return ("Q" in post.names and "N" in post.names
-            and bool(post.upper_limits.get("Q", False)))
+def q_unresolved(names, upper_limits: dict) -> bool:
+    """True where the sampled `names` hold Q and N and `upper_limits` (name -> bool, as
+    :func:`noisefit.posterior.upper_limits_from_avar` gives) call Q an upper limit."""
+    return "Q" in names and "N" in names and bool(upper_limits.get("Q", False))
 
 
 def average_with_q_free(with_q: Posterior, without_q: Posterior) -> Posterior:
@@ -72,13 +72,10 @@ def average_with_q_free(with_q: Posterior, without_q: Posterior) -> Posterior:
     lp = None
     if with_q.lp is not None and without_q.lp is not None:
         lp = np.concatenate([with_q.lp[:, -t:], without_q.lp[:, -t:]], axis=0)
-    flat = chains.reshape(-1, len(names))
-    samples = {n: np.zeros(flat.shape[0]) for n in with_q.samples}
-    for j, n in enumerate(names):
-        samples[n] = 10.0 ** flat[:, j]
+    samples = samples_from_chains(chains, names)
     return dataclasses.replace(with_q, samples=samples, chains=chains, lp=lp,
                                diagnostics=_joint_info(with_q.diagnostics, without_q.diagnostics,
-                                                       flat.shape[0]))
+                                                       chains.shape[0] * chains.shape[1]))
 
 
 def _joint_info(a, b, n_draws: int):

@@ -20,7 +20,8 @@ from noisefit.results import MISFIT_P, PredictiveAVAR, format_value, result_fram
 from noisefit.sampler import Draws, SamplerInfo, sample
 from noisefit.validation import check_level
 
-__all__ = ["Posterior", "sample_posterior", "posterior_from_draws", "upper_limits_from_avar",
+__all__ = ["Posterior", "sample_posterior", "posterior_from_draws", "samples_from_chains",
+           "upper_limits_from_avar",
            "UPPER_LIMIT_SHARE", "UPPER_LIMIT_QUANTILE", "UPPER_LIMIT_RULES"]
 
 # A term is an upper limit when the UPPER_LIMIT_QUANTILE quantile of its draws adds less than
@@ -283,13 +284,20 @@ def posterior_from_draws(draws: Draws, prior: LogUniformPrior, *, method: str = 
     limits, no predictive: the path wrappers add them)."""
     level = check_level(level)
     names = tuple(draws.names)
-    flat = draws.chains.reshape(-1, len(names))
-    samples = {n: np.zeros(flat.shape[0]) for n in NAMES}
-    for k, n in enumerate(names):
-        samples[n] = 10.0 ** flat[:, k]
+    samples = samples_from_chains(draws.chains, names)
     return Posterior(samples=samples, chains=draws.chains, names=names, method=method,
                      diagnostics=draws.info, upper_limits={n: False for n in names},
                      units=units, lp=draws.lp, prior=prior, level=level)
+
+
+def samples_from_chains(chains: np.ndarray, names: Sequence[str]) -> dict:
+    """:attr:`Posterior.samples` of log10 `chains` (walkers, draws, d) in the order `names`:
+    every one of NAMES (zeros where not sampled) and any extra name, in rate units."""
+    flat = np.asarray(chains).reshape(-1, len(names))
+    samples = {n: np.zeros(flat.shape[0]) for n in NAMES}
+    for k, n in enumerate(names):
+        samples[n] = 10.0 ** flat[:, k]
+    return samples
 
 
 def upper_limits_from_avar(samples: dict, names: Sequence[str], av, tau_range=None,
