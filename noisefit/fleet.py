@@ -292,9 +292,31 @@ def executor_for(executor=None, scheduler=None, n_workers=None):
             yield client.get_executor(), f"dask {scheduler}"
         return
     n = int(n_workers or os.cpu_count() or 1)
-    with LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
-                      silence_logs=40, preload=["noisefit.fleet"]) as cluster, Client(cluster) as client:
-        yield client.get_executor(), f"dask local cluster, {n} workers"
+    with _local_worker_config(), LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                                              dashboard_address=None, silence_logs=40,
+                                              preload=["noisefit.fleet"]) as cluster:
+        with Client(cluster) as client:
+            yield client.get_executor(), f"dask local cluster, {n} workers"
+
+
+def _local_worker_config():
+    """The dask settings the local cluster's workers start with (a ``dask.config.set``
+    context), two changes from dask's defaults, measured in benchmarks/README.md (fleet):
+
+    - no ``MALLOC_TRIM_THRESHOLD_`` in the workers' environment. Dask sets it to 65536, and a
+      glibc trim threshold set by hand also freezes the mmap threshold at 128 KiB, so every
+      array of a task above that (one-hour series, draws, tensors) is mapped and unmapped
+      again on each use: a task took 1.84-1.91 s with it and 1.63-1.73 s without, as long as
+      in this process (glibc's dynamic thresholds);
+    - no statistical profiler in the workers: it samples the running task's stack every 10 ms
+      for a dashboard this cluster does not start.
+    """
+    import dask
+
+    env = {k: v for k, v in dask.config.get("distributed.nanny.pre-spawn-environ", {}).items()
+           if k != "MALLOC_TRIM_THRESHOLD_"}
+    return dask.config.set({"distributed.nanny.pre-spawn-environ": env,
+                            "distributed.worker.profile.enabled": False})
 
 
 # --------------------------------------------------------------------------------------------
