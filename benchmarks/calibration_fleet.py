@@ -7,10 +7,16 @@ median and 95th percentile over simulated lots, and pooled vs unpooled per-unit 
 --mode gaussian: each unit's log10 parameter is observed through a Gaussian likelihood
   (sd 0.1-0.4 decade, as the AVAR posteriors of one-hour recordings give for N, B, K) with
   exact posterior draws under a non-flat unit prior: it checks the population layer alone,
-  fast enough for hundreds of lots.
+  fast enough for hundreds of lots. Beside it, the exact hierarchical posterior of the same
+  lot (y_i ~ Normal(mu, sqrt(sigma^2 + s_i^2)) on a fine grid, same hyperpriors): its coverage
+  (`*_exact`) is what a perfect population layer would get on these lots, and `dmed` is the
+  reweighted median of mu minus the exact one, in half-widths of the exact 90% interval.
 --mode avar: simulated 15-minute 100 Hz gyros whose N, B, K are log-normal across units
-  (median arw 0.25 deg/sqrt(h), BI 5 deg/h, RRW 8; sd 0.15, 0.2, 0.25 decade), each analysed by
-  avar_posterior through analyze_many (local cluster or --scheduler), then pooled: end to end.
+  (median arw 0.25 deg/sqrt(h), BI 5 deg/h, RRW --rrw deg/h/sqrt(h); sd 0.15, 0.2, 0.25 decade),
+  each analysed by avar_posterior through analyze_many (local cluster or --scheduler), then
+  pooled: end to end. With the default --rrw 40 the K slope crosses the bias floor at ~170 s,
+  inside a 15-minute record, so most units resolve K; with --rrw 8 (crossing at ~4,200 s) K
+  is below the resolution of every unit and its posteriors are upper limits.
 """
 
 from __future__ import annotations
@@ -24,7 +30,7 @@ from pathlib import Path
 import numpy as np
 from scipy import stats
 
-MU = {"N": math.log10(0.25 / 60), "B": math.log10(5 / 3600 / 0.6643), "K": math.log10(8 / 216000)}
+MU = {"N": math.log10(0.25 / 60), "B": math.log10(5 / 3600 / 0.6643), "K": math.log10(40 / 216000)}
 SD = {"N": 0.15, "B": 0.2, "K": 0.25}
 
 
@@ -46,22 +52,44 @@ def gaussian_lot(J, rng):
         d = m + math.sqrt(v) * rng.standard_normal(400)
         units.append(pop.UnitDraws(f"u{i}", "g", ("N",), d[:, None],
                                    stats.norm.logpdf(d, MU["N"], 2.0)[:, None], np.array([[-8.0, 2.0]]), "deg/s"))
-    return units, {"N": x}
+    return units, {"N": x}, (y, s)
 
 
-def lot_rows(mode, J, lot, seed, ex):
+def exact_draws(y, s, rng, n=4000):
+    """Draws of (mu, sigma) of the exact hyperposterior of a Gaussian lot: unit i's log10 value
+    is observed as y_i with sd s_i, so y_i ~ Normal(mu, sqrt(sigma^2 + s_i^2)); mu flat, sigma
+    half-Cauchy(SIGMA_SCALE) (the population layer's hyperpriors), on a 1201 x 301 grid."""
+    from scipy import special
+
+    from noisefit import population as pop
+
+    mu = np.linspace(y.mean() - 1.0, y.mean() + 1.0, 1201)
+    ls = np.linspace(*pop.LOG_SIGMA_RANGE, 301)
+    v = (10.0 ** ls)[:, None] ** 2 + s[None, :] ** 2  # (sigma, unit)
+    r = y[None, None, :] - mu[:, None, None]
+    lp = -0.5 * np.sum(r ** 2 / v[None] + np.log(v)[None], axis=2) + pop._log_hyperprior_sigma(ls, pop.SIGMA_SCALE)
+    w = np.exp(lp - special.logsumexp(lp)).ravel()
+    i, j = np.unravel_index(rng.choice(w.size, size=n, p=w / w.sum()), lp.shape)
+    hm, hs = (mu[1] - mu[0]) / 2, (ls[1] - ls[0]) / 2
+    return mu[i] + rng.uniform(-hm, hm, n), 10.0 ** (ls[j] + rng.uniform(-hs, hs, n))
+
+
+def lot_rows(mode, J, lot, seed, ex, mu=MU):
     """The rows of one simulated lot of `J` units: coverage of the population median and 95th
-    percentile, mean squared log10 error of the unpooled and pooled per-unit medians."""
+    percentile, mean squared log10 error of the unpooled and pooled per-unit medians. `mu`: the
+    population medians (log10, rate units) of --mode avar."""
     from noisefit import fleet, population
 
     rng = np.random.default_rng([seed, J, lot])
+    exact = None
     if mode == "gaussian":
-        units, truth = gaussian_lot(J, rng)
+        units, truth, (y, s) = gaussian_lot(J, rng)
         names = ["N"]
+        exact = exact_draws(y, s, rng)
     else:
         from noisefit.params import NoiseParams
         names = ["N", "B", "K"]
-        truth = {n: MU[n] + SD[n] * rng.standard_normal(J) for n in names}
+        truth = {n: mu[n] + SD[n] * rng.standard_normal(J) for n in names}
         src = {f"u{i:03d}": fleet.Simulated(NoiseParams(**{n: 10 ** truth[n][i] for n in names}),
                                             90000, 0.01, seed=int(rng.integers(2**31)))
                for i in range(J)}
@@ -75,11 +103,18 @@ def lot_rows(mode, J, lot, seed, ex):
         s = sh[sh["param"] == n]
         raw = np.log10(s["median"].to_numpy())
         pooled = np.log10(s["pooled_median"].to_numpy())
-        rows.append(dict(J=J, lot=lot, param=n,
-                         cover_median=_cover(pf.quantile_draws(0.5), MU[n]),
-                         cover_q95=_cover(pf.quantile_draws(0.95), MU[n] + 1.6449 * SD[n]),
-                         mse_raw=float(np.mean((raw - truth[n]) ** 2)),
-                         mse_pooled=float(np.mean((pooled - truth[n]) ** 2))))
+        row = dict(J=J, lot=lot, param=n,
+                   cover_median=_cover(pf.quantile_draws(0.5), mu[n]),
+                   cover_q95=_cover(pf.quantile_draws(0.95), mu[n] + 1.6449 * SD[n]),
+                   mse_raw=float(np.mean((raw - truth[n]) ** 2)),
+                   mse_pooled=float(np.mean((pooled - truth[n]) ** 2)))
+        if exact is not None:
+            mu_e, sig_e = exact
+            lo, med, hi = np.quantile(mu_e, [0.05, 0.5, 0.95])
+            row.update(cover_median_exact=_cover(mu_e, mu[n]),
+                       cover_q95_exact=_cover(mu_e + 1.6449 * sig_e, mu[n] + 1.6449 * SD[n]),
+                       dmed=float((np.median(pf.mu_draws) - med) / ((hi - lo) / 2)))
+        rows.append(row)
     return rows
 
 
@@ -91,6 +126,11 @@ def summarise(df):
     out = pd.DataFrame({"lots": g.size(), "cover_median_90": g["cover_median"].mean(),
                         "cover_q95_90": g["cover_q95"].mean(), "mse_log_raw": g["mse_raw"].mean(),
                         "mse_log_pooled": g["mse_pooled"].mean()})
+    if "cover_median_exact" in df:
+        out["cover_median_exact"] = g["cover_median_exact"].mean()
+        out["cover_q95_exact"] = g["cover_q95_exact"].mean()
+        out["dmed_mean"] = g["dmed"].mean()
+        out["dmed_sd"] = g["dmed"].std()
     out["cover_se"] = np.sqrt(0.9 * 0.1 / out["lots"])
     return out
 
@@ -106,7 +146,10 @@ def main():
     ap.add_argument("--scheduler", help="dask scheduler address (--mode avar); default a local cluster")
     ap.add_argument("--workers", type=int, help="local cluster workers (--mode avar; default one per core)")
     ap.add_argument("--out", help="CSV of every lot's rows, appended as each lot finishes")
+    ap.add_argument("--rrw", type=float, default=40.0,
+                    help="population median RRW, deg/h/sqrt(h) (--mode avar; see the module docs)")
     args = ap.parse_args()
+    mu = {**MU, "K": math.log10(args.rrw / 216000)}
     warnings.simplefilter("ignore")
     import contextlib
 
@@ -123,7 +166,7 @@ def main():
             print(f"executor: {how}", flush=True)
         for J in [int(v) for v in args.sizes.split(",")]:
             for lot in range(args.first_lot, args.first_lot + args.lots):
-                new = lot_rows(args.mode, J, lot, args.seed, ex)
+                new = lot_rows(args.mode, J, lot, args.seed, ex, mu)
                 rows += new
                 if args.out:
                     pd.DataFrame(new).to_csv(args.out, mode="a", index=False,
