@@ -11,12 +11,14 @@ median and 95th percentile over simulated lots, and pooled vs unpooled per-unit 
   lot (y_i ~ Normal(mu, sqrt(sigma^2 + s_i^2)) on a fine grid, same hyperpriors): its coverage
   (`*_exact`) is what a perfect population layer would get on these lots, and `dmed` is the
   reweighted median of mu minus the exact one, in half-widths of the exact 90% interval.
---mode avar: simulated 15-minute 100 Hz gyros whose N, B, K are log-normal across units
-  (median arw 0.25 deg/sqrt(h), BI 5 deg/h, RRW --rrw deg/h/sqrt(h); sd 0.15, 0.2, 0.25 decade),
-  each analysed by avar_posterior through analyze_many (local cluster or --scheduler), then
-  pooled: end to end. With the default --rrw 40 the K slope crosses the bias floor at ~170 s,
-  inside a 15-minute record, so most units resolve K; with --rrw 8 (crossing at ~4,200 s) K
-  is below the resolution of every unit and its posteriors are upper limits.
+--mode avar: simulated --minutes long (default 60) 100 Hz gyros whose N, B, K are log-normal
+  across units (median arw 0.25 deg/sqrt(h), BI 5 deg/h, RRW --rrw deg/h/sqrt(h); sd 0.15, 0.2,
+  0.25 decade), each analysed by avar_posterior through analyze_many (local cluster or
+  --scheduler), then pooled: end to end. With the defaults (--rrw 40) the K slope crosses the
+  bias floor at ~170 s and K dominates the last three octaves of an hour. With --minutes 15 it
+  has one octave, and with --rrw 8 (crossing at ~4,200 s) none: K is then an upper limit in most
+  units (the `ul_frac` column: the share of the lot's units whose posterior of the parameter is
+  an upper limit), and its unpooled median sits where the unit prior's knee puts it.
 """
 
 from __future__ import annotations
@@ -74,14 +76,14 @@ def exact_draws(y, s, rng, n=4000):
     return mu[i] + rng.uniform(-hm, hm, n), 10.0 ** (ls[j] + rng.uniform(-hs, hs, n))
 
 
-def lot_rows(mode, J, lot, seed, ex, mu=MU):
+def lot_rows(mode, J, lot, seed, ex, mu=MU, n_samples=360000):
     """The rows of one simulated lot of `J` units: coverage of the population median and 95th
     percentile, mean squared log10 error of the unpooled and pooled per-unit medians. `mu`: the
-    population medians (log10, rate units) of --mode avar."""
+    population medians (log10, rate units) and `n_samples` the samples of a record, of --mode avar."""
     from noisefit import fleet, population
 
     rng = np.random.default_rng([seed, J, lot])
-    exact = None
+    exact, ul = None, {}
     if mode == "gaussian":
         units, truth, (y, s) = gaussian_lot(J, rng)
         names = ["N"]
@@ -91,9 +93,11 @@ def lot_rows(mode, J, lot, seed, ex, mu=MU):
         names = ["N", "B", "K"]
         truth = {n: mu[n] + SD[n] * rng.standard_normal(J) for n in names}
         src = {f"u{i:03d}": fleet.Simulated(NoiseParams(**{n: 10 ** truth[n][i] for n in names}),
-                                            90000, 0.01, seed=int(rng.integers(2**31)))
+                                            n_samples, 0.01, seed=int(rng.integers(2**31)))
                for i in range(J)}
         res = fleet.analyze_many(src, components="NBK", executor=ex, seed=lot)
+        ok = res.table[res.table["status"] == "ok"]
+        ul = {c: float(ok[f"{c}_upper_limit"].mean()) for c in names}
         units = population.from_fleet(res)
     f = population.fit(units, seed=lot)
     sh = f.shrunken()
@@ -108,6 +112,8 @@ def lot_rows(mode, J, lot, seed, ex, mu=MU):
                    cover_q95=_cover(pf.quantile_draws(0.95), mu[n] + 1.6449 * SD[n]),
                    mse_raw=float(np.mean((raw - truth[n]) ** 2)),
                    mse_pooled=float(np.mean((pooled - truth[n]) ** 2)))
+        if n in ul:
+            row["ul_frac"] = ul[n]
         if exact is not None:
             mu_e, sig_e = exact
             lo, med, hi = np.quantile(mu_e, [0.05, 0.5, 0.95])
@@ -119,13 +125,17 @@ def lot_rows(mode, J, lot, seed, ex, mu=MU):
 
 
 def summarise(df):
-    """Per (lot size, parameter): lots, the two coverages, both MSEs, coverage's binomial SE."""
+    """Per (lot size, parameter): lots, the two coverages, both MSEs, the share of lots where
+    pooling lowered the MSE, coverage's binomial SE (and the exact and upper-limit columns)."""
     import pandas as pd
 
     g = df.groupby(["J", "param"])
     out = pd.DataFrame({"lots": g.size(), "cover_median_90": g["cover_median"].mean(),
                         "cover_q95_90": g["cover_q95"].mean(), "mse_log_raw": g["mse_raw"].mean(),
                         "mse_log_pooled": g["mse_pooled"].mean()})
+    out["pooled_better"] = (df["mse_pooled"] < df["mse_raw"]).groupby([df["J"], df["param"]]).mean()
+    if "ul_frac" in df:
+        out["ul_frac"] = g["ul_frac"].mean()
     if "cover_median_exact" in df:
         out["cover_median_exact"] = g["cover_median_exact"].mean()
         out["cover_q95_exact"] = g["cover_q95_exact"].mean()
@@ -146,6 +156,7 @@ def main():
     ap.add_argument("--scheduler", help="dask scheduler address (--mode avar); default a local cluster")
     ap.add_argument("--workers", type=int, help="local cluster workers (--mode avar; default one per core)")
     ap.add_argument("--out", help="CSV of every lot's rows, appended as each lot finishes")
+    ap.add_argument("--minutes", type=float, default=60.0, help="record length (--mode avar)")
     ap.add_argument("--rrw", type=float, default=40.0,
                     help="population median RRW, deg/h/sqrt(h) (--mode avar; see the module docs)")
     args = ap.parse_args()
@@ -166,7 +177,7 @@ def main():
             print(f"executor: {how}", flush=True)
         for J in [int(v) for v in args.sizes.split(",")]:
             for lot in range(args.first_lot, args.first_lot + args.lots):
-                new = lot_rows(args.mode, J, lot, args.seed, ex, mu)
+                new = lot_rows(args.mode, J, lot, args.seed, ex, mu, int(args.minutes * 6000))
                 rows += new
                 if args.out:
                     pd.DataFrame(new).to_csv(args.out, mode="a", index=False,
