@@ -14,17 +14,22 @@ each h is the mapped interval of its parameter), simulated by noisefit.simulate 
 exactly, by circulant embedding). avar_posterior(components="QNBKR", extra=("FlickerPM",))
 runs with the matched prior (the same boxes) on the overlapping AVAR at octave taus, every
 tau fitted; the equal-tailed 90% interval must cover the truth 86-94% of the time per
-coefficient (binomial sd 0.021 at 200 datasets). Rows are appended to a CSV as they come
+coefficient (binomial sd 0.021 at 200 datasets). ``--prior default`` runs the same datasets
+with the default prior instead (what a user gets: no prior given), its reported 90% intervals
+read as ``Posterior.interval`` gives them (an upper limit (0, q90) where the term is not
+resolved; ``upper_limit`` column), into results/calibration_clock_default.csv. Rows are appended to a CSV as they come
 (resumable; --shard k/K splits the datasets across processes, --workers / --scheduler run
 them on the fleet's executor layer).
 
     python benchmarks/calibration_clock.py --n 200 --seed 1     # run
     python benchmarks/calibration_clock.py --report             # table
+    python benchmarks/calibration_clock.py --n 200 --seed 1 --prior default
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
 import math
 import sys
 import time
@@ -42,13 +47,15 @@ from _resumable import add_executor_args, run_datasets  # noqa: E402
 import noisefit as nf  # noqa: E402
 from noisefit import clock, priors  # noqa: E402
 
-DEFAULT_OUT = HERE / "results" / "calibration_clock.csv"
+DEFAULT_OUT = {"matched": HERE / "results" / "calibration_clock.csv",
+               "default": HERE / "results" / "calibration_clock_default.csv"}
 N_SAMPLES, TAU0 = 20000, 1.0
 F_H = clock.nyquist_fh(TAU0)
 H_BOX = {"h2": (1e-21, 1e-19), "h1": (1e-22, 1e-20), "h0": (1e-24, 1e-22),
          "h-1": (1e-25, 1e-23), "h-2": (1e-29, 1e-27), "D": (1e-17, 1e-15)}
 FIELDS = ["dataset", "seed", "coef", "truth", "median", "lo90", "hi90", "covered", "converged",
           "seconds"]
+FIELDS_DEFAULT = FIELDS + ["upper_limit"]
 
 
 def _param_box():
@@ -64,35 +71,45 @@ def _param_box():
     return out
 
 
-def analyse(dataset: int, seed: int) -> list[dict]:
+def analyse(dataset: int, seed: int, prior: str = "matched") -> list[dict]:
+    """The rows of one simulated clock: per coefficient its truth, posterior median and 90%
+    interval, under the matched prior or the default one (`prior`)."""
     rng = np.random.default_rng([seed, dataset])
     truth_h = {h: float(10 ** rng.uniform(math.log10(lo), math.log10(hi)))
                for h, (lo, hi) in H_BOX.items()}
     truth, extra = clock.h_to_model(truth_h, f_h=F_H)
     y = nf.simulate(truth, N_SAMPLES, TAU0, seed=rng, extra=extra)
     av = nf.allan_variance(y, TAU0, data_type="freq")
-    prior = priors.LogUniformPrior(_param_box())
+    given = {"prior": priors.LogUniformPrior(_param_box())} if prior == "matched" else {}
     t0 = time.perf_counter()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        post = nf.avar_posterior(av, components="QNBKR", extra=("FlickerPM",), prior=prior,
-                                 seed=dataset, tau_min=float(av.tau[0]), max_steps=8000)
+        post = nf.avar_posterior(av, components="QNBKR", extra=("FlickerPM",), seed=dataset,
+                                 tau_min=float(av.tau[0]), max_steps=8000, **given)
     seconds = time.perf_counter() - t0
+    ivl = post.interval(0.9)
     rows = []
     for h, v in truth_h.items():
         name = clock.H_TABLE[h][0]
-        draws = np.asarray(post.samples[name], dtype=float)
-        hd = draws if h == "h1" else np.asarray(
-            clock.params_to_h({name: draws}, f_h=F_H)[h], dtype=float)
-        lo, med, hi = np.quantile(hd, [0.05, 0.5, 0.95])
-        rows.append({"dataset": dataset, "seed": seed, "coef": h, "truth": v, "median": med,
-                     "lo90": lo, "hi90": hi, "covered": int(lo <= v <= hi),
-                     "converged": int(bool(post.converged)), "seconds": round(seconds, 2)})
+
+        def to_h(x, h=h, name=name):
+            x = np.asarray(x, dtype=float)
+            return x if h == "h1" else np.asarray(clock.params_to_h({name: x}, f_h=F_H)[h], dtype=float)
+
+        lo, med, hi = np.quantile(to_h(post.samples[name]), [0.05, 0.5, 0.95])
+        row = {"dataset": dataset, "seed": seed, "coef": h, "truth": v, "median": med,
+               "converged": int(bool(post.converged)), "seconds": round(seconds, 2)}
+        if prior == "default":  # the reported interval: (0, q90) where it is an upper limit
+            ul = bool(post.upper_limits.get(name, False))
+            lo, hi = (0.0 if ul else float(to_h(ivl[name][0])), float(to_h(ivl[name][1])))
+            row["upper_limit"] = int(ul)
+        rows.append({**row, "lo90": lo, "hi90": hi, "covered": int(lo <= v <= hi)})
     return rows
 
 
-def run(n: int, seed: int, out: Path, shard: tuple[int, int], **executor) -> None:
-    run_datasets(analyse, FIELDS, n, seed, out, shard, **executor)
+def run(n: int, seed: int, out: Path, shard: tuple[int, int], prior: str = "matched", **executor) -> None:
+    fields = FIELDS if prior == "matched" else FIELDS_DEFAULT
+    run_datasets(functools.partial(analyse, prior=prior), fields, n, seed, out, shard, **executor)
 
 
 def report(out: Path) -> None:
@@ -100,14 +117,19 @@ def report(out: Path) -> None:
 
     df = pd.read_csv(out)
     n = df["dataset"].nunique()
-    print(f"{n} datasets ({N_SAMPLES} s at tau0 = {TAU0:g} s), matched prior, equal-tailed 90%")
+    how = ("default prior, the reported 90% intervals (upper limits (0, q90))"
+           if "upper_limit" in df else "matched prior, equal-tailed 90%")
+    print(f"{n} datasets ({N_SAMPLES} s at tau0 = {TAU0:g} s), {how}")
     g = df.groupby("coef", sort=False)
     table = pd.DataFrame({
         "coverage90": g["covered"].mean(),
         "binomial_sd": np.sqrt(0.9 * 0.1 / g["covered"].count()),
         "median_ratio": g.apply(lambda x: float(np.exp(np.median(np.log(x["median"] / x["truth"]))))),
-        "width_decades": g.apply(lambda x: float(np.median(np.log10(x["hi90"] / x["lo90"])))),
+        "width_decades": g.apply(lambda x: float(np.nanmedian(np.log10(x["hi90"] / x["lo90"].where(x["lo90"] > 0))))
+                                 if (x["lo90"] > 0).any() else np.nan),  # two-sided intervals only
     })
+    if "upper_limit" in df:
+        table["upper_limits"] = g["upper_limit"].sum()
     print(table.to_string(float_format=lambda v: f"{v:.3f}"))
     print(f"converged: {df.drop_duplicates('dataset')['converged'].mean():.2f}; "
           f"median seconds per posterior: {df.drop_duplicates('dataset')['seconds'].median():.1f}")
@@ -117,15 +139,18 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=40)
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--out", type=Path, default=DEFAULT_OUT)
+    ap.add_argument("--prior", choices=("matched", "default"), default="matched")
+    ap.add_argument("--out", type=Path, default=None, help="CSV (default results/calibration_clock[_default].csv)")
     ap.add_argument("--shard", default="0/1", help="k/K: run datasets i with i %% K == k")
     ap.add_argument("--report", action="store_true")
     add_executor_args(ap)
     args = ap.parse_args(argv)
+    out = args.out or DEFAULT_OUT[args.prior]
     if not args.report:
         k, K = (int(v) for v in args.shard.split("/"))
-        run(args.n, args.seed, args.out, (k, K), scheduler=args.scheduler, workers=args.workers)
-    report(args.out)
+        run(args.n, args.seed, out, (k, K), prior=args.prior, scheduler=args.scheduler,
+            workers=args.workers)
+    report(out)
     return 0
 
 

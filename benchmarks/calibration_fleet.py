@@ -97,7 +97,7 @@ def lot_rows(mode, J, lot, seed, ex, mu=MU, n_samples=360000):
                for i in range(J)}
         res = fleet.analyze_many(src, components="NBK", executor=ex, seed=lot)
         ok = res.table[res.table["status"] == "ok"]
-        ul = {c: float(ok[f"{c}_upper_limit"].mean()) for c in names}
+        ul = {c: dict(zip(ok["unit"], ok[f"{c}_upper_limit"].astype(bool))) for c in names}
         units = population.from_fleet(res)
     f = population.fit(units, seed=lot)
     sh = f.shrunken()
@@ -105,15 +105,19 @@ def lot_rows(mode, J, lot, seed, ex, mu=MU, n_samples=360000):
     for n in names:
         pf = f.params[n]
         s = sh[sh["param"] == n]
-        raw = np.log10(s["median"].to_numpy())
-        pooled = np.log10(s["pooled_median"].to_numpy())
+        t = truth[n][s["unit"].str[1:].astype(int).to_numpy()]  # units are u<i>: the i-th truth
+        e_raw = (np.log10(s["median"].to_numpy()) - t) ** 2
+        e_pooled = (np.log10(s["pooled_median"].to_numpy()) - t) ** 2
         row = dict(J=J, lot=lot, param=n,
                    cover_median=_cover(pf.quantile_draws(0.5), mu[n]),
                    cover_q95=_cover(pf.quantile_draws(0.95), mu[n] + 1.6449 * SD[n]),
-                   mse_raw=float(np.mean((raw - truth[n]) ** 2)),
-                   mse_pooled=float(np.mean((pooled - truth[n]) ** 2)))
-        if n in ul:
-            row["ul_frac"] = ul[n]
+                   mse_raw=float(np.mean(e_raw)), mse_pooled=float(np.mean(e_pooled)))
+        if n in ul:  # the squared errors summed over the units where the term is / is not an upper limit
+            is_ul = s["unit"].map(ul[n]).to_numpy(dtype=bool)
+            row.update(ul_frac=float(is_ul.mean()), n_units=len(is_ul), n_ul=int(is_ul.sum()),
+                       sse_raw_ul=float(e_raw[is_ul].sum()), sse_pooled_ul=float(e_pooled[is_ul].sum()),
+                       sse_raw_resolved=float(e_raw[~is_ul].sum()),
+                       sse_pooled_resolved=float(e_pooled[~is_ul].sum()))
         if exact is not None:
             mu_e, sig_e = exact
             lo, med, hi = np.quantile(mu_e, [0.05, 0.5, 0.95])
@@ -134,8 +138,13 @@ def summarise(df):
                         "cover_q95_90": g["cover_q95"].mean(), "mse_log_raw": g["mse_raw"].mean(),
                         "mse_log_pooled": g["mse_pooled"].mean()})
     out["pooled_better"] = (df["mse_pooled"] < df["mse_raw"]).groupby([df["J"], df["param"]]).mean()
-    if "ul_frac" in df:
+    if "ul_frac" in df:  # per unit: MSE where the term is resolved / an upper limit
         out["ul_frac"] = g["ul_frac"].mean()
+        n_res = g["n_units"].sum() - g["n_ul"].sum()
+        out["mse_resolved_raw"] = g["sse_raw_resolved"].sum() / n_res
+        out["mse_resolved_pooled"] = g["sse_pooled_resolved"].sum() / n_res
+        out["mse_ul_raw"] = g["sse_raw_ul"].sum() / g["n_ul"].sum()
+        out["mse_ul_pooled"] = g["sse_pooled_ul"].sum() / g["n_ul"].sum()
     if "cover_median_exact" in df:
         out["cover_median_exact"] = g["cover_median_exact"].mean()
         out["cover_q95_exact"] = g["cover_q95_exact"].mean()
