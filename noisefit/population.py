@@ -25,6 +25,18 @@ The per-unit ``ess`` (effective number of draws behind the estimate at the poste
 ``(sum w)^2 / sum w^2``) says when the reweighting is thin: below ~20 the population is much
 narrower than that unit's posterior, and the unit needs more draws.
 
+Terms no unit resolves
+----------------------
+Where a unit's posterior of a parameter is an upper limit (``Posterior.upper_limits``: its
+lower tail reaches the prior's knee), its likelihood is flat below the bound, and it says
+nothing about how low the population lies. One unit that resolves the term bounds the
+population from below; where **no unit** does, the hyperposterior's lower side is set by how
+far the units' draws happen to reach, not by the data. Such a parameter's population answers
+are upper limits (``ParamFit.upper_limit``): ``summary()`` gives them as (0, upper bound),
+and ``check()`` calls a lower-bound claim about it ("rrw:typ>=...") "undecided" whatever
+the draws say, with the reason in its ``note``. An upper-bound claim keeps its verdict: the
+upper side is the data's.
+
 Hyperpriors (documented, and the calibration in benchmarks/README.md is for these)
 ---------------------------------------------------------------------------------
 - ``mu``: uniform on the union of the units' prior ranges of that parameter (log10 of the
@@ -84,7 +96,8 @@ class UnitDraws(NamedTuple):
 
     log10 : (S, d) log10 parameters (rate units); logprior : (S, d) the unit prior's marginal
     log density of each parameter at the draws (density of log10 values); names : the d names;
-    bounds : (d, 2) the prior's log10 bounds; units : the data's rate units.
+    bounds : (d, 2) the prior's log10 bounds; units : the data's rate units; upper_limit : the
+    names whose posterior is an upper limit (module docs, "Terms no unit resolves").
     """
 
     unit: str
@@ -94,6 +107,7 @@ class UnitDraws(NamedTuple):
     logprior: np.ndarray
     bounds: np.ndarray
     units: str
+    upper_limit: tuple = ()
 
 
 def unit_draws(post, unit: str = "", channel: str = "") -> UnitDraws:
@@ -101,8 +115,10 @@ def unit_draws(post, unit: str = "", channel: str = "") -> UnitDraws:
     from noisefit.fleet import draws_of
 
     d = draws_of(post)
-    return UnitDraws(unit, channel, tuple(str(n) for n in d["names"]), d["log10"], d["logprior"],
-                     np.log10(d["prior_bounds"]), post.units or "")
+    names = tuple(str(n) for n in d["names"])
+    ul = post.upper_limits or {}
+    return UnitDraws(unit, channel, names, d["log10"], d["logprior"], np.log10(d["prior_bounds"]),
+                     post.units or "", tuple(n for n in names if ul.get(n, False)))
 
 
 def from_fleet(result, method: str = "avar") -> list[UnitDraws]:
@@ -116,9 +132,10 @@ def from_fleet(result, method: str = "avar") -> list[UnitDraws]:
     out = []
     for _, r in t.iterrows():
         d = result.draws(r["key"])
-        out.append(UnitDraws(str(r["unit"]), str(r["channel"]), tuple(str(n) for n in d["names"]),
-                             d["log10"], d["logprior"], np.log10(d["prior_bounds"]),
-                             str(d["units"]) or str(r.get("units", ""))))
+        names = tuple(str(n) for n in d["names"])
+        out.append(UnitDraws(str(r["unit"]), str(r["channel"]), names, d["log10"], d["logprior"],
+                             np.log10(d["prior_bounds"]), str(d["units"]) or str(r.get("units", "")),
+                             tuple(n for n in names if bool(r.get(f"{n}_upper_limit", False)))))
     return out
 
 
@@ -172,7 +189,8 @@ class ParamFit:
 
     mu, log_sigma : the fine grid (decades); logpost : (len(mu), len(log_sigma)) normalised log
     cell masses; mu_draws, sigma_draws : draws from it; unit_loglik : (units, grid) the
-    reweighted unit evidences; ess : per unit, effective draws at the posterior mode.
+    reweighted unit evidences; ess : per unit, effective draws at the posterior mode;
+    n_upper_limit : how many of the units give only an upper limit of this parameter.
     """
 
     name: str
@@ -185,6 +203,13 @@ class ParamFit:
     ess: np.ndarray
     x: list
     lq: list
+    n_upper_limit: int = 0
+
+    @property
+    def upper_limit(self) -> bool:
+        """True where no unit resolves the parameter: the population answers are upper limits
+        (module docs, "Terms no unit resolves")."""
+        return self.n_upper_limit == len(self.x)
 
     def quantile_draws(self, q: float) -> np.ndarray:
         """Draws of the population's q-quantile of log10(theta)."""
@@ -221,9 +246,10 @@ def _grid_eval(x, lq, mu, ls, mu_range, scale):
 
 def fit_param(name: str, x: Sequence[np.ndarray], lq: Sequence[np.ndarray], mu_range, *,
               sigma_scale: float = SIGMA_SCALE, n_draws: int = 4000, seed=0,
-              coarse=_COARSE, fine=_FINE) -> ParamFit:
+              coarse=_COARSE, fine=_FINE, n_upper_limit: int = 0) -> ParamFit:
     """Hyperposterior of (mu, sigma) for one parameter from the units' draws `x` (log10) and
-    their prior log densities `lq` (see the module docs)."""
+    their prior log densities `lq` (see the module docs); `n_upper_limit` of the units give
+    only an upper limit of it."""
     rng = np.random.default_rng(seed)
     x = [np.asarray(v, dtype=float) for v in x]
     lq = [np.asarray(v, dtype=float) for v in lq]
@@ -254,7 +280,7 @@ def fit_param(name: str, x: Sequence[np.ndarray], lq: Sequence[np.ndarray], mu_r
         a = -0.5 * ((xi - mu[im]) / 10.0 ** ls[jm]) ** 2 - lqi
         wi = np.exp(a - a.max())
         ess.append(wi.sum() ** 2 / np.sum(wi ** 2))
-    return ParamFit(name, mu, ls, lp, mu_d, sig_d, ll, np.array(ess), x, lq)
+    return ParamFit(name, mu, ls, lp, mu_d, sig_d, ll, np.array(ess), x, lq, int(n_upper_limit))
 
 
 # --------------------------------------------------------------------------------------------
@@ -333,7 +359,10 @@ class PopulationFit:
 
     def summary(self):
         """One row per parameter and statistic (median, each quantile, sigma): the posterior
-        median and `interval` credible bounds, in rate units and datasheet units."""
+        median and `interval` credible bounds, in rate units and datasheet units;
+        ``units_upper_limit`` counts the units that give only an upper limit of the parameter,
+        and where that is all of them (``upper_limit``) the quantiles are given as (0, upper
+        bound) (module docs, "Terms no unit resolves")."""
         import pandas as pd
 
         a = (1 - self.interval) / 2
@@ -343,14 +372,18 @@ class PopulationFit:
             for q in self.quantiles:
                 v = 10.0 ** pf.quantile_draws(q)
                 lo, med, hi = np.quantile(v, [a, 0.5, 1 - a])
+                if pf.upper_limit:
+                    lo, hi = 0.0, float(np.quantile(v, self.interval))
                 stat = "median (typ)" if q == 0.5 else f"q{100 * q:g}"
                 rows.append(dict(param=name, statistic=stat, value=med, lo=lo, hi=hi,
                                  quantity=quantity, datasheet=med * factor, datasheet_lo=lo * factor,
-                                 datasheet_hi=hi * factor, datasheet_unit=dunit, n_units=len(self.units)))
+                                 datasheet_hi=hi * factor, datasheet_unit=dunit, n_units=len(self.units),
+                                 units_upper_limit=pf.n_upper_limit, upper_limit=pf.upper_limit))
             lo, med, hi = np.quantile(pf.sigma_draws, [a, 0.5, 1 - a])
             rows.append(dict(param=name, statistic="sigma (decades)", value=med, lo=lo, hi=hi,
                              quantity=quantity, datasheet=np.nan, datasheet_lo=np.nan,
                              datasheet_hi=np.nan, datasheet_unit="", n_units=len(self.units),
+                             units_upper_limit=pf.n_upper_limit, upper_limit=pf.upper_limit,
                              min_ess=float(pf.ess.min())))
         return pd.DataFrame(rows)
 
@@ -418,8 +451,13 @@ class PopulationFit:
                 p = float(cellp @ np.prod(meets, axis=1))
             else:  # new
                 p = p_new
-            row.update(p_holds=p, verdict="consistent" if p >= level else "inconsistent"
-                       if p <= 1 - level else "undecided", level=level, p_new_unit=p_new,
+            verdict = "consistent" if p >= level else "inconsistent" if p <= 1 - level else "undecided"
+            note = ""
+            if pf.upper_limit:
+                note = f"no unit resolves {name}: the population is an upper limit"
+                if not upper:  # a lower bound is about the side the data do not see
+                    verdict = "undecided"
+            row.update(p_holds=p, verdict=verdict, note=note, level=level, p_new_unit=p_new,
                        fraction_units=float(frac.mean()), fraction_lo=float(np.quantile(frac, a)),
                        fraction_hi=float(np.quantile(frac, 1 - a)), n_units=len(self.units))
             rows.append(row)
@@ -486,6 +524,7 @@ def fit(units, *, params: str | Sequence[str] | None = None, group_by: str | Cal
     fits = {}
     for k, name in enumerate(names):
         xs, lqs, lo, hi = [], [], np.inf, -np.inf
+        n_ul = sum(name in u.upper_limit for u in units)
         for u in units:
             j = u.names.index(name)
             S = u.log10.shape[0]
@@ -494,6 +533,7 @@ def fit(units, *, params: str | Sequence[str] | None = None, group_by: str | Cal
             lqs.append(u.logprior[take, j])
             lo, hi = min(lo, u.bounds[j, 0]), max(hi, u.bounds[j, 1])
         fits[name] = fit_param(name, xs, lqs, (lo, hi), sigma_scale=sigma_scale,
-                               seed=np.random.SeedSequence([int(seed), k]).generate_state(1)[0])
+                               seed=np.random.SeedSequence([int(seed), k]).generate_state(1)[0],
+                               n_upper_limit=n_ul)
     return PopulationFit(fits, units, rate_units.pop(), tuple(quantiles), float(max_quantile),
                          float(interval), bias_convention, int(seed))

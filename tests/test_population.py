@@ -129,3 +129,30 @@ def test_claims_verdicts_and_groups():
         fits["gx"].check("bias_instability:typ<=5 deg/h")
     with pytest.raises(ValueError, match="different rate units"):
         pop.fit([units[0], units[1]._replace(units="g")])
+
+
+def test_a_term_no_unit_resolves_is_an_upper_limit_of_the_population(case):
+    # Units flagged as upper limits (their likelihood flat below a bound, as a posterior's
+    # upper_limits says): with every unit flagged the population's lower side is not the data's,
+    # so its quantiles are (0, the 90% quantile) and a lower-bound claim cannot be decided;
+    # one resolved unit makes it a two-sided answer again (module docs).
+    y, s, _, _ = case
+    units = _units(y, s, 400, np.random.default_rng(5))
+    flagged = [u._replace(upper_limit=("N",)) for u in units]
+    f_all = pop.fit(flagged, seed=0)
+    f_one = pop.fit([units[0]] + flagged[1:], seed=0)
+    assert f_all.params["N"].upper_limit and not f_one.params["N"].upper_limit
+    assert f_one.params["N"].n_upper_limit == len(units) - 1
+    s_all, s_one = f_all.summary(), f_one.summary()
+    med_all = s_all[s_all["statistic"] == "median (typ)"].iloc[0]
+    med_one = s_one[s_one["statistic"] == "median (typ)"].iloc[0]
+    q90 = np.quantile(10.0 ** f_all.params["N"].quantile_draws(0.5), 0.9)
+    assert med_all["lo"] == 0.0 and med_all["hi"] == pytest.approx(q90, rel=1e-12)
+    assert med_one["lo"] > 0 and not med_one["upper_limit"]
+    # far below every draw a ">=" claim would be "consistent"; with no unit resolving N it is not
+    low = 10.0 ** (y.min() - 3) * 60  # deg/sqrt(h) per deg/s/sqrt(s) unit of N
+    claims = [f"arw:typ>={low:.3g} deg/sqrt(h)", f"arw:typ<={low:.3g} deg/sqrt(h)"]
+    c_all, c_one = f_all.check(claims), f_one.check(claims)
+    assert list(c_one["verdict"]) == ["consistent", "inconsistent"]
+    assert list(c_all["verdict"]) == ["undecided", "inconsistent"]
+    assert "no unit resolves N" in c_all["note"].iloc[0] and c_one["note"].iloc[0] == ""
