@@ -9,7 +9,8 @@ Execution
 ---------
 Tasks go to any :class:`concurrent.futures.Executor` (``executor=``; ``"serial"`` runs them in
 this process). Without one, a local ``dask.distributed`` cluster is started (processes, one
-thread each, one worker per core) and closed at the end; ``scheduler="tcp://host:port"``
+thread each, one worker per core, with glibc's own malloc thresholds and no profiler:
+``_local_worker_config``) and closed at the end; ``scheduler="tcp://host:port"``
 connects to a running cluster instead (``dask scheduler`` / ``dask worker`` on the machines;
 the workers need noisefit installed and read the files at the same paths).
 
