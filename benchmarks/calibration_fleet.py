@@ -2,6 +2,7 @@
 median and 95th percentile over simulated lots, and pooled vs unpooled per-unit error.
 
     python benchmarks/calibration_fleet.py --mode gaussian --sizes 10,30,100 --lots 100
+    python benchmarks/calibration_fleet.py --mode exact --sizes 100 --lots 500 --first-lot 200
     python benchmarks/calibration_fleet.py --mode avar --sizes 10 --lots 20 [--scheduler tcp://...] [--out rows.csv]
 
 --mode gaussian: each unit's log10 parameter is observed through a Gaussian likelihood
@@ -11,11 +12,13 @@ median and 95th percentile over simulated lots, and pooled vs unpooled per-unit 
   lot (y_i ~ Normal(mu, sqrt(sigma^2 + s_i^2)) on a fine grid, same hyperpriors): its coverage
   (`*_exact`) is what a perfect population layer would get on these lots, and `dmed` is the
   reweighted median of mu minus the exact one, in half-widths of the exact 90% interval.
+--mode exact: the same lots, the exact posterior alone (no population fit): the frequentist
+  coverage of the hierarchical model's intervals under these hyperpriors, for many lots.
 --mode avar: simulated --minutes long (default 60) 100 Hz gyros whose N, B, K are log-normal
   across units (median arw 0.25 deg/sqrt(h), BI 5 deg/h, RRW --rrw deg/h/sqrt(h); sd 0.15, 0.2,
   0.25 decade), each analysed by avar_posterior through analyze_many (local cluster or
   --scheduler), then pooled: end to end. With the defaults (--rrw 40) the K slope crosses the
-  bias floor at ~170 s and K dominates the last three octaves of an hour. With --minutes 15 it
+  bias floor at ~170 s and K dominates the last octaves of an hour. With --minutes 15 it
   has one octave, and with --rrw 8 (crossing at ~4,200 s) none: K is then an upper limit in most
   units (the `ul_frac` column: the share of the lot's units whose posterior of the parameter is
   an upper limit), and its unpooled median sits where the unit prior's knee puts it.
@@ -84,10 +87,14 @@ def lot_rows(mode, J, lot, seed, ex, mu=MU, n_samples=360000):
 
     rng = np.random.default_rng([seed, J, lot])
     exact, ul = None, {}
-    if mode == "gaussian":
+    if mode in ("gaussian", "exact"):
         units, truth, (y, s) = gaussian_lot(J, rng)
         names = ["N"]
         exact = exact_draws(y, s, rng)
+        if mode == "exact":
+            mu_e, sig_e = exact
+            return [dict(J=J, lot=lot, param="N", cover_median_exact=_cover(mu_e, mu["N"]),
+                         cover_q95_exact=_cover(mu_e + 1.6449 * sig_e, mu["N"] + 1.6449 * SD["N"]))]
     else:
         from noisefit.params import NoiseParams
         names = ["N", "B", "K"]
@@ -134,10 +141,13 @@ def summarise(df):
     import pandas as pd
 
     g = df.groupby(["J", "param"])
-    out = pd.DataFrame({"lots": g.size(), "cover_median_90": g["cover_median"].mean(),
-                        "cover_q95_90": g["cover_q95"].mean(), "mse_log_raw": g["mse_raw"].mean(),
-                        "mse_log_pooled": g["mse_pooled"].mean()})
-    out["pooled_better"] = (df["mse_pooled"] < df["mse_raw"]).groupby([df["J"], df["param"]]).mean()
+    out = pd.DataFrame({"lots": g.size()})
+    if "cover_median" in df:
+        out["cover_median_90"] = g["cover_median"].mean()
+        out["cover_q95_90"] = g["cover_q95"].mean()
+        out["mse_log_raw"] = g["mse_raw"].mean()
+        out["mse_log_pooled"] = g["mse_pooled"].mean()
+        out["pooled_better"] = (df["mse_pooled"] < df["mse_raw"]).groupby([df["J"], df["param"]]).mean()
     if "ul_frac" in df:  # per unit: MSE where the term is resolved / an upper limit
         out["ul_frac"] = g["ul_frac"].mean()
         n_res = g["n_units"].sum() - g["n_ul"].sum()
@@ -148,6 +158,7 @@ def summarise(df):
     if "cover_median_exact" in df:
         out["cover_median_exact"] = g["cover_median_exact"].mean()
         out["cover_q95_exact"] = g["cover_q95_exact"].mean()
+    if "dmed" in df:
         out["dmed_mean"] = g["dmed"].mean()
         out["dmed_sd"] = g["dmed"].std()
     out["cover_se"] = np.sqrt(0.9 * 0.1 / out["lots"])
@@ -156,7 +167,7 @@ def summarise(df):
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--mode", choices=("gaussian", "avar"), default="gaussian")
+    ap.add_argument("--mode", choices=("gaussian", "exact", "avar"), default="gaussian")
     ap.add_argument("--sizes", default="10,30,100")
     ap.add_argument("--lots", type=int, default=100)
     ap.add_argument("--seed", type=int, default=0)
