@@ -9,8 +9,15 @@ Priors (log-uniform in each parameter, on the box; :func:`model_prior`):
 * ``Sinusoid.f0``: ``[4/T, 0.5/dt]`` Hz (a period longer than a quarter of the record is a
   drift; above Nyquist the interval means alias);
 * ``LowPass.a``: ``[1e-3, 0.995]``.
-* ``FlickerPM.h1``: ``[1e-4, 100] x min over tau of avar / u_h1(tau)`` [u^2 s^2], u_h1 its
-  AVAR per unit h1 (the factors of the amplitudes' 0.01 and 10, squared: h1 is a variance).
+* ``FlickerPM.h1``: ``[1e-4, 100] x cap``, ``cap = min over tau of avar / u_h1(tau)``
+  [u^2 s^2], u_h1 its AVAR per unit h1 (the factors of the amplitudes' 0.01 and 10, squared:
+  h1 is a variance), with a knee at ``cap`` of power 1 (``LogUniformPrior.knee_power``):
+  log-uniform above the h1 that alone explains the AVAR at its most constraining tau and
+  uniform in h1 below it, the default prior's rule for the five (uniform in the variance a
+  term adds). Without the knee, white PM's knee held Q up while h1, on the same tau^-1 slope
+  of the ADEV, had four flat decades below: on 37 clocks with all five power laws, h1's 90%
+  interval covered its truth in 0.73, with 6 upper limits below the truth
+  (benchmarks/README.md, clock calibration).
 
 The start takes the shapes (Tc, f0, a, L) from a grid and the amplitudes from a weighted
 non-negative least-squares fit of the mean curve (weights ``1 / (avar sqrt(2/edf))``);
@@ -46,7 +53,7 @@ def model_prior(av, model: AvarModel, base: LogUniformPrior | None = None) -> Lo
     avar = np.asarray(av.avar, dtype=float)
     T = av.n_samples * av.dt
     amp = (0.01 * math.sqrt(avar.min()), 10.0 * math.sqrt(avar.max()))
-    bounds, knee = dict(base.bounds), dict(base.knee)
+    bounds, knee, power = dict(base.bounds), dict(base.knee), dict(base.knee_power)
     if "N" in bounds and any(t.IS_FILTER for t in model.extra):
         bounds["N"] = _filtered_n_bounds(av, model)
     for key, t in zip(model.keys, model.extra):
@@ -61,7 +68,10 @@ def model_prior(av, model: AvarModel, base: LogUniformPrior | None = None) -> Lo
         elif isinstance(t, theory.FlickerPM):
             cap = float(np.min(avar / _fpm_unit_np(av, t)))
             bounds[f"{key}.h1"] = (1e-4 * cap, 100.0 * cap)
-    return LogUniformPrior({n: bounds[n] for n in model.names}, knee)
+            knee[f"{key}.h1"], power[f"{key}.h1"] = cap, 1.0
+    names = model.names
+    return LogUniformPrior({n: bounds[n] for n in names}, {n: k for n, k in knee.items() if n in names},
+                           {n: p for n, p in power.items() if n in names})
 
 
 def _filtered_n_bounds(av, model: AvarModel) -> tuple[float, float]:

@@ -230,7 +230,7 @@ def _stand_in_max(av, mm: ModelMax, name: str, kind: str, bound: float, taus):
     b_lo = prior.bounds[name][0]
     if bound <= b_lo * 1.01:
         return math.nan, math.nan
-    held = LogUniformPrior({**prior.bounds, name: (b_lo, bound)}, prior.knee)
+    held = prior.with_bounds({**prior.bounds, name: (b_lo, bound)})
     vals = dict(zip(mm.model.names, 10.0 ** np.asarray(mm.x, float)))
     held_val = min(vals[name], bound) * 0.99
     # the stand-in carries the plateau AVAR taken off the term (its peak is GM_PEAK sigma^2)

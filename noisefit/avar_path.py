@@ -316,8 +316,7 @@ def _given_model(fit_av, components, extra, prior):
     mprior = None
     if prior is not None:
         base = am.model_prior(fit_av, model)
-        mprior = LogUniformPrior({n: prior.bounds.get(n, base.bounds[n]) for n in model.names},
-                                 {n: prior.knee[n] for n in model.names if n in prior.knee})
+        mprior = prior.with_bounds({n: prior.bounds.get(n, base.bounds[n]) for n in model.names})
     return am.fit_max(fit_av, model, mprior, fixed_l=True)
 
 

@@ -300,9 +300,9 @@ def _with_extra_terms(prior, user_prior, av, terms, names, n_used: int, dt_used:
     bounds = default_extra_bounds(av, terms, n_used, dt_used)
     if isinstance(user_prior, LogUniformPrior):
         bounds.update({k: v for k, v in user_prior.bounds.items() if k in bounds})
-    knee = ({k: v for k, v in user_prior.knee.items() if k in bounds}
-            if isinstance(user_prior, LogUniformPrior) else {})
-    prior = LogUniformPrior({**prior.bounds, **bounds}, {**prior.knee, **knee})
+    user = user_prior.with_bounds(bounds) if isinstance(user_prior, LogUniformPrior) else None
+    prior = LogUniformPrior({**prior.bounds, **bounds}, {**prior.knee, **(user.knee if user else {})},
+                            {**prior.knee_power, **(user.knee_power if user else {})})
     names = (*names, *extra_param_names(terms))
     x_extra = np.array([math.log10(max(float(getattr(t, f.name)), 1e-300))
                         for t in terms for f in dataclasses.fields(t) if f.name != "L"])

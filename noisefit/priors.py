@@ -64,10 +64,16 @@ class LogUniformPrior:
     1992, variance components). Normalised on the box: the integral of the shape over
     log10(theta) is ``ln(theta^2 + theta_0^2) / (2 ln 10)`` between the bounds. Only the
     named parameters are sampled; any other is fixed at zero.
+
+    ``knee_power``: ``{name: p}`` for a parameter whose variance contribution goes as
+    theta^p rather than theta^2, so that the shape ``theta^p / (theta^p + theta_0^p)`` is
+    still uniform in that contribution below the knee: p = 1 for a coefficient that is
+    itself a variance (flicker PM's h1, whose AVAR is linear in it); 2 where not named.
     """
 
     bounds: Mapping[str, tuple[float, float]]
     knee: Mapping[str, float] | None = None
+    knee_power: Mapping[str, float] | None = None
 
     def __post_init__(self):
         if not isinstance(self.bounds, Mapping) or not self.bounds:
@@ -96,6 +102,17 @@ class LogUniformPrior:
                 raise ValueError(f"knee[{name!r}] = {k!r}: give a finite theta_0 > 0 in the "
                                  "parameter's rate units")
         object.__setattr__(self, "knee", {n: float(knee[n]) for n in order if n in knee})
+        power = {} if self.knee_power is None else self.knee_power
+        if not isinstance(power, Mapping):
+            raise TypeError(f"knee_power must be a dict name -> p, not {type(power).__name__}")
+        for name, p in power.items():
+            if name not in self.knee:
+                raise ValueError(f"knee_power[{name!r}] names a parameter without a knee; give "
+                                 f"knee[{name!r}] too (knees: {list(self.knee)})")
+            if not (isinstance(p, (int, float, np.floating)) and math.isfinite(p) and p > 0):
+                raise ValueError(f"knee_power[{name!r}] = {p!r}: give a power > 0 (2 for an "
+                                 "amplitude, 1 for a variance coefficient)")
+        object.__setattr__(self, "knee_power", {n: float(power[n]) for n in order if n in power})
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -114,42 +131,50 @@ class LogUniformPrior:
             raise ValueError(f"prior has no bounds for {missing}; give bounds for every "
                              f"component in components={''.join(names)!r}")
         return LogUniformPrior({n: self.bounds[n] for n in names},
-                               {n: self.knee[n] for n in names if n in self.knee})
+                               {n: self.knee[n] for n in names if n in self.knee},
+                               {n: self.knee_power[n] for n in names if n in self.knee_power})
+
+    def with_bounds(self, bounds: Mapping[str, tuple[float, float]]) -> LogUniformPrior:
+        """A prior on `bounds` that keeps this one's knees (and their powers) for the names
+        both have."""
+        return LogUniformPrior(bounds, {n: k for n, k in self.knee.items() if n in bounds},
+                               {n: p for n, p in self.knee_power.items() if n in bounds})
 
     @functools.cached_property
     def _terms(self):
         """Computed once per prior (logpdf runs at every sampler step): log10 bounds (d, 2),
-        knee^2 (d,) (0 without one), lo^2 (d,), the log CDF span ln((hi^2 + k^2) / (lo^2 +
-        k^2)) (d,) and the log normaliser of each density (d,)."""
+        the knee powers p (d,), knee^p (d,) (0 without one), lo^p (d,), the log CDF span
+        ln((hi^p + k^p) / (lo^p + k^p)) (d,) and the log normaliser of each density (d,)."""
         lb = self.log10_bounds
-        k2 = np.array([self.knee.get(n, 0.0) ** 2 for n in self.names])
-        lo2, hi2 = 10.0 ** (2 * lb[:, 0]), 10.0 ** (2 * lb[:, 1])
-        span = np.log1p((hi2 - lo2) / (lo2 + k2))
-        norm = np.where(k2 > 0, np.log(span / (2 * np.log(10))), np.log(lb[:, 1] - lb[:, 0]))
-        return lb, k2, lo2, span, norm
+        p = np.array([self.knee_power.get(n, 2.0) for n in self.names])
+        kp = np.array([self.knee.get(n, 0.0) for n in self.names]) ** p
+        lop, hip = 10.0 ** (p * lb[:, 0]), 10.0 ** (p * lb[:, 1])
+        span = np.log1p((hip - lop) / (lop + kp))
+        norm = np.where(kp > 0, np.log(span / (p * np.log(10))), np.log(lb[:, 1] - lb[:, 0]))
+        return lb, p, kp, lop, span, norm
 
     def logpdf(self, x: np.ndarray) -> np.ndarray:
         """Log density of log10 parameters `x` (shape (..., d), order :attr:`names`)."""
         x = np.asarray(x, dtype=float)
-        lb, k2, _, _, norm = self._terms
+        lb, p, kp, _, _, norm = self._terms
         if x.shape[-1] != len(lb):
             raise ValueError(f"x has {x.shape[-1]} columns; the prior has {len(lb)} ({self.names})")
         inside = np.all((x >= lb[:, 0]) & (x <= lb[:, 1]), axis=-1)
         xc = np.clip(x, lb[:, 0], lb[:, 1])
-        # log(theta^2 / (theta^2 + k^2)) = -log1p(k^2 / theta^2)
-        shape = -np.log1p(k2 * 10.0 ** (-2 * xc))
+        # log(theta^p / (theta^p + k^p)) = -log1p(k^p / theta^p)
+        shape = -np.log1p(kp * 10.0 ** (-p * xc))
         return np.where(inside, np.sum(shape - norm, axis=-1), -np.inf)
 
     def sample(self, n: int, seed=None) -> np.ndarray:
         """`n` draws of the log10 parameters, shape (n, d) (inverse CDF, exact)."""
         rng = as_generator(seed)
-        lb, k2, lo2, span, _ = self._terms
+        lb, p, kp, lop, span, _ = self._terms
         u = rng.uniform(size=(int(n), len(lb)))
-        # CDF of the knee shape is proportional to ln(theta^2 + k^2): invert it
-        t2 = (lo2 + k2) * np.exp(u * span) - k2
-        knee_draw = 0.5 * np.log10(np.maximum(t2, lo2))
+        # CDF of the knee shape is proportional to ln(theta^p + k^p): invert it
+        tp = (lop + kp) * np.exp(u * span) - kp
+        knee_draw = np.log10(np.maximum(tp, lop)) / p
         flat_draw = lb[:, 0] + u * (lb[:, 1] - lb[:, 0])
-        return np.where(k2 > 0, knee_draw, flat_draw)
+        return np.where(kp > 0, knee_draw, flat_draw)
 
     def clip(self, x: np.ndarray, margin: float = 1e-6) -> np.ndarray:
         """`x` (log10) moved inside the box by at least `margin` decades."""

@@ -236,6 +236,36 @@ def test_knee_prior_density_and_draws_against_closed_form():
         nfpriors.LogUniformPrior({"N": (1e-4, 1.0)}, knee={"N": -1.0})
 
 
+def test_knee_of_power_one_against_closed_form():
+    # A variance coefficient (flicker PM's h1): density of log10(h) is c h / (h + k) on the
+    # box, CDF ln((h + k) / (lo + k)) / ln((hi + k) / (lo + k)) (elementary integral); the
+    # same oracle checks as the power-2 knee above. The power travels with subset/with_bounds.
+    import scipy.integrate
+    import scipy.stats
+
+    lo, hi, k = 1e-26, 1e-20, 3e-23
+    name = "FlickerPM.h1"
+    prior = nfpriors.LogUniformPrior({"N": (1e-4, 1.0), name: (lo, hi)}, knee={name: k},
+                                     knee_power={name: 1})
+
+    def cdf(t):
+        return np.log((10 ** t + k) / (lo + k)) / np.log((hi + k) / (lo + k))
+
+    def pdf(t):
+        return np.exp(prior.logpdf(np.array([[-2.0, t]]))[0]) * 4.0
+
+    total, _ = scipy.integrate.quad(pdf, -26, -20, points=[np.log10(k)], limit=200)
+    assert total == pytest.approx(1.0, rel=1e-9)
+    for t in (-25.0, -23.0, -22.5, -21.0):
+        h = 1e-5
+        assert pdf(t) == pytest.approx((cdf(t + h) - cdf(t - h)) / (2 * h), rel=1e-6)
+    assert scipy.stats.kstest(prior.sample(20000, seed=3)[:, 1], cdf).pvalue > 0.01
+    assert prior.subset([name]).knee_power == {name: 1.0}
+    assert prior.with_bounds({name: (lo, 1e-21)}).knee_power == {name: 1.0}
+    with pytest.raises(ValueError, match="without a knee"):
+        nfpriors.LogUniformPrior({"N": (1e-4, 1.0)}, knee_power={"N": 1})
+
+
 def _white_curve():
     tau = 0.01 * 2.0 ** np.arange(4, 14)
     return nf.AllanVariance.from_curve(tau, 1e-4 / tau, 2**15, 0.01)
