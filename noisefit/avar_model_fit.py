@@ -15,9 +15,9 @@ Priors (log-uniform in each parameter, on the box; :func:`model_prior`):
   log-uniform above the h1 that alone explains the AVAR at its most constraining tau and
   uniform in h1 below it, the default prior's rule for the five (uniform in the variance a
   term adds). Without the knee, white PM's knee held Q up while h1, on the same tau^-1 slope
-  of the ADEV, had four flat decades below: on 37 clocks with all five power laws, h1's 90%
-  interval covered its truth in 0.73, with 6 upper limits below the truth
-  (benchmarks/README.md, clock calibration).
+  of the ADEV, had four flat decades below: on 120 clocks with all five power laws and the
+  default prior, h1's 90% interval covered its truth in 0.733, with 17 upper limits below
+  the truth; with it 0.867 and 1 (benchmarks/README.md, clock calibration).
 
 The start takes the shapes (Tc, f0, a, L) from a grid and the amplitudes from a weighted
 non-negative least-squares fit of the mean curve (weights ``1 / (avar sqrt(2/edf))``);
