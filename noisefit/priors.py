@@ -147,7 +147,7 @@ class LogUniformPrior:
         ln((hi^p + k^p) / (lo^p + k^p)) (d,) and the log normaliser of each density (d,)."""
         lb = self.log10_bounds
         p = np.array([self.knee_power.get(n, 2.0) for n in self.names])
-        kp = np.array([self.knee.get(n, 0.0) for n in self.names]) ** p
+        kp = np.array([self.knee.get(n, 0.0) ** self.knee_power.get(n, 2.0) for n in self.names])
         lop, hip = 10.0 ** (p * lb[:, 0]), 10.0 ** (p * lb[:, 1])
         span = np.log1p((hip - lop) / (lop + kp))
         norm = np.where(kp > 0, np.log(span / (p * np.log(10))), np.log(lb[:, 1] - lb[:, 0]))
