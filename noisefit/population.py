@@ -52,19 +52,8 @@ in datasheet units they are multiplied by the quantity's factor
 (:func:`noisefit.datasheet.datasheet_factor`, i.e. ``NoiseParams.to_datasheet``; the bias
 instability is read as the ADEV floor 0.664 B unless ``bias_convention="coefficient"``).
 
-Claims take a statistic after the quantity:
-
-    "arw:typ<=0.3 deg/sqrt(h)"   the population median                   (typ)
-    "arw:max<=0.5 deg/sqrt(h)"   the population max_quantile, default 0.95 (max)
-    "arw:q99<=0.6 deg/sqrt(h)"   a stated quantile (q99, q95, p99.9, ...)
-    "arw:all<=0.5 deg/sqrt(h)"   every unit of this lot
-    "arw:new<=0.5 deg/sqrt(h)"   a new unit from the population
-
-``p_holds`` is the posterior probability that the claim holds; the verdict is ``consistent`` if
-``p_holds >= level``, ``inconsistent`` if ``p_holds <= 1 - level``, else ``undecided`` (the
-rule of :func:`noisefit.check_datasheet`). Each row also gives ``p_new_unit`` (P(a new unit
-meets the bound)) and ``fraction_units`` (expected fraction of this lot's units that meet it,
-with its interval).
+Claims (``"arw:typ<=0.3 deg/sqrt(h)"``, ...) are read by :mod:`noisefit.population_claims`
+and judged by :meth:`PopulationFit.check`.
 """
 
 from __future__ import annotations
@@ -72,20 +61,24 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
-import operator
-import re
 from collections.abc import Callable, Sequence
 from typing import NamedTuple
 
 import numpy as np
 from scipy import special, stats
 
+from noisefit.population_claims import (  # noqa: F401  (public names kept at their old path)
+    CLAIM_OPS,
+    PopulationClaim,
+    claim_quantile,
+    parse_population_claim,
+)
+
 __all__ = ["UnitDraws", "unit_draws", "from_fleet", "fit", "PopulationFit", "ParamFit",
            "PopulationClaim", "parse_population_claim", "SIGMA_SCALE"]
 
 SIGMA_SCALE = 0.5  # half-Cauchy scale of sigma, decades
 LOG_SIGMA_RANGE = (-3.0, math.log10(5.0))
-_OPS = {"<=": operator.le, "<": operator.lt, ">=": operator.ge, ">": operator.gt}
 _COARSE = (61, 41)
 _FINE = (101, 61)
 _LN10 = math.log(10.0)
@@ -284,48 +277,6 @@ def fit_param(name: str, x: Sequence[np.ndarray], lq: Sequence[np.ndarray], mu_r
 
 
 # --------------------------------------------------------------------------------------------
-# Claims
-# --------------------------------------------------------------------------------------------
-
-class PopulationClaim(NamedTuple):
-    """``quantity:stat op value unit``; stat "typ", "max", "q<percent>", "all" or "new"."""
-
-    quantity: str
-    stat: str
-    text: str  # "op value unit", read by noisefit.datasheet.parse_claim
-
-    def __str__(self) -> str:
-        return f"{self.quantity}:{self.stat} {self.text}"
-
-
-_PCLAIM = re.compile(r"^\s*([A-Za-z_]+)\s*:\s*(typ|max|all|new|[qp]\d+(?:\.\d+)?)\s*(.*)$")
-
-
-def parse_population_claim(text: str) -> PopulationClaim:
-    """Read ``"arw:typ<=0.3 deg/sqrt(h)"`` (see the module docs for the statistics)."""
-    if isinstance(text, PopulationClaim):
-        return text
-    m = _PCLAIM.match(str(text))
-    if m is None:
-        raise ValueError(f"population claim {text!r}: write quantity:stat<=value unit, e.g. "
-                         "'arw:typ<=0.3 deg/sqrt(h)' (stat typ, max, q99, all or new)")
-    return PopulationClaim(m.group(1), m.group(2), m.group(3))
-
-
-def _stat_quantile(stat: str, max_quantile: float) -> float | None:
-    if stat == "typ":
-        return 0.5
-    if stat == "max":
-        return max_quantile
-    if stat[0] in "qp":
-        q = float(stat[1:]) / 100
-        if not 0 < q < 1:
-            raise ValueError(f"claim statistic {stat!r}: a percentile in (0, 100)")
-        return q
-    return None
-
-
-# --------------------------------------------------------------------------------------------
 # The fit over several parameters
 # --------------------------------------------------------------------------------------------
 
@@ -428,7 +379,7 @@ class PopulationFit:
                 raise ValueError(f"claim {raw!r} is about {name}, which was not pooled "
                                  f"(pooled: {', '.join(self.params)})")
             pf = self.params[name]
-            holds = _OPS[c.op]
+            holds = CLAIM_OPS[c.op]
             bound = math.log10(c.value / factor) if c.value > 0 else -np.inf  # log10 in rate units
             upper = c.op in ("<=", "<")
             z = (bound - pf.mu_draws) / pf.sigma_draws
@@ -439,7 +390,7 @@ class PopulationFit:
                               for xi, w in zip(pf.x, ws)], axis=1)
             cells = rng.choice(cellp.size, size=2000, p=cellp)
             frac = (rng.uniform(size=(cells.size, meets.shape[1])) < meets[cells]).mean(axis=1)
-            q = _stat_quantile(pc_.stat, self.max_quantile)
+            q = claim_quantile(pc_.stat, self.max_quantile)
             row = dict(claim=str(pc_), quantity=c.quantity, statistic=pc_.stat, quantile=q, unit=c.unit,
                        estimate=np.nan, lo=np.nan, hi=np.nan)
             if q is not None:
