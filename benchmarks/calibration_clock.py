@@ -17,7 +17,8 @@ tau fitted; the equal-tailed 90% interval must cover the truth 86-94% of the tim
 coefficient (binomial sd 0.021 at 200 datasets). ``--prior default`` runs the same datasets
 with the default prior instead (what a user gets: no prior given), its reported 90% intervals
 read as ``Posterior.interval`` gives them (an upper limit (0, q90) where the term is not
-resolved; ``upper_limit`` column), into results/calibration_clock_default.csv. Rows are appended to a CSV as they come
+resolved; ``upper_limit`` column), into results/calibration_clock_default.csv. Rows are
+appended to a CSV as they come
 (resumable; --shard k/K splits the datasets across processes, --workers / --scheduler run
 them on the fleet's executor layer).
 
@@ -87,24 +88,27 @@ def analyse(dataset: int, seed: int, prior: str = "matched") -> list[dict]:
         post = nf.avar_posterior(av, components="QNBKR", extra=("FlickerPM",), seed=dataset,
                                  tau_min=float(av.tau[0]), max_steps=8000, **given)
     seconds = time.perf_counter() - t0
-    ivl = post.interval(0.9)
+    reported = post.interval(0.9) if prior == "default" else None
     rows = []
     for h, v in truth_h.items():
         name = clock.H_TABLE[h][0]
-
-        def to_h(x, h=h, name=name):
-            x = np.asarray(x, dtype=float)
-            return x if h == "h1" else np.asarray(clock.params_to_h({name: x}, f_h=F_H)[h], dtype=float)
-
-        lo, med, hi = np.quantile(to_h(post.samples[name]), [0.05, 0.5, 0.95])
+        lo, med, hi = np.quantile(_to_h(post.samples[name], h), [0.05, 0.5, 0.95])
         row = {"dataset": dataset, "seed": seed, "coef": h, "truth": v, "median": med,
                "converged": int(bool(post.converged)), "seconds": round(seconds, 2)}
-        if prior == "default":  # the reported interval: (0, q90) where it is an upper limit
-            ul = bool(post.upper_limits.get(name, False))
-            lo, hi = (0.0 if ul else float(to_h(ivl[name][0])), float(to_h(ivl[name][1])))
-            row["upper_limit"] = int(ul)
+        if reported is not None:  # the reported interval: (0, q90) where it is an upper limit
+            lo, hi = (float(_to_h(b, h)) for b in reported[name])
+            row["upper_limit"] = int(bool(post.upper_limits.get(name, False)))
         rows.append({**row, "lo90": lo, "hi90": hi, "covered": int(lo <= v <= hi)})
     return rows
+
+
+def _to_h(x, h: str) -> np.ndarray:
+    """Values of the model parameter behind coefficient `h` mapped to `h` (h1 is FlickerPM.h1
+    itself)."""
+    x = np.asarray(x, dtype=float)
+    if h == "h1":
+        return x
+    return np.asarray(clock.params_to_h({clock.H_TABLE[h][0]: x}, f_h=F_H)[h], dtype=float)
 
 
 def run(n: int, seed: int, out: Path, shard: tuple[int, int], prior: str = "matched", **executor) -> None:

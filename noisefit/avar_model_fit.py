@@ -69,9 +69,7 @@ def model_prior(av, model: AvarModel, base: LogUniformPrior | None = None) -> Lo
             cap = float(np.min(avar / _fpm_unit_np(av, t)))
             bounds[f"{key}.h1"] = (1e-4 * cap, 100.0 * cap)
             knee[f"{key}.h1"], power[f"{key}.h1"] = cap, 1.0
-    names = model.names
-    return LogUniformPrior({n: bounds[n] for n in names}, {n: k for n, k in knee.items() if n in names},
-                           {n: p for n, p in power.items() if n in names})
+    return LogUniformPrior({n: bounds[n] for n in model.names}, knee, power)
 
 
 def _filtered_n_bounds(av, model: AvarModel) -> tuple[float, float]:
