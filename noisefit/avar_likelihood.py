@@ -37,6 +37,7 @@ pieces in NumPy/SciPy to say why.
 from __future__ import annotations
 
 import dataclasses
+import functools
 from typing import Any
 
 import jax
@@ -102,6 +103,18 @@ def _loglik_batch(x, T, U, avar, P, ex_idx):
 _value_and_grad = jax.jit(jax.value_and_grad(_loglik_one))
 
 
+
+@functools.lru_cache(maxsize=8)
+def _gap_free_tensor(m: tuple, n_samples: int, dt: float, overlapping: bool) -> np.ndarray:
+    """The covariance tensor of a gap-free record, once per (averaging factors, record length,
+    dt, estimator): it does not depend on the data, so the channels of a file and the units of
+    a lot of equal length share it (a fleet worker pays it once, not once per unit). Read-only."""
+    m = np.array(m, dtype=np.int64)
+    T = (covariance_tensor(m, n_samples, dt) if overlapping
+         else covariance_tensor_nonoverlapping(m, n_samples, dt))
+    T.flags.writeable = False
+    return T
+
 @dataclasses.dataclass(frozen=True, eq=False)
 class AvarLikelihood:
     """Gamma-copula likelihood of an AVAR curve (see the module docstring).
@@ -153,8 +166,7 @@ class AvarLikelihood:
                 raise ValueError(f"mask has {mask.size} samples; n_samples is {n_samples}")
             T = covariance_tensor_gapped(m, mask, dt, overlapping=overlapping)
         else:
-            T = (covariance_tensor(m, n_samples, dt) if overlapping
-                 else covariance_tensor_nonoverlapping(m, n_samples, dt))
+            T = _gap_free_tensor(tuple(int(x) for x in m), int(n_samples), dt, overlapping)
         U = unit_curves(m * dt, dt)  # the same mean for both estimators
         return cls(tau=m * dt, m=m, n_samples=int(n_samples), dt=dt, T=T, U=U, avar=avar,
                    names=names, overlapping=overlapping)
