@@ -195,13 +195,16 @@ def print_channel(ch, truth=None) -> None:
     """Print a ChannelReport's comparison table, claims, Stable32 tables and notes on stdout."""
     import pandas as pd
 
-    from noisefit.report import datasheet_table, has_datasheet_units, rate_table
+    from noisefit.report import datasheet_table, has_datasheet_units, rate_table, table_footnote
 
     table = (datasheet_table(ch.results, truth=truth, units=ch.units) if has_datasheet_units(ch.units)
              else rate_table(ch.results, truth=truth))
     with pd.option_context("display.width", 200, "display.max_columns", 20, "display.max_colwidth", 40):
         print(f"\n== {ch.name} ({ch.units or 'units not given'}) ==")
         print(table.to_string())
+        note = table_footnote(table)
+        if note:
+            print(note)
         if ch.checks:
             print("\ndatasheet claims (posteriors: p = P(claim holds | data), consistent if p >= 0.95, "
                   "inconsistent if p <= 0.05; classic fits: from their intervals)")

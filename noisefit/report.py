@@ -31,7 +31,8 @@ from noisefit.quantities import BI_FACTOR, datasheet_factor, default_unit, has_d
 from noisefit.report_figures import adev_figure, close_figure, corner_figure, deviations_figure, save_png
 from noisefit.results import format_value, is_posterior, misfit_taus
 
-__all__ = ["ChannelReport", "datasheet_table", "has_datasheet_units", "rate_table", "write_report"]
+__all__ = ["ChannelReport", "datasheet_table", "has_datasheet_units", "rate_table", "table_footnote",
+           "write_report"]
 
 
 def has_datasheet_units(units) -> bool:
@@ -71,11 +72,35 @@ class ChannelReport:
         return getattr(self.av, "units", None)
 
 
+#: Ends a table cell whose parameter the result cannot vouch for (:data:`NOT_ASSESSABLE_NOTE`).
+NOT_ASSESSABLE_MARK = " (!)"
+NOT_ASSESSABLE_NOTE = ("(!) not assessable: the method's own predictive check fails at the taus "
+                       "that decide this term (or another term explains them as well), so its "
+                       "value and interval are not to be trusted; the notes name the taus")
+
+
 def _cell(value, interval, upper: bool, factor: float) -> str:
     """A table cell: the value to 4 digits, its interval or bound to 3, times `factor`."""
     v = None if value is None else float(value) * factor
     lo, hi = (None, None) if interval is None else (float(x) * factor for x in interval)
     return format_value(v, lo, hi, None, upper, digits=4, bound_digits=3)
+
+
+def _result_cell(result, name: str, factor: float) -> str:
+    """The cell of parameter `name` of `result`, marked where it is not assessable
+    (:func:`noisefit.avar_model.assessability`, as in ``compare()`` and the claim verdicts)."""
+    from noisefit.avar_model import assessability
+
+    cell = _cell(getattr(result.params, name), (result.intervals or {}).get(name),
+                 bool((result.upper_limits or {}).get(name)), factor)
+    return cell if assessability(result, name)[0] else cell + NOT_ASSESSABLE_MARK
+
+
+def table_footnote(frame) -> str | None:
+    """:data:`NOT_ASSESSABLE_NOTE` where a cell of `frame` (from :func:`datasheet_table` or
+    :func:`rate_table`) carries the mark, else None."""
+    marked = any(str(v).endswith(NOT_ASSESSABLE_MARK) for v in frame.to_numpy().ravel())
+    return NOT_ASSESSABLE_NOTE if marked else None
 
 
 def _label(result, i: int, taken: set) -> str:
@@ -93,7 +118,9 @@ def datasheet_table(results: Sequence, *, truth=None, units: str | None = None,
     Rows: quantization, arw (vrw), noise_density, bias_instability, rrw, rate_ramp; columns:
     unit, truth (if given), then one per result with ``value [lo, hi]`` (the result's own
     interval: 90% for posteriors, the estimate's level for classic fits) or ``< hi`` for a
-    parameter the data bound only from above.
+    parameter the data bound only from above; a cell ends in :data:`NOT_ASSESSABLE_MARK` where
+    the result's predictive check fails at the taus that decide the term
+    (:func:`table_footnote` gives the line that explains it).
     """
     import pandas as pd
 
@@ -110,14 +137,14 @@ def datasheet_table(results: Sequence, *, truth=None, units: str | None = None,
             row["truth"] = _cell(getattr(truth, name), None, False, factor)
         taken: set = set()
         for i, r in enumerate(results):
-            row[_label(r, i, taken)] = _cell(getattr(r.params, name), (r.intervals or {}).get(name),
-                                              bool((r.upper_limits or {}).get(name)), factor)
+            row[_label(r, i, taken)] = _result_cell(r, name, factor)
         rows.append(row)
     return pd.DataFrame(rows).set_index("quantity")
 
 
 def rate_table(results: Sequence, *, truth=None, units: str | None = None):
-    """Results side by side in the data's rate units (Q u s, N u s^1/2, B u, K u s^-1/2, R u s^-1)."""
+    """Results side by side in the data's rate units (Q u s, N u s^1/2, B u, K u s^-1/2, R u s^-1),
+    marked as in :func:`datasheet_table`."""
     import pandas as pd
 
     units = units or next((r.units for r in results if r.units), None)
@@ -129,8 +156,7 @@ def rate_table(results: Sequence, *, truth=None, units: str | None = None):
             row["truth"] = _cell(getattr(truth, name), None, False, 1.0)
         taken: set = set()
         for i, r in enumerate(results):
-            row[_label(r, i, taken)] = _cell(getattr(r.params, name), (r.intervals or {}).get(name),
-                                              bool((r.upper_limits or {}).get(name)), 1.0)
+            row[_label(r, i, taken)] = _result_cell(r, name, 1.0)
         rows.append(row)
     return pd.DataFrame(rows).set_index("parameter")
 
@@ -357,6 +383,11 @@ def _adev_html(ch: ChannelReport, out: Path, slug: str) -> list[str]:
     return body
 
 
+def _html_table_with_note(frame) -> list[str]:
+    note = table_footnote(frame)
+    return [_html_table(frame)] + ([f'<p class="note">{html.escape(note)}</p>'] if note else [])
+
+
 def _comparison_html(ch: ChannelReport) -> list[str]:
     """The results side by side (datasheet and rate units, h-coefficients for clock data) and
     the datasheet claims."""
@@ -366,9 +397,9 @@ def _comparison_html(ch: ChannelReport) -> list[str]:
     if ch.results:
         if has_datasheet_units(ch.units):
             body.append("<h3>Comparison in datasheet units</h3>")
-            body.append(_html_table(datasheet_table(ch.results, truth=ch.truth, units=ch.units)))
+            body += _html_table_with_note(datasheet_table(ch.results, truth=ch.truth, units=ch.units))
         body.append("<h3>Comparison in rate units</h3>")
-        body.append(_html_table(rate_table(ch.results, truth=ch.truth, units=ch.units)))
+        body += _html_table_with_note(rate_table(ch.results, truth=ch.truth, units=ch.units))
         if ch.units == "1":
             body.append(h_section(ch.results))
     if ch.checks:

@@ -125,3 +125,26 @@ def test_compare_marks_a_parameter_the_curve_contradicts_not_assessable():
     assert not row["assessable"]
     assert row["reason"].startswith("not assessable: the model fails its predictive check")
     assert "0.01" in row["reason"]  # the first tau, where the filter acts, is named
+
+
+def test_tables_mark_a_cell_the_curve_contradicts():
+    # The same construction as above (an 8-tap moving average misfits an N-only fit exactly
+    # where N is decided; unfiltered white noise does not): the CLI/report tables must mark
+    # the filtered fit's ARW and noise-density cells, and only those, and give the footnote.
+    from noisefit import theory
+    from noisefit.report import NOT_ASSESSABLE_MARK, datasheet_table, rate_table, table_footnote
+
+    dt, n = 0.01, 2**16
+    white = simulate(NoiseParams(N=1e-2), n, dt, seed=3)
+    filt = simulate(NoiseParams(N=1e-2), n, dt, seed=3, extra=(theory.MovingAverage(8),))
+    ok = lsq_fit(allan_variance(white, dt, units="deg/s"), components="N")
+    with pytest.warns(ModelRejectedWarning):
+        bad = lsq_fit(allan_variance(filt, dt, units="deg/s"), components="N")
+    good = datasheet_table([ok])
+    assert table_footnote(good) is None and table_footnote(rate_table([ok])) is None
+    table = datasheet_table([bad])
+    marked = {q for q, cell in table[bad.method].items() if cell.endswith(NOT_ASSESSABLE_MARK)}
+    assert marked == {"arw", "noise_density"}
+    assert table_footnote(table).startswith("(!) not assessable")
+    rates = rate_table([bad])[bad.method]
+    assert [p for p, cell in rates.items() if cell.endswith(NOT_ASSESSABLE_MARK)] == ["N (angle random walk)"]
