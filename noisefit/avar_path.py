@@ -162,9 +162,12 @@ def avar_posterior(av, *, components="QNBKR", prior: LogUniformPrior | None = No
         ``"FlickerPM.h1"`` (h1 itself, u^2 s^2, not its square root). With
         extra terms (or "auto") every tau is fitted unless tau_min / tau_max say otherwise.
     prior : LogUniformPrior or None
-        Bounds per component in rate units; None: :func:`default_prior` of the fitted taus,
-        and where Q is then an upper limit the draws average the fits with Q and without it,
-        equal weights (:mod:`noisefit.avar_q_average`, ``fit.q_average``).
+        Bounds per component in rate units; None: :func:`default_prior` of the fitted taus
+        (:func:`noisefit.avar_model.model_prior` for a model with extra terms), and where Q
+        is then an upper limit the draws average the fits with Q and without it, equal
+        weights, in every model (:mod:`noisefit.avar_q_average`, ``fit.q_average``). With
+        "auto" the terms are chosen at the likelihood maximum and then sampled under this
+        prior (its bounds where it names a parameter, the default's elsewhere).
     walkers, steps, seed, progress, max_steps
         emcee ensemble size; a fixed number of steps or None (run until 50 autocorrelation
         times, at most `max_steps`); seed of the start and the moves; progress bar.
@@ -271,6 +274,8 @@ def _model_posterior(av, components, *, extra, candidates, prior, walkers, steps
         candidates = _auto_candidates(fit_av) if candidates == "auto" else candidates
         mm, selection = am.choose_model(fit_av, components, candidates,
                                         max_terms=1 if why else 3)
+        if prior is not None:  # the terms are chosen at the likelihood maximum; sample the
+            mm = _given_model(fit_av, components, mm.model.extra, prior)  # caller's prior
         criterion = (f"{why or 'auto'}: eq. (14), then forward selection of "
                      f"{', '.join(candidates)} by BIC (a fall >= {am.AUTO_DELTA_BIC:g} with "
                      f"per-tau misfit, or >= {2 * am.AUTO_DELTA_BIC:g}) on the exact likelihood "
@@ -279,7 +284,7 @@ def _model_posterior(av, components, *, extra, candidates, prior, walkers, steps
         mm, selection, criterion = _given_model(fit_av, components, tuple(extra), prior), (), "given"
     post = am.fit_posterior(fit_av, mm, walkers=walkers, steps=steps, max_steps=max_steps,
                             seed=seed, progress=progress, units=units, level=level,
-                            selection=selection, criterion=criterion)
+                            selection=selection, criterion=criterion, q_average=prior is None)
     if fit_av.tau.size != av.tau.size:
         import dataclasses
 

@@ -24,11 +24,16 @@ fresh sensors (seeds 18, 19 --focus Q and 20) with this module: N 0.887 and 0.90
 averaged groups, but 0.846 over all, because N also misses where Q is detected (0.845 of 148,
 the fit with Q alone) (benchmarks/README.md, calibration_shares.py).
 
-Only the eq. (14) path with the default prior averages (a prior of the caller's says what is
-known about Q; the filtered-start and extra-term models of :mod:`noisefit.avar_model` do
-not). Q's reported upper limit is its bound in the fit with Q
-(:meth:`noisefit.Posterior.interval` reads an upper limit over the draws where the term is
-present), a 95% bound of the average.
+Every model averages under the default prior: eq. (14) alone, the filtered start, "auto"
+and given extra terms (:func:`noisefit.avar_model.fit_posterior`, where the model without Q
+keeps the chosen extra terms); a prior of the caller's says what is known about Q, and does
+not. Before the model path averaged, ``components="auto"`` (the default of ``noisefit
+analyze``) left N's 90% interval under the truth where Q is absent: on the N-only scenarios of
+``benchmarks/study_real_sensors.py`` (Gauss-Markov and moving-average sensors, seeds of
+repetitions 20-29) it missed in 6 of 20 datasets, each time below.
+
+Q's reported upper limit is its bound in the fit with Q (:meth:`noisefit.Posterior.interval`
+reads an upper limit over the draws where the term is present), a 95% bound of the average.
 
 The averaged posterior's draws are those of both runs, the same number from each; in the
 draws of the model without Q, Q sits at its prior's lower bound (1e-2 base_c: 1e-4 of the

@@ -78,3 +78,43 @@ def test_population_fit_leaves_out_the_q_of_an_averaged_unit(no_q):
     np.testing.assert_array_equal(u.log10[:, 0], post.chains[:, :, 1].reshape(-1))
     np.testing.assert_array_equal(u.logprior[:, 0],
                                   post.prior.subset(["N"]).logpdf(u.log10[:, [0]]))
+
+
+def test_auto_averages_too_draw_for_draw(no_q):
+    # components="auto" (the CLI's default) goes through the model path; before it averaged,
+    # its N missed the truth below in 6 of 20 N-only study datasets
+    # (benchmarks/study_real_sensors.py). Oracle: the two runs by hand, the model auto chose
+    # with Q and without it (the same prior less Q, from the maximum without Q).
+    from noisefit import avar_model as am
+
+    av, _ = no_q
+    post = nf.avar_posterior(av, components="auto", seed=5, steps=300)
+    assert post.fit.q_average and post.upper_limits["Q"]
+    mm, _ = am.choose_model(av, "QNBKR", am.AUTO_CANDIDATES)
+    rng = as_generator(5)
+    lik = mm.likelihood
+    first = sample_posterior(lik.batch, lik.names, mm.prior, mm.x, seed=rng, steps=300, method="avar")
+    model0 = am.AvarModel(tuple(c for c in mm.model.components if c != "Q"), mm.model.extra)
+    prior0 = mm.prior.subset(model0.names)
+    mm0 = am.fit_max(av, model0, prior0, x0=np.delete(mm.x, 0), fixed_l=True)
+    second = sample_posterior(mm0.likelihood.batch, model0.names, prior0, mm0.x, seed=rng,
+                              steps=300, method="avar")
+    t, w1 = min(first.chains.shape[1], second.chains.shape[1]), first.chains.shape[0]
+    np.testing.assert_array_equal(post.chains[:w1], first.chains[:, -t:])
+    np.testing.assert_array_equal(post.chains[w1:, :, 1:], second.chains[:, -t:])
+    np.testing.assert_array_equal(post.chains[w1:, :, 0], np.log10(mm.prior.bounds["Q"][0]))
+
+
+def test_auto_samples_a_given_prior_and_does_not_average_it(no_q):
+    # a prior of the caller's was dropped by components="auto" (the model chosen at the
+    # likelihood maximum was sampled under the default prior): its bounds must now be the
+    # posterior's, and it is not averaged
+    from noisefit.priors import LogUniformPrior
+
+    av, _ = no_q
+    bounds = {"Q": (1e-7, 1e-4), "N": (1e-4, 1e-2), "B": (1e-5, 1e-2), "K": (1e-7, 1e-3),
+              "R": (1e-9, 1e-5)}
+    post = nf.avar_posterior(av, components="auto", seed=5, steps=300,
+                             prior=LogUniformPrior(bounds))
+    assert not post.fit.q_average
+    assert {n: post.prior.bounds[n] for n in bounds} == bounds
