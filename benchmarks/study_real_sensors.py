@@ -20,7 +20,8 @@ which terms auto chose. Prints one table (the README's) and writes benchmarks/re
 
 Run: ``python benchmarks/study_real_sensors.py [--reps 3] [--n 60000]`` (one core, about
 10-30 minutes at the defaults); more repetitions with new seeds: ``--rep-start 3 --out
-more.json``, then ``--merge results/a.json results/more.json`` prints the pooled table.
+more.json``, then ``--merge results/a.json results/more.json`` prints the pooled table
+(``--oracle``: and, on the eq14 + five rows, N's coverage by the exact-covariance GLS estimate).
 """
 
 from __future__ import annotations
@@ -119,6 +120,33 @@ def run_one(kind, mixed, seed, n, steps):
             "final_misfit": int(post.predictive.check()["misfit"].sum())}
 
 
+def gls_oracle(rows, n):
+    """For the "eq14 + five" rows (the truth is eq. (14) itself): does the 90% interval of N
+    from the generalised least-squares estimate with the exact AVAR covariance at the truth
+    (the tensor of :mod:`noisefit.avar_likelihood`, linear in the squared parameters, so
+    unbiased with a known sd) cover the truth, beside the posterior's? It tells the seeds
+    whose data put N far out from a posterior that misses by itself."""
+    from noisefit.avar_likelihood import AvarLikelihood
+
+    out = []
+    for r in rows:
+        if r["kind"] != "eq14":
+            continue
+        rng = np.random.default_rng(r["seed"])
+        p, extra, kw, _ = scenario("eq14", True, rng, n)
+        av = nf.allan_variance(nf.simulate(p, n, DT, seed=r["seed"]), DT)
+        lik = AvarLikelihood.build(av.tau, n, DT)
+        v = np.array([p.Q**2, p.N**2, p.B**2, p.K**2, p.R**2])
+        cov = np.einsum("ijcd,c,d->ij", lik.T, v, v)
+        U = lik.U[:, :4]
+        W = np.linalg.inv(cov)
+        C = np.linalg.inv(U.T @ W @ U)
+        n2 = (C @ U.T @ W @ av.avar)[1]
+        z = (np.sqrt(max(n2, 0.0)) - p.N) / (np.sqrt(C[1, 1]) / (2 * p.N))
+        out.append((r["seed"], r["cover"]["N"], bool(abs(z) <= 1.6449), float(z)))
+    return out
+
+
 def table(rows):
     out = ["| scenario | datasets | cover N | cover B | cover K | B upper limit holds | "
            "wrong confident verdicts (ARW) | wrong confident verdicts (BI) | "
@@ -161,9 +189,18 @@ def main():
                     help="file name under benchmarks/results")
     ap.add_argument("--merge", nargs="+", metavar="JSON",
                     help="print the table of these earlier runs' files together, run nothing")
+    ap.add_argument("--oracle", action="store_true",
+                    help="with --merge: N's coverage by the exact-covariance GLS estimate on the "
+                         "eq14 + five rows beside the posterior's (gls_oracle)")
     args = ap.parse_args()
     if args.merge:
-        print(table([r for f in args.merge for r in json.loads(Path(f).read_text())["rows"]]))
+        merged = [r for f in args.merge for r in json.loads(Path(f).read_text())["rows"]]
+        print(table(merged))
+        if args.oracle:
+            res = gls_oracle(merged, args.n)
+            print(f"eq14 + five, N covered: posterior {sum(r[1] for r in res)}/{len(res)}, "
+                  f"exact-covariance GLS {sum(r[2] for r in res)}/{len(res)}; GLS z per seed: "
+                  + ", ".join(f"{r[0]} {r[3]:+.2f}" for r in res))
         return
     rows = []
     t0 = time.perf_counter()
