@@ -29,8 +29,9 @@ and given extra terms (:func:`noisefit.avar_model.fit_posterior`, where the mode
 keeps the chosen extra terms); a prior of the caller's says what is known about Q, and does
 not. Before the model path averaged, ``components="auto"`` (the default of ``noisefit
 analyze``) left N's 90% interval under the truth where Q is absent: on the N-only scenarios of
-``benchmarks/study_real_sensors.py`` (Gauss-Markov and moving-average sensors, seeds of
-repetitions 20-29) it missed in 6 of 20 datasets, each time below.
+``benchmarks/study_real_sensors.py`` (repetitions 20-29) N covered in 35 of 50, every miss
+below; with the average, 41 of 50. Most of the misses left are the same pull from an
+unresolved flicker term B, which is not averaged (benchmarks/README.md, the study's rerun).
 
 Q's reported upper limit is its bound in the fit with Q (:meth:`noisefit.Posterior.interval`
 reads an upper limit over the draws where the term is present), a 95% bound of the average.
