@@ -133,7 +133,7 @@ def gls_oracle(rows, n):
         if r["kind"] != "eq14":
             continue
         rng = np.random.default_rng(r["seed"])
-        p, extra, kw, _ = scenario("eq14", True, rng, n)
+        p = scenario("eq14", True, rng, n)[0]   # eq. (14) alone: no extra terms, no kwargs
         av = nf.allan_variance(nf.simulate(p, n, DT, seed=r["seed"]), DT)
         lik = AvarLikelihood.build(av.tau, n, DT)
         v = np.array([p.Q**2, p.N**2, p.B**2, p.K**2, p.R**2])

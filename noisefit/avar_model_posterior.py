@@ -15,9 +15,9 @@ from typing import NamedTuple
 
 import numpy as np
 
-from noisefit.avar_model_fit import ModelMax
+from noisefit.avar_model_fit import ModelMax, fit_max
 from noisefit.avar_model_likelihood import ModelLikelihood
-from noisefit.avar_model_terms import param_unit
+from noisefit.avar_model_terms import AvarModel, param_unit
 from noisefit.params import NAMES
 
 __all__ = ["AvarModelFit", "ModelPredictive", "fit_posterior", "extra_summary_rows",
@@ -123,9 +123,6 @@ def fit_posterior(av, mm: ModelMax, *, walkers, steps, max_steps, seed, progress
                  selection, criterion)
     if not (q_average and q_unresolved(lik.names, post.upper_limits)):
         return post
-    from noisefit.avar_model_fit import fit_max
-    from noisefit.avar_model_terms import AvarModel
-
     model0 = AvarModel(tuple(c for c in mm.model.components if c != "Q"), mm.model.extra)
     prior0 = mm.prior.subset(model0.names)
     mm0 = fit_max(av, model0, prior0, x0=np.delete(mm.x, lik.names.index("Q")), fixed_l=True)

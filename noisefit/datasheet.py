@@ -18,7 +18,6 @@ from __future__ import annotations
 import datetime
 import json
 import math
-import operator
 import re
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -30,6 +29,7 @@ from noisefit import units as _units
 from noisefit._files import atomic_write_text
 from noisefit.json_safe import jsonable
 from noisefit.params import NAMES
+from noisefit.population_claims import CLAIM_OPS  # the operators, one table for both claim kinds
 from noisefit.quantities import BI_FACTOR, datasheet_factor, default_unit, has_datasheet
 from noisefit.results import is_posterior
 from noisefit.validation import check_level
@@ -39,7 +39,6 @@ __all__ = ["Claim", "parse_claim", "check_datasheet", "datasheet_factor", "kalib
 
 VERDICTS = ("consistent", "inconsistent", "undecided", "not assessable", "not identified")
 
-_OPS = {"<=": operator.le, "<": operator.lt, ">=": operator.ge, ">": operator.gt}
 _OP_ALIASES = {"≤": "<=", "=<": "<=", "≥": ">=", "=>": ">="}
 _CLAIM = re.compile(r"^\s*(<=|>=|=<|=>|<|>|≤|≥)?\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*(.*?)\s*$")
 
@@ -74,7 +73,7 @@ def parse_claim(quantity: str, claim, rate_unit: str) -> Claim:
     elif isinstance(claim, tuple) and len(claim) == 3:
         op, value, unit = claim
     elif isinstance(claim, tuple) and len(claim) == 2:
-        if isinstance(claim[0], str) and claim[0].strip() in (*_OPS, *_OP_ALIASES):
+        if isinstance(claim[0], str) and claim[0].strip() in (*CLAIM_OPS, *_OP_ALIASES):
             (op, value), unit = claim, default
         else:
             (value, unit), op = claim, "<="
@@ -84,7 +83,7 @@ def parse_claim(quantity: str, claim, rate_unit: str) -> Claim:
         raise TypeError(f"{quantity}={claim!r}: give a string '<= 0.15 deg/sqrt(h)' or a tuple "
                         "('<=', 0.15, 'deg/sqrt(h)')")
     op = _OP_ALIASES.get(str(op).strip(), str(op).strip())
-    if op not in _OPS:
+    if op not in CLAIM_OPS:
         raise ValueError(f"{quantity}: operator {op!r} not understood; use <=, <, >= or >")
     try:
         value = float(value)
@@ -171,7 +170,7 @@ def _claim_row(result, quantity, raw, rate_unit, level, interval, bias_conventio
     claim's unit (datasheet factor of the quantity), the verdict, the reason and the notes."""
     claim = parse_claim(quantity, raw, rate_unit)
     name, factor = datasheet_factor(quantity, rate_unit, claim.unit, bias_convention=bias_convention)
-    holds = _OPS[claim.op]
+    holds = CLAIM_OPS[claim.op]
     upper = result.upper_limits or {}
     notes = []
     if name == "B":

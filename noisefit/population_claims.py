@@ -24,7 +24,7 @@ from typing import NamedTuple
 
 __all__ = ["PopulationClaim", "parse_population_claim", "claim_quantile", "CLAIM_OPS"]
 
-#: the comparison of a claim's operator
+#: the comparison of a claim's operator, for one unit's claims (noisefit.datasheet) and these
 CLAIM_OPS = {"<=": operator.le, "<": operator.lt, ">=": operator.ge, ">": operator.gt}
 
 
