@@ -215,7 +215,7 @@ def analyse(dataset: int, seed: int) -> list[dict]:
         row.update({f"q{round(100 * qq):02d}": v for qq, v in zip(QUANTS, q)})
         # the 90% quantile over the draws where the term is present: the reported upper
         # limit (Posterior.interval; it differs from q90 where the draws average a fit
-        # without Q, noisefit.avar_q_average)
+        # without Q or B, noisefit.avar_term_average)
         row["q90p"] = post.interval(0.9)[n][1] if post.upper_limits[n] else q[QUANTS.index(0.90)]
         row.update({f"ul_{r}": flags[r][n] for r in UPPER_LIMIT_RULES})
         rows.append(row)

@@ -32,8 +32,8 @@ class AvarModelFit(NamedTuple):
     :func:`choose_model`, empty when the model was given), ``criterion`` (how it was chosen),
     ``stand_ins`` ((parameter, reason) pairs: reported as an upper limit and not assessable
     because a rejected candidate fits as well with it undetected:
-    :func:`noisefit.avar_model_select.stand_in_limits`), ``q_average`` (the draws average the
-    model with Q and without it: :mod:`noisefit.avar_q_average`)."""
+    :func:`noisefit.avar_model_select.stand_in_limits`), ``averaged`` (the terms, of Q and B,
+    whose models with and without them the draws average: :mod:`noisefit.avar_term_average`)."""
 
     tau_range: tuple
     n_tau_fit: int
@@ -45,7 +45,7 @@ class AvarModelFit(NamedTuple):
     selection: tuple
     criterion: str
     stand_ins: tuple = ()
-    q_average: bool = False
+    averaged: tuple = ()
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -103,15 +103,16 @@ class ModelPredictive:
 
 
 def fit_posterior(av, mm: ModelMax, *, walkers, steps, max_steps, seed, progress, units, level,
-                  selection=(), criterion="given", q_average: bool = False):
+                  selection=(), criterion="given", average: bool = False):
     """Sample the model of `mm` from its maximum and wrap a Posterior (method "avar").
 
-    `q_average`: the prior is the default one (:func:`noisefit.avar_model_fit.model_prior`),
-    so where Q comes out an upper limit the draws are the equal-weight average of the model
-    with Q and the same model without it (:mod:`noisefit.avar_q_average`, the rule of the
-    eq. (14) path): the curve does not decide whether the sensor has quantization noise,
-    and that choice moves N."""
-    from noisefit.avar_q_average import average_with_q_free, q_unresolved
+    `average`: the prior is the default one (:func:`noisefit.avar_model_fit.model_prior`),
+    so where Q or B comes out an upper limit the draws are the equal-weight average of the
+    model with and without each such term (:mod:`noisefit.avar_term_average`, the rule of
+    the eq. (14) path; each reduced model keeps the extra terms and starts from its own
+    maximum): the curve does not decide whether the sensor has the term, and that choice
+    moves N."""
+    from noisefit.avar_term_average import average_fits, reduced_names, unresolved_terms
     from noisefit.posterior import sample_posterior
     from noisefit.validation import as_generator
 
@@ -121,16 +122,21 @@ def fit_posterior(av, mm: ModelMax, *, walkers, steps, max_steps, seed, progress
     lik = mm.likelihood
     post = _wrap(av, mm, sample_posterior(lik.batch, lik.names, mm.prior, mm.x, seed=rng, **run),
                  selection, criterion)
-    if not (q_average and q_unresolved(lik.names, post.upper_limits)):
+    drop = unresolved_terms(lik.names, post.upper_limits) if average else ()
+    if not drop:
         return post
-    model0 = AvarModel(tuple(c for c in mm.model.components if c != "Q"), mm.model.extra)
-    prior0 = mm.prior.subset(model0.names)
-    mm0 = fit_max(av, model0, prior0, x0=np.delete(mm.x, lik.names.index("Q")), fixed_l=True)
-    raw0 = sample_posterior(mm0.likelihood.batch, model0.names, prior0, mm0.x, seed=rng, **run)
-    return _wrap(av, mm, average_with_q_free(post, raw0), selection, criterion, q_average=True)
+    runs = []
+    for names0 in reduced_names(mm.model.components, drop):
+        model0 = AvarModel(names0, mm.model.extra)
+        prior0 = mm.prior.subset(model0.names)
+        keep = [lik.names.index(n) for n in model0.names]
+        mm0 = fit_max(av, model0, prior0, x0=mm.x[keep], fixed_l=True)
+        runs.append(sample_posterior(mm0.likelihood.batch, model0.names, prior0, mm0.x, seed=rng,
+                                     **run))
+    return _wrap(av, mm, average_fits(post, runs), selection, criterion, averaged=drop)
 
 
-def _wrap(av, mm: ModelMax, post, selection, criterion, q_average: bool = False):
+def _wrap(av, mm: ModelMax, post, selection, criterion, averaged: tuple = ()):
     """`post` (draws of ``mm.model``) with its fit record, upper limits and predictive."""
     from noisefit.posterior import upper_limits_from_avar
 
@@ -142,7 +148,7 @@ def _wrap(av, mm: ModelMax, post, selection, criterion, q_average: bool = False)
                        likelihood_build_seconds=mm.seconds, start="maximum of the exact likelihood",
                        model=mm.model.label(), terms=tuple(t.as_dict() for t in terms),
                        chosen=tuple(t.KIND for t in terms), selection=tuple(selection),
-                       criterion=criterion, q_average=q_average)
+                       criterion=criterion, averaged=averaged)
     five = [n for n in lik.names if n in NAMES]
     comp = lik.components(np.array([med[n] for n in lik.names]), tau=av.tau)
     other = sum((v for k, v in comp.items() if k not in NAMES), np.zeros(av.tau.size))

@@ -14,7 +14,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from noisefit.avar_q_average import average_with_q_free, q_unresolved
+from noisefit.avar_term_average import average_fits, reduced_names, unresolved_terms
 from noisefit.params import parse_components
 from noisefit.posterior import Posterior, sample_posterior, upper_limits_from_avar
 from noisefit.predictive import AvarPredictive
@@ -32,14 +32,14 @@ FILTERS = ("LowPass", "MovingAverage")  # the filter families tried at a filtere
 class AvarFit(NamedTuple):
     """What the AVAR path did: ``tau_range`` (s) the likelihood used, ``n_tau_fit`` taus,
     ``likelihood_build_seconds`` (the covariance tensor), ``start`` how the start point was
-    found, ``q_average`` whether the draws average the fits with Q and without it (Q an
-    upper limit under the default prior: :mod:`noisefit.avar_q_average`)."""
+    found, ``averaged`` the terms (of Q, B) whose fits with and without them the draws
+    average (upper limits under the default prior: :mod:`noisefit.avar_term_average`)."""
 
     tau_range: tuple
     n_tau_fit: int
     likelihood_build_seconds: float
     start: str
-    q_average: bool = False
+    averaged: tuple = ()
 
 
 def default_tau_range(av) -> tuple[float, float]:
@@ -164,8 +164,8 @@ def avar_posterior(av, *, components="QNBKR", prior: LogUniformPrior | None = No
     prior : LogUniformPrior or None
         Bounds per component in rate units; None: :func:`default_prior` of the fitted taus
         (:func:`noisefit.avar_model.model_prior` for a model with extra terms), and where Q
-        is then an upper limit the draws average the fits with Q and without it, equal
-        weights, in every model (:mod:`noisefit.avar_q_average`, ``fit.q_average``). With
+        or B is then an upper limit the draws average the fits with and without it, equal
+        weights, in every model (:mod:`noisefit.avar_term_average`, ``fit.averaged``). With
         "auto" the terms are chosen at the likelihood maximum and then sampled under this
         prior (its bounds where it names a parameter, the default's elsewhere).
     walkers, steps, seed, progress, max_steps
@@ -242,13 +242,15 @@ def _five_term_posterior(av, names, *, prior, walkers, steps, seed, progress, ta
                   likelihood_build_seconds=t_build, start=how)
     lik_all = lik if fit_av.tau.size == av.tau.size else None
     upper = upper_limits_from_avar(raw.samples, raw.names, av, tau_range, prior=raw.prior)
-    if default and q_unresolved(raw.names, upper):
-        # Q unresolved under the default prior: average with the fit without Q (avar_q_average)
-        names0 = tuple(n for n in names if n != "Q")
-        prior0 = prior.subset(names0)
-        x00, _ = _start_point(fit_av, names0, prior0)
-        raw0 = sample_posterior(lik.subset(names0).batch, names0, prior0, x00, seed=rng, **run)
-        raw, fit = average_with_q_free(raw, raw0), fit._replace(q_average=True)
+    drop = unresolved_terms(raw.names, upper) if default else ()
+    if drop:  # unresolved under the default prior: average the fits without them (avar_term_average)
+        runs = []
+        for names0 in reduced_names(names, drop):
+            prior0 = prior.subset(names0)
+            x00, _ = _start_point(fit_av, names0, prior0)
+            runs.append(sample_posterior(lik.subset(names0).batch, names0, prior0, x00, seed=rng,
+                                         **run))
+        raw, fit = average_fits(raw, runs), fit._replace(averaged=drop)
         upper = upper_limits_from_avar(raw.samples, raw.names, av, tau_range, prior=raw.prior)
     return _finish(raw, av, fit, upper, tau_range, lik_all)
 
@@ -284,7 +286,7 @@ def _model_posterior(av, components, *, extra, candidates, prior, walkers, steps
         mm, selection, criterion = _given_model(fit_av, components, tuple(extra), prior), (), "given"
     post = am.fit_posterior(fit_av, mm, walkers=walkers, steps=steps, max_steps=max_steps,
                             seed=seed, progress=progress, units=units, level=level,
-                            selection=selection, criterion=criterion, q_average=prior is None)
+                            selection=selection, criterion=criterion, average=prior is None)
     if fit_av.tau.size != av.tau.size:
         import dataclasses
 

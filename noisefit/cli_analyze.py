@@ -165,10 +165,10 @@ def model_notes(results) -> list[str]:
         if is_model_fit(fit):
             why = "; ".join(f"{s.model}: {s.reason}" for s in fit.selection if s.accepted)
             out.append(f"{r.method}: model {fit.model}" + (f" (chosen: {why})" if why else ""))
-        if getattr(fit, "q_average", False):
-            out.append(f"{r.method}: Q unresolved (an upper limit): the draws average the fits "
-                       "with Q and without it, equal weights (the curve does not decide whether "
-                       "the sensor has quantization noise, which moves N)")
+        if getattr(fit, "averaged", ()):
+            from noisefit.avar_term_average import describe
+
+            out.append(f"{r.method}: " + describe(fit.averaged))
         if getattr(r, "predictive", None) is None:
             continue
         bad = misfit_taus(r)

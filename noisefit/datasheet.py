@@ -199,9 +199,15 @@ def _claim_row(result, quantity, raw, rate_unit, level, interval, bias_conventio
 
 def _posterior_reading(result, name, factor, holds, value, level, interval):
     """(row updates, notes) for a posterior: median and central `interval` of the draws in the
-    claim's unit, ``p_holds = P(claim holds | data)`` and its verdict at `level`."""
+    claim's unit, ``p_holds = P(claim holds | data)`` and its verdict at `level`; for a term
+    whose draws average the fits with and without it (``fit.averaged``), the draws where it is
+    present (:meth:`noisefit.Posterior.present`)."""
     notes = []
     draws = np.asarray(result.samples[name], dtype=float) * factor
+    if name in getattr(getattr(result, "fit", None), "averaged", ()):
+        # the average's draws without the term would make any bound look satisfied
+        draws = result.present(name) * factor
+        notes.append(f"{name} unresolved: p from the draws of the fits with {name} only")
     fitted = getattr(result, "names", None)
     if fitted is not None and name not in fitted:
         notes.append(f"{name} is not in the model (fixed at 0)")

@@ -122,14 +122,16 @@ def draws_of(post) -> dict[str, np.ndarray]:
     """What the store keeps of a Posterior: log10 draws (S, d), the unit prior's marginal log
     densities of each parameter at those draws (S, d; the prior is a product over parameters),
     the names and the prior's bounds and knees (rate units; knee 0 = none). Where the draws
-    average the fits with Q and without it (``fit.q_average``), Q is left out: half its draws
-    sit at the prior's floor, an atom the unit prior's density does not describe, so the
-    population fit cannot reweight them (:mod:`noisefit.avar_q_average`)."""
+    average the fits with and without an unresolved term (``fit.averaged``: Q, B), only the
+    draws of the fit with every term are kept: in the others a term sits at the prior's floor,
+    an atom the unit prior's density does not describe, so the population fit could not
+    reweight them (:mod:`noisefit.avar_term_average`)."""
     names = tuple(post.names)
     x = np.asarray(post.chains, dtype=float).reshape(-1, len(names))
-    if getattr(post.fit, "q_average", False):
-        keep = [j for j, n in enumerate(names) if n != "Q"]
-        names, x = tuple(names[j] for j in keep), x[:, keep]
+    averaged = [names.index(n) for n in getattr(post.fit, "averaged", ())]
+    if averaged:   # the full fit's draws: no averaged term on its floor
+        floor = np.log10([post.prior.bounds[names[j]][0] for j in averaged])
+        x = x[np.all(x[:, averaged] > floor + 1e-12, axis=1)]
     prior = post.prior
     lp = np.column_stack([prior.subset([n]).logpdf(x[:, [j]]) for j, n in enumerate(names)])
     return {"names": np.array(names), "log10": x, "logprior": lp,

@@ -85,7 +85,7 @@ class Posterior:
     def interval(self, level: float | None = None) -> dict[str, tuple[float, float] | None]:
         """Equal-tailed credible intervals ``{name: (lo, hi)}`` in rate units at `level`
         (default :attr:`level`). For an upper-limit term the interval is ``(0, q_level)``, the
-        one-sided bound, over the draws where the term is present (`_where_present`).
+        one-sided bound, over the draws where the term is present (:meth:`present`).
         Components that were not sampled give None."""
         level = self.level if level is None else check_level(level)
         out: dict[str, tuple[float, float] | None] = {}
@@ -95,17 +95,18 @@ class Posterior:
                 continue
             s = self.samples[n]
             if self.upper_limits.get(n, False):
-                out[n] = (0.0, float(np.quantile(self._where_present(n, s), level)))
+                out[n] = (0.0, float(np.quantile(self.present(n), level)))
             else:
                 lo, hi = np.quantile(s, [(1 - level) / 2, (1 + level) / 2])
                 out[n] = (float(lo), float(hi))
         return out
 
-    def _where_present(self, name: str, s: np.ndarray) -> np.ndarray:
-        """The draws of `name` above its prior's lower bound. Draws exactly at the bound are
-        those of a fit without the term (:mod:`noisefit.avar_q_average` puts Q there), so an
-        upper limit is the term's bound where it is present (a sampler's own draws never sit
-        on the bound)."""
+    def present(self, name: str) -> np.ndarray:
+        """The draws of `name` (rate units) above its prior's lower bound. Draws exactly at the
+        bound are those of a fit without the term (:mod:`noisefit.avar_term_average` puts an
+        unresolved Q or B there), so an upper limit, and a datasheet claim, read the term's
+        draws where it is present (a sampler's own draws never sit on the bound)."""
+        s = np.asarray(self.samples[name], dtype=float)
         bounds = getattr(self.prior, "bounds", None) or {}
         if name not in bounds:
             return s
@@ -244,9 +245,10 @@ class Posterior:
                 text += (f"   | {r['datasheet']} " + format_value(
                     r["ds_median"], r["ds_lo"], r["ds_hi"], r["ds_unit"], bool(r["upper_limit"])))
             lines.append(text)
-        if getattr(self.fit, "q_average", False):
-            lines.append("  Q unresolved (an upper limit): the draws average the fits with Q and "
-                         "without it, equal weights")
+        if getattr(self.fit, "averaged", ()):
+            from noisefit.avar_term_average import describe
+
+            lines.append("  " + describe(self.fit.averaged))
         if "predictive_check" in df.index:
             lines.append("  predictive check: " + df.loc["predictive_check", "note"])
         return "\n".join(lines)

@@ -1,5 +1,5 @@
-"""The equal-weight average of the fits with Q and without it where Q is unresolved
-(noisefit.avar_q_average, issue 16.3).
+"""The equal-weight average of the fits with and without an unresolved Q or B
+(noisefit.avar_term_average, issues 11 and 16.3).
 
 Oracles: the same sampler runs made directly (sample_posterior with the default prior given
 explicitly, which never averages): the averaged draws must be exactly those two runs' draws.
@@ -30,7 +30,7 @@ def no_q():
 
 def test_unresolved_q_averages_the_two_fits_draw_for_draw(no_q):
     av, post = no_q
-    assert post.fit.q_average and post.upper_limits["Q"]
+    assert post.fit.averaged == ("Q",) and post.upper_limits["Q"]
     # the same two runs by hand: with Q, then without it, on one generator from the seed
     prior = default_prior(av)
     rng = as_generator(1)
@@ -48,7 +48,7 @@ def test_unresolved_q_averages_the_two_fits_draw_for_draw(no_q):
     # Q of the fit without it sits at the prior's floor, 1e-4 of the AVAR's scale
     np.testing.assert_array_equal(post.chains[w1:, :, 0], np.log10(prior.bounds["Q"][0]))
     np.testing.assert_allclose(post.samples["N"], 10.0 ** post.chains[:, :, 1].reshape(-1))
-    assert "average the fits with Q and without it" in str(post)
+    assert "Q unresolved (upper limit): the draws average the fits with and without it" in str(post)
     # Q's upper limit is the bound of the fit with Q (the draws at the floor stand for none)
     bound = np.quantile(10.0 ** runs[0].chains[:, -t:, 0].reshape(-1), post.level)
     assert post.interval()["Q"] == (0.0, pytest.approx(bound, rel=1e-12))
@@ -58,26 +58,81 @@ def test_a_resolved_q_or_a_given_prior_is_not_averaged():
     truth = nf.NoiseParams(Q=3e-5, N=1e-3, B=3e-4, K=1e-5)  # Q ~ 20% of AVAR(dt)
     av = nf.allan_variance(nf.simulate(truth, 120_000, DT, seed=4), DT)
     post = nf.avar_posterior(av, seed=2)
-    assert not post.upper_limits["Q"] and not post.fit.q_average
-    # the default prior passed explicitly: the same single run, draw for draw
+    # Q resolved: not averaged (B, an upper limit on these 20 minutes, is)
+    assert not post.upper_limits["Q"] and post.fit.averaged == ("B",)
+    # the default prior passed explicitly: the single run with every term, which is the
+    # first block of the average, draw for draw
     given = nf.avar_posterior(av, seed=2, prior=default_prior(av))
-    np.testing.assert_array_equal(post.chains, given.chains)
+    assert given.fit.averaged == ()
+    w, t = given.chains.shape[0], post.chains.shape[1]
+    np.testing.assert_array_equal(post.chains[:w], given.chains[:, -t:])
 
 
-def test_population_fit_leaves_out_the_q_of_an_averaged_unit(no_q):
-    # half the Q draws sit at the prior's floor, an atom the unit prior's density does not
-    # describe: the store and the population fit keep N, B, K, R only
+def test_population_fit_reads_the_full_fit_of_an_averaged_unit(no_q):
+    # in the draws of the fit without Q, Q sits at the prior's floor, an atom the unit prior's
+    # density does not describe: the store and the population fit keep the fit with Q only,
+    # whose prior is the unit prior (oracle: the first run's walkers of the average)
     from noisefit.fleet import draws_of
     from noisefit.population import unit_draws
 
     _, post = no_q
+    w1 = post.chains.shape[0] // 2          # two runs of the same number of walkers
+    full = post.chains[:w1].reshape(-1, 5)
     d = draws_of(post)
-    assert tuple(d["names"]) == ("N", "B", "K", "R") and d["log10"].shape[1] == 4
+    assert tuple(d["names"]) == ("Q", "N", "B", "K", "R")
+    np.testing.assert_array_equal(d["log10"], full)
     u = unit_draws(post)
-    assert u.names == ("N", "B", "K", "R")
-    np.testing.assert_array_equal(u.log10[:, 0], post.chains[:, :, 1].reshape(-1))
-    np.testing.assert_array_equal(u.logprior[:, 0],
-                                  post.prior.subset(["N"]).logpdf(u.log10[:, [0]]))
+    np.testing.assert_array_equal(u.log10, full)
+    np.testing.assert_array_equal(u.logprior[:, 1], post.prior.subset(["N"]).logpdf(full[:, [1]]))
+
+
+@pytest.fixture(scope="module")
+def n_only():
+    """A ten-minute white-noise sensor (N only): Q and B both unresolved (a seed whose
+    first taus do not read as filtered, so eq. (14) alone is fitted)."""
+    av = nf.allan_variance(nf.simulate(nf.NoiseParams(N=1e-3), 60_000, DT, seed=8), DT,
+                           units="deg/s")
+    return av, nf.avar_posterior(av, seed=3, steps=400)
+
+
+def test_unresolved_q_and_b_average_four_fits_draw_for_draw(n_only):
+    # oracle: the four runs by hand on one generator from the seed (with every term, without
+    # Q, without B, without both), each model's default prior and start
+    av, post = n_only
+    assert post.fit.averaged == ("Q", "B")
+    prior = default_prior(av)
+    rng = as_generator(3)
+    full = ("Q", "N", "B", "K", "R")
+    models = [full, ("N", "B", "K", "R"), ("Q", "N", "K", "R"), ("N", "K", "R")]
+    runs = []
+    for names in models:
+        p = prior.subset(names)
+        x0, _ = _start_point(av, names, p)
+        runs.append(sample_posterior(AvarLikelihood.from_av(av, names=names).batch, names, p, x0,
+                                     seed=rng, steps=400, method="avar"))
+    t = min(r.chains.shape[1] for r in runs)
+    w = runs[0].chains.shape[0]
+    assert post.chains.shape == (4 * w, t, 5)
+    for i, (names, r) in enumerate(zip(models, runs)):
+        block = post.chains[i * w:(i + 1) * w]
+        for j, n in enumerate(full):
+            want = (r.chains[:, -t:, names.index(n)] if n in names
+                    else np.full((w, t), np.log10(prior.bounds[n][0])))
+            np.testing.assert_array_equal(block[:, :, j], want)
+    assert "Q and B unresolved (upper limits)" in str(post)
+    # B's upper limit and a claim on it read the two fits with B (full, without Q) only: the
+    # draws at the floor would make any bound look satisfied
+    with_b = np.concatenate([10.0 ** runs[k].chains[:, -t:, models[k].index("B")].reshape(-1)
+                             for k in (0, 1)])
+    assert post.interval()["B"] == (0.0, pytest.approx(np.quantile(with_b, post.level), rel=1e-12))
+    bound = 3600.0 * float(np.quantile(with_b, 0.5))        # deg/h, B itself
+    chk = nf.check_datasheet(post, bias_convention="coefficient",
+                             bias_instability=("<=", bound, "deg/h"))
+    # one draw on the boundary moves p by 1/size: the tolerance of the unit conversion
+    assert chk["p_holds"].iloc[0] == pytest.approx(np.mean(3600.0 * with_b <= bound),
+                                                   abs=2.0 / with_b.size)
+    assert 0.45 < chk["p_holds"].iloc[0] < 0.55   # every draw would give about 0.75
+    assert "B unresolved" in chk["note"].iloc[0]
 
 
 def test_auto_averages_too_draw_for_draw(no_q):
@@ -89,7 +144,7 @@ def test_auto_averages_too_draw_for_draw(no_q):
 
     av, _ = no_q
     post = nf.avar_posterior(av, components="auto", seed=5, steps=300)
-    assert post.fit.q_average and post.upper_limits["Q"]
+    assert post.fit.averaged == ("Q",) and post.upper_limits["Q"]
     mm, _ = am.choose_model(av, "QNBKR", am.AUTO_CANDIDATES)
     rng = as_generator(5)
     lik = mm.likelihood
@@ -116,5 +171,5 @@ def test_auto_samples_a_given_prior_and_does_not_average_it(no_q):
               "R": (1e-9, 1e-5)}
     post = nf.avar_posterior(av, components="auto", seed=5, steps=300,
                              prior=LogUniformPrior(bounds))
-    assert not post.fit.q_average
+    assert post.fit.averaged == ()
     assert {n: post.prior.bounds[n] for n in bounds} == bounds
