@@ -57,7 +57,7 @@ DEFAULT_OUT = HERE / "results" / "calibration_shares.csv"
 QUANTS = (0.05, 0.10, 0.5, 0.90, 0.95)
 FIELDS = (["dataset", "seed", "param", "truth", "present", "share", "z", "share_max",
            "tau_sens", "knee", "z05", "lsq", "corr_QN"] + [f"q{round(100 * q):02d}" for q in QUANTS]
-          + [f"ul_{r}" for r in UPPER_LIMIT_RULES]
+          + ["q90p"] + [f"ul_{r}" for r in UPPER_LIMIT_RULES]
           + ["converged", "n_steps", "seconds", "tau_min"])
 BINS = ((0.0, 0.01, "< 1%"), (0.01, 0.05, "1-5%"), (0.05, 0.25, "5-25%"), (0.25, 1.01, "> 25%"))
 #: bins of z = share / sqrt(2/edf) at the most sensitive tau: the truth's size in standard

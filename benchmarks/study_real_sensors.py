@@ -21,7 +21,9 @@ which terms auto chose. Prints one table (the README's) and writes benchmarks/re
 Run: ``python benchmarks/study_real_sensors.py [--reps 3] [--n 60000]`` (one core, about
 10-30 minutes at the defaults); more repetitions with new seeds: ``--rep-start 3 --out
 more.json``, then ``--merge results/a.json results/more.json`` prints the pooled table
-(``--oracle``: and, on the eq14 + five rows, N's coverage by the exact-covariance GLS estimate).
+(``--oracle``: and N's coverage by an estimate that knows the truth's form: on the eq14 +
+five rows the exact-covariance GLS estimate, on the N-only outl, ma and lsb rows the white
+noise's own level).
 """
 
 from __future__ import annotations
@@ -121,20 +123,22 @@ def run_one(kind, mixed, seed, n, steps):
 
 
 def gls_oracle(rows, n):
-    """For the "eq14 + five" rows (the truth is eq. (14) itself): does the 90% interval of N
-    from the generalised least-squares estimate with the exact AVAR covariance at the truth
-    (the tensor of :mod:`noisefit.avar_likelihood`, linear in the squared parameters, so
-    unbiased with a known sd) cover the truth, beside the posterior's? It tells the seeds
-    whose data put N far out from a posterior that misses by itself."""
+    """For the rows whose truth is eq. (14) ("eq14 + five", and "outl + five" on the series
+    before its outliers, which the detector masks exactly): does the 90% interval of N from
+    the generalised least-squares estimate with the exact AVAR covariance at the truth (the
+    tensor of :mod:`noisefit.avar_likelihood`, linear in the squared parameters, so unbiased
+    with a known sd) cover the truth, beside the posterior's? It tells the seeds whose data
+    put N far out from a posterior that misses by itself. Per row: (kind, seed, the
+    posterior covers, GLS covers, z of the GLS estimate)."""
     from noisefit.avar_likelihood import AvarLikelihood
 
     out = []
     for r in rows:
-        if r["kind"] != "eq14":
+        if not r["mixed"] or r["kind"] not in ("eq14", "outl"):
             continue
         rng = np.random.default_rng(r["seed"])
-        p = scenario("eq14", True, rng, n)[0]   # eq. (14) alone: no extra terms, no kwargs
-        av = nf.allan_variance(nf.simulate(p, n, DT, seed=r["seed"]), DT)
+        p, extra = scenario(r["kind"], True, rng, n)[:2]   # no extra terms; outliers left out
+        av = nf.allan_variance(nf.simulate(p, n, DT, seed=r["seed"], extra=extra), DT)
         lik = AvarLikelihood.build(av.tau, n, DT)
         v = np.array([p.Q**2, p.N**2, p.B**2, p.K**2, p.R**2])
         cov = np.einsum("ijcd,c,d->ij", lik.T, v, v)
@@ -143,7 +147,36 @@ def gls_oracle(rows, n):
         C = np.linalg.inv(U.T @ W @ U)
         n2 = (C @ U.T @ W @ av.avar)[1]
         z = (np.sqrt(max(n2, 0.0)) - p.N) / (np.sqrt(C[1, 1]) / (2 * p.N))
-        out.append((r["seed"], r["cover"]["N"], bool(abs(z) <= 1.6449), float(z)))
+        out.append((r["kind"], r["seed"], r["cover"]["N"], bool(abs(z) <= 1.6449), float(z)))
+    return out
+
+
+def white_oracle(rows, n):
+    """For the N-only rows of "outl", "ma" and "lsb" (white rate noise the feature leaves
+    readable): the exact estimate of the white-noise level from the white noise the sensor
+    got, ``N_hat = sqrt(mean(w^2) dt)`` (w: the series without its outliers; before the moving
+    average, whose filter draws no random numbers; the rounded output, whose error is white,
+    see truth_n), sd ``N / sqrt(2 n)`` (chi-square with n dof). Per row: (kind, seed, the
+    posterior covers, N_hat +- 1.645 sd covers, z of N_hat, the posterior interval's
+    midpoint minus N_hat in those sd). It tells the seeds whose white noise itself lies far
+    from the truth from a posterior that is shifted by itself."""
+    out = []
+    for r in rows:
+        if r["mixed"] or r["kind"] not in ("outl", "ma", "lsb") or "N" not in r["cover"]:
+            continue
+        rng = np.random.default_rng(r["seed"])
+        p, extra, kw, _ = scenario(r["kind"], False, rng, n)
+        if r["kind"] == "outl":
+            w = nf.simulate(p, n, DT, seed=r["seed"], extra=extra)
+        elif r["kind"] == "ma":
+            w = nf.simulate(p, n, DT, seed=r["seed"])
+        else:
+            w = nf.simulate(p, n, DT, seed=r["seed"], **kw)
+            p = p.replace(N=truth_n(p.N, kw["lsb"]))
+        n_hat, sd = float(np.sqrt(np.mean(w**2) * DT)), p.N / np.sqrt(2.0 * n)
+        lo, hi = r["intervals"]["N"][:2]
+        out.append((r["kind"], r["seed"], r["cover"]["N"], bool(abs(n_hat - p.N) <= 1.6449 * sd),
+                    (n_hat - p.N) / sd, (0.5 * (lo + hi) - n_hat) / sd))
     return out
 
 
@@ -191,16 +224,27 @@ def main():
                     help="print the table of these earlier runs' files together, run nothing")
     ap.add_argument("--oracle", action="store_true",
                     help="with --merge: N's coverage by the exact-covariance GLS estimate on the "
-                         "eq14 + five rows beside the posterior's (gls_oracle)")
+                         "eq14 + five rows, and by the white noise's own level on the N-only "
+                         "outl, ma, lsb rows, beside the posterior's (gls_oracle, white_oracle)")
     args = ap.parse_args()
     if args.merge:
         merged = [r for f in args.merge for r in json.loads(Path(f).read_text())["rows"]]
         print(table(merged))
         if args.oracle:
             res = gls_oracle(merged, args.n)
-            print(f"eq14 + five, N covered: posterior {sum(r[1] for r in res)}/{len(res)}, "
-                  f"exact-covariance GLS {sum(r[2] for r in res)}/{len(res)}; GLS z per seed: "
-                  + ", ".join(f"{r[0]} {r[3]:+.2f}" for r in res))
+            for kind in ("eq14", "outl"):
+                g = [r for r in res if r[0] == kind]
+                if g:
+                    print(f"{kind} + five, N covered: posterior {sum(r[2] for r in g)}/{len(g)}, "
+                          f"exact-covariance GLS {sum(r[3] for r in g)}/{len(g)}; GLS z per seed: "
+                          + ", ".join(f"{r[1]} {r[4]:+.2f}" for r in g))
+            for kind in ("outl", "ma", "lsb"):
+                w = [r for r in white_oracle(merged, args.n) if r[0] == kind]
+                if w:
+                    print(f"{kind} (N only), N covered: posterior {sum(r[2] for r in w)}/{len(w)}, "
+                          f"the white noise's own estimate {sum(r[3] for r in w)}/{len(w)}; "
+                          f"mean z of that estimate {np.mean([r[4] for r in w]):+.2f}, posterior "
+                          f"midpoint minus it {np.mean([r[5] for r in w]):+.2f} sd")
         return
     rows = []
     t0 = time.perf_counter()

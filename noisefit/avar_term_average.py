@@ -32,7 +32,13 @@ every dataset, present (7.2 deg/h) or not, and with Q averaged alone N's interva
 37 of 220 datasets, 33 of them below the truth (an N-only dataset, seed 2250, MA(11): N alone
 [0.009906, 0.010020], with B [0.009864, 0.010004], truth 0.01). With every unresolved term of
 ``AVERAGED`` averaged, equal weights over each subset of them present or absent (Q and B
-unresolved: four fits), see benchmarks/README.md (the study's rerun) for the coverage.
+unresolved: four fits), on the same 220 datasets: N 0.832 -> 0.855 (N-only scenarios 82 ->
+86 of 100, mixed 101 -> 102 of 120), bias-instability verdicts unchanged claim for claim,
+0 of 1,360 wrong confident verdicts. On the 58 one-hour sensors of calibration_shares.py
+(seeds 18 and 20) where B is an upper limit, the same datasets and seeds: N 0.759 -> 0.776,
+K 0.862 -> 0.897, B 0.931 and Q 0.893 unchanged; over all 220 of them N > 25% 0.850 -> 0.855,
+K > 25% 0.873 -> 0.892 (benchmarks/README.md). K and R are not averaged: on seed 2250 the fits
+N + K and N + R give N alone's interval.
 
 Every model averages under the default prior: eq. (14) alone, the filtered start, "auto"
 and given extra terms (:func:`noisefit.avar_model.fit_posterior`, where the reduced models
