@@ -122,16 +122,22 @@ def draws_of(post) -> dict[str, np.ndarray]:
     """What the store keeps of a Posterior: log10 draws (S, d), the unit prior's marginal log
     densities of each parameter at those draws (S, d; the prior is a product over parameters),
     the names and the prior's bounds and knees (rate units; knee 0 = none). Where the draws
-    average the fits with and without an unresolved term (``fit.averaged``: Q, B), only the
-    draws of the fit with every term are kept: in the others a term sits at the prior's floor,
-    an atom the unit prior's density does not describe, so the population fit could not
-    reweight them (:mod:`noisefit.avar_term_average`)."""
+    average the fits with and without an unresolved term (``fit.averaged``,
+    :mod:`noisefit.avar_term_average`), a term at its prior's floor is an atom the unit
+    prior's density does not describe, so the population fit could not reweight it: an
+    averaged B keeps the draws of the fits with B only, and an averaged Q is left out (the
+    other parameters keep both fits', with Q and without it, as the fleet calibration of
+    ``benchmarks/calibration_fleet.py`` measured them)."""
     names = tuple(post.names)
     x = np.asarray(post.chains, dtype=float).reshape(-1, len(names))
-    averaged = [names.index(n) for n in getattr(post.fit, "averaged", ())]
-    if averaged:   # the full fit's draws: no averaged term on its floor
-        floor = np.log10([post.prior.bounds[names[j]][0] for j in averaged])
-        x = x[np.all(x[:, averaged] > floor + 1e-12, axis=1)]
+    averaged = tuple(getattr(post.fit, "averaged", ()))
+    present = [names.index(n) for n in averaged if n != "Q"]
+    if present:   # the runs where B is present
+        floor = np.log10([post.prior.bounds[names[j]][0] for j in present])
+        x = x[np.all(x[:, present] > floor + 1e-12, axis=1)]
+    if "Q" in averaged:
+        keep = [j for j, n in enumerate(names) if n != "Q"]
+        names, x = tuple(names[j] for j in keep), x[:, keep]
     prior = post.prior
     lp = np.column_stack([prior.subset([n]).logpdf(x[:, [j]]) for j, n in enumerate(names)])
     return {"names": np.array(names), "log10": x, "logprior": lp,

@@ -68,22 +68,20 @@ def test_a_resolved_q_or_a_given_prior_is_not_averaged():
     np.testing.assert_array_equal(post.chains[:w], given.chains[:, -t:])
 
 
-def test_population_fit_reads_the_full_fit_of_an_averaged_unit(no_q):
-    # in the draws of the fit without Q, Q sits at the prior's floor, an atom the unit prior's
-    # density does not describe: the store and the population fit keep the fit with Q only,
-    # whose prior is the unit prior (oracle: the first run's walkers of the average)
+def test_population_fit_leaves_out_the_q_of_an_averaged_unit(no_q):
+    # half the Q draws sit at the prior's floor, an atom the unit prior's density does not
+    # describe: the store and the population fit keep N, B, K, R of both fits
     from noisefit.fleet import draws_of
     from noisefit.population import unit_draws
 
     _, post = no_q
-    w1 = post.chains.shape[0] // 2          # two runs of the same number of walkers
-    full = post.chains[:w1].reshape(-1, 5)
     d = draws_of(post)
-    assert tuple(d["names"]) == ("Q", "N", "B", "K", "R")
-    np.testing.assert_array_equal(d["log10"], full)
+    assert tuple(d["names"]) == ("N", "B", "K", "R") and d["log10"].shape[1] == 4
     u = unit_draws(post)
-    np.testing.assert_array_equal(u.log10, full)
-    np.testing.assert_array_equal(u.logprior[:, 1], post.prior.subset(["N"]).logpdf(full[:, [1]]))
+    assert u.names == ("N", "B", "K", "R")
+    np.testing.assert_array_equal(u.log10[:, 0], post.chains[:, :, 1].reshape(-1))
+    np.testing.assert_array_equal(u.logprior[:, 0],
+                                  post.prior.subset(["N"]).logpdf(u.log10[:, [0]]))
 
 
 @pytest.fixture(scope="module")
@@ -132,6 +130,12 @@ def test_unresolved_q_and_b_average_four_fits_draw_for_draw(n_only):
     assert chk["p_holds"].iloc[0] == pytest.approx(np.mean(3600.0 * with_b <= bound),
                                                    abs=2.0 / with_b.size)
     assert 0.45 < chk["p_holds"].iloc[0] < 0.55   # every draw would give about 0.75
+    # the fleet store: B's draws where it is present (the first two runs), Q left out
+    from noisefit.fleet import draws_of
+
+    d = draws_of(post)
+    assert tuple(d["names"]) == ("N", "B", "K", "R")
+    np.testing.assert_array_equal(d["log10"], post.chains[:2 * w, :, 1:].reshape(-1, 4))
     assert "B unresolved" in chk["note"].iloc[0]
 
 
