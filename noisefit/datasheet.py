@@ -409,7 +409,7 @@ def results_dict(result, *, bias_convention: str = "adev_floor", interval: float
                      "lo": None if ivl is None else float(ivl[0]) * factor,
                      "hi": None if ivl is None else float(ivl[1]) * factor}
             if posterior:
-                entry["median"] = float(np.median(np.asarray(result.samples[name]))) * factor
+                entry["median"] = entry["value"]   # Posterior.median (an averaged term: where present)
             sheet[quantity] = entry
         out["datasheet"] = jsonable(sheet)
     for attr in ("diagnostics", "fit"):

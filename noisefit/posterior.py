@@ -74,8 +74,17 @@ class Posterior:
 
     # ---- point summaries -------------------------------------------------------------------
     def median(self) -> NoiseParams:
-        """Posterior median of each parameter (zero for fixed components), as NoiseParams."""
-        return NoiseParams(**{n: float(np.median(self.samples[n])) for n in NAMES})
+        """Posterior median of each parameter (zero for fixed components), as NoiseParams; of
+        a term whose draws average the fits with and without it (``fit.averaged``), the median
+        where it is present (:meth:`present`), as its upper limit is."""
+        return NoiseParams(**{n: float(np.median(self._draws(n))) for n in NAMES})
+
+    def _draws(self, name: str) -> np.ndarray:
+        """The draws of `name` that its summaries read: where it is present for an averaged
+        term, else all of them."""
+        if name in getattr(self.fit, "averaged", ()):
+            return self.present(name)
+        return np.asarray(self.samples[name], dtype=float)
 
     @property
     def params(self) -> NoiseParams:
@@ -180,7 +189,7 @@ class Posterior:
         rows = []
         info = self.diagnostics
         for n in self.names:
-            med = float(np.median(self.samples[n]))
+            med = float(np.median(self._draws(n)))
             row = {"parameter": n,
                    "unit": _units.param_unit(n, self.units or "u"),
                    "median": med, "lo": iv[n][0], "hi": iv[n][1],

@@ -123,6 +123,8 @@ def test_unresolved_q_and_b_average_four_fits_draw_for_draw(n_only):
     with_b = np.concatenate([10.0 ** runs[k].chains[:, -t:, models[k].index("B")].reshape(-1)
                              for k in (0, 1)])
     assert post.interval()["B"] == (0.0, pytest.approx(np.quantile(with_b, post.level), rel=1e-12))
+    # its median likewise (the mixture's would sit near the floor, 1e-2 base_c)
+    assert post.median().B == pytest.approx(float(np.median(with_b)), rel=1e-12)
     bound = 3600.0 * float(np.quantile(with_b, 0.5))        # deg/h, B itself
     chk = nf.check_datasheet(post, bias_convention="coefficient",
                              bias_instability=("<=", bound, "deg/h"))
