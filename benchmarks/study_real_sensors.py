@@ -238,8 +238,9 @@ def main():
                     print(f"{kind} + five, N covered: posterior {sum(r[2] for r in g)}/{len(g)}, "
                           f"exact-covariance GLS {sum(r[3] for r in g)}/{len(g)}; GLS z per seed: "
                           + ", ".join(f"{r[1]} {r[4]:+.2f}" for r in g))
+            white = white_oracle(merged, args.n)
             for kind in ("outl", "ma", "lsb"):
-                w = [r for r in white_oracle(merged, args.n) if r[0] == kind]
+                w = [r for r in white if r[0] == kind]
                 if w:
                     print(f"{kind} (N only), N covered: posterior {sum(r[2] for r in w)}/{len(w)}, "
                           f"the white noise's own estimate {sum(r[3] for r in w)}/{len(w)}; "

@@ -203,10 +203,10 @@ def _posterior_reading(result, name, factor, holds, value, level, interval):
     whose draws average the fits with and without it (``fit.averaged``), the draws where it is
     present (:meth:`noisefit.Posterior.present`)."""
     notes = []
-    draws = np.asarray(result.samples[name], dtype=float) * factor
+    # Posterior.draws: an averaged term's draws where it is present; any other result's all
+    draws = (result.draws(name) if hasattr(result, "draws")
+             else np.asarray(result.samples[name], dtype=float)) * factor
     if name in getattr(getattr(result, "fit", None), "averaged", ()):
-        # the average's draws without the term would make any bound look satisfied
-        draws = result.present(name) * factor
         notes.append(f"{name} unresolved: p from the draws of the fits with {name} only")
     fitted = getattr(result, "names", None)
     if fitted is not None and name not in fitted:

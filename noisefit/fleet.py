@@ -131,10 +131,9 @@ def draws_of(post) -> dict[str, np.ndarray]:
     names = tuple(post.names)
     x = np.asarray(post.chains, dtype=float).reshape(-1, len(names))
     averaged = tuple(getattr(post.fit, "averaged", ()))
-    present = [names.index(n) for n in averaged if n != "Q"]
+    present = [post.where_present(n) for n in averaged if n != "Q"]
     if present:   # the runs where B is present
-        floor = np.log10([post.prior.bounds[names[j]][0] for j in present])
-        x = x[np.all(x[:, present] > floor + 1e-12, axis=1)]
+        x = x[np.all(present, axis=0)]
     if "Q" in averaged:
         keep = [j for j, n in enumerate(names) if n != "Q"]
         names, x = tuple(names[j] for j in keep), x[:, keep]

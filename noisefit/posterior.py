@@ -77,11 +77,12 @@ class Posterior:
         """Posterior median of each parameter (zero for fixed components), as NoiseParams; of
         a term whose draws average the fits with and without it (``fit.averaged``), the median
         where it is present (:meth:`present`), as its upper limit is."""
-        return NoiseParams(**{n: float(np.median(self._draws(n))) for n in NAMES})
+        return NoiseParams(**{n: float(np.median(self.draws(n))) for n in NAMES})
 
-    def _draws(self, name: str) -> np.ndarray:
-        """The draws of `name` that its summaries read: where it is present for an averaged
-        term, else all of them."""
+    def draws(self, name: str) -> np.ndarray:
+        """The draws of `name` (rate units) that its summaries and claims read: for a term
+        whose draws average the fits with and without it (``fit.averaged``), those where it
+        is present (:meth:`present`), else all of them."""
         if name in getattr(self.fit, "averaged", ()):
             return self.present(name)
         return np.asarray(self.samples[name], dtype=float)
@@ -111,16 +112,21 @@ class Posterior:
         return out
 
     def present(self, name: str) -> np.ndarray:
-        """The draws of `name` (rate units) above its prior's lower bound. Draws exactly at the
-        bound are those of a fit without the term (:mod:`noisefit.avar_term_average` puts an
-        unresolved Q or B there), so an upper limit, and a datasheet claim, read the term's
-        draws where it is present (a sampler's own draws never sit on the bound)."""
+        """The draws of `name` (rate units) where the term is present (:meth:`where_present`)."""
+        return np.asarray(self.samples[name], dtype=float)[self.where_present(name)]
+
+    def where_present(self, name: str) -> np.ndarray:
+        """Boolean mask over the draws: `name` above its prior's lower bound. Draws exactly at
+        the bound are those of a fit without the term (:mod:`noisefit.avar_term_average` puts
+        an unresolved Q or B there), so an upper limit, and a datasheet claim, read the term's
+        draws where it is present (a sampler's own draws never sit on the bound). All True
+        where the prior has no bound for `name` or no draw is above it."""
         s = np.asarray(self.samples[name], dtype=float)
         bounds = getattr(self.prior, "bounds", None) or {}
         if name not in bounds:
-            return s
-        present = s[s > bounds[name][0] * (1 + 1e-12)]
-        return present if present.size else s
+            return np.ones(s.size, dtype=bool)
+        mask = s > bounds[name][0] * (1 + 1e-12)
+        return mask if mask.any() else np.ones(s.size, dtype=bool)
 
     @property
     def intervals(self) -> dict[str, tuple[float, float] | None]:
@@ -189,7 +195,7 @@ class Posterior:
         rows = []
         info = self.diagnostics
         for n in self.names:
-            med = float(np.median(self._draws(n)))
+            med = float(np.median(self.draws(n)))
             row = {"parameter": n,
                    "unit": _units.param_unit(n, self.units or "u"),
                    "median": med, "lo": iv[n][0], "hi": iv[n][1],
