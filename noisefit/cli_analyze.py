@@ -52,7 +52,7 @@ def fit_channel(name, y, dt, units, methods, *, components, seed, quick, progres
         units = av.units
     tables = _deviation_tables(name, y, dt, data_type, deviations, log, notes) if deviations else []
     results = _run_methods(name, av, y, dt, units, methods, components=components, seed=seed,
-                           quick=quick, progress=progress, log=log)
+                           quick=quick, progress=progress, log=log, data_type=data_type)
     checks = _check_claims(name, results, units, claims, notes) if claims else []
     notes.extend(model_notes(results))
     return ChannelReport(name=name, av=av, results=tuple(results), truth=truth, checks=tuple(checks),
@@ -100,9 +100,11 @@ def _deviation_tables(name, y, dt, data_type, deviations, log, notes: list) -> l
     return [deviation(y, dt, kind=k, data_type=kind_of, taus="octave") for k in deviations]
 
 
-def _run_methods(name, av, y, dt, units, methods, *, components, seed, quick, progress, log) -> list:
+def _run_methods(name, av, y, dt, units, methods, *, components, seed, quick, progress, log,
+                 data_type="rate") -> list:
     """The results of `methods` in order. ``components="auto"`` reaches the AVAR posterior's
-    model choice; slope, lsq and kalman then fit QNBKR."""
+    model choice; slope, lsq and kalman then fit QNBKR, and avar+mdev (clock data) QNBKR with
+    flicker PM."""
     import noisefit as nf
 
     results = []
@@ -126,6 +128,12 @@ def _run_methods(name, av, y, dt, units, methods, *, components, seed, quick, pr
             log(f"{name}: Kalman posterior: optimisation and JIT compilation first (tens of seconds "
                 "on first use), then sampling")
             results.append(nf.kalman_posterior(y, dt, units=units, **{**post_kw, "components": five}))
+        elif m == "avar+mdev":
+            from noisefit import clock
+
+            log(f"{name}: joint ADEV + MDEV posterior (the joint covariance tensor first)")
+            results.append(clock.posterior(y, dt, data_type=data_type,
+                                           **{**post_kw, "components": five}))
     return results
 
 
@@ -157,7 +165,6 @@ def model_notes(results) -> list[str]:
     """One line per result: the model it fitted (and why, for "auto") and the taus where its
     predictive check flags misfit; printed and shown in the report."""
     from noisefit.avar_model import is_model_fit
-    from noisefit.results import misfit_taus
 
     out = []
     for r in results:
@@ -171,10 +178,15 @@ def model_notes(results) -> list[str]:
             out.append(f"{r.method}: " + describe(fit.averaged))
         if getattr(r, "predictive", None) is None:
             continue
-        bad = misfit_taus(r)
-        n = len(r.predictive.check())
-        out.append(f"{r.method}: predictive check " + ("passes at every tau" if bad.size == 0 else
-                   f"MISFIT at {bad.size} of {n} taus: " + ", ".join(f"{t:.4g}" for t in bad) + " s"))
+        chk = r.predictive.check()
+        bad = chk[chk["misfit"].astype(bool)]
+        if "curve" in chk:   # a joint posterior's check: each curve's rows (noisefit.joint_posterior)
+            where = "; ".join(f"{c} " + ", ".join(f"{t:.4g}" for t in g["tau"]) + " s"
+                              for c, g in bad.groupby("curve", sort=False))
+        else:
+            where = ", ".join(f"{t:.4g}" for t in bad["tau"]) + " s"
+        out.append(f"{r.method}: predictive check " + ("passes at every tau" if bad.empty else
+                   f"MISFIT at {len(bad)} of {len(chk)} taus: {where}"))
     return out
 
 

@@ -16,7 +16,7 @@ __all__ = ["UsageError", "Parser", "METHODS", "EXIT_OK", "EXIT_USAGE", "EXIT_CHA
            "EXIT_INTERRUPTED", "CLAIM_OPS", "parse_claims", "claim_applies", "parse_methods",
            "finish_analyze_args"]
 
-METHODS = ("slope", "lsq", "avar", "kalman")
+METHODS = ("slope", "lsq", "avar", "kalman", "avar+mdev")
 EXIT_OK, EXIT_USAGE, EXIT_CHANNEL_FAILED, EXIT_INTERRUPTED = 0, 2, 3, 130
 
 
@@ -132,6 +132,9 @@ def finish_analyze_args(args) -> None:
         bad = [k for k in args.deviation_kinds if k not in kinds]
         if bad:
             raise UsageError(f"--deviations {bad[0]!r}: use a comma-separated subset of {','.join(kinds)}")
+    if args.data_type == "rate" and "avar+mdev" in parse_methods(args.method):
+        raise UsageError("--method avar+mdev (the joint ADEV + MDEV posterior) is for clock data: "
+                         "add --data-type phase or --data-type freq, or use avar")
     if args.data_type != "rate":
         from noisefit.deviations import FREQ_UNITS, PHASE_UNITS
 

@@ -80,7 +80,8 @@ def _add_analyze(sub) -> None:
                    help="missing or non-numeric samples and dropped time stamps: stop (default) or "
                    "read them as NaN gaps")
     a.add_argument("--method", default="slope,lsq,avar", help="comma-separated subset of "
-                   "slope,lsq,avar,kalman (default slope,lsq,avar)")
+                   "slope,lsq,avar,kalman (default slope,lsq,avar); clock data also avar+mdev, "
+                   "the joint ADEV + MDEV posterior (white PM told from flicker PM)")
     a.add_argument("--components", default="auto",
                    help="noise terms to fit: letters of QNBKR, or 'auto' (default: eq. (14), then "
                         "the filter, sinusoid and Gauss-Markov terms the data need, for the AVAR "

@@ -368,18 +368,21 @@ def hvar(params, tau, *, dt: float, extra=()) -> np.ndarray:
 # The posterior of a clock from its phase
 # ------------------------------------------------------------------------------------------
 
-def posterior(phase, tau0: float, *, deviations=("adev", "mdev"), components="QN",
-              flicker_pm: bool = True, taus="octave", units: str | None = None, **kwargs):
-    """Posterior of a clock's noise from its phase (time error) record `phase` (s, or
-    `units`) at spacing `tau0` (s), from its overlapping ADEV curve alone
+def posterior(data, tau0: float, *, deviations=("adev", "mdev"), components="QN",
+              flicker_pm: bool = True, taus="octave", units: str | None = None,
+              data_type: str = "phase", **kwargs):
+    """Posterior of a clock's noise from its record `data` at spacing `tau0` (s): phase
+    (time error, ``data_type="phase"``; s, or `units`) or fractional frequency
+    (``data_type="freq"``; "1", or `units`), from its overlapping ADEV curve alone
     (``deviations=("adev",)``: :func:`noisefit.avar_posterior` with ``extra=("FlickerPM",)``)
     or jointly with MDEV and/or HDEV, cross-covariances included (``("adev", "mdev")``, the
     default, ``("adev", "hdev")``, ``("adev", "mdev", "hdev")``:
-    :func:`noisefit.joint_posterior.adev_mdev_posterior`), every curve at `taus` (octave: m =
-    1, 2, 4, .. up to N/4) and under the same prior. `components`: letters of "QNBKR" (white
-    PM = Q, white FM = N, flicker FM = B, RW FM = K, drift = R); `flicker_pm`: add h1 (f_h =
-    1/(2 tau0)). Further keywords (walkers, steps, seed, prior, level, ...) go to the
-    posterior. :func:`h_frame` gives the result as h-coefficients."""
+    :func:`noisefit.joint_posterior.adev_mdev_posterior`, with its predictive check over every
+    curve and its upper limits), every curve at `taus` (octave: m = 1, 2, 4, .. up to N/4)
+    and under the same prior. `components`: letters of "QNBKR" (white PM = Q, white FM = N,
+    flicker FM = B, RW FM = K, drift = R); `flicker_pm`: add h1 (f_h = 1/(2 tau0)). Further
+    keywords (walkers, steps, seed, prior, level, progress, ...) go to the posterior.
+    :func:`h_frame` gives the result as h-coefficients."""
     from noisefit.avar import allan_variance
     from noisefit.deviations import deviation
 
@@ -387,7 +390,10 @@ def posterior(phase, tau0: float, *, deviations=("adev", "mdev"), components="QN
     if kinds not in (("adev",), ("adev", "mdev"), ("adev", "hdev"), ("adev", "mdev", "hdev")):
         raise ValueError(f"deviations = {deviations!r}: use ('adev',), ('adev', 'mdev'), "
                          "('adev', 'hdev') or ('adev', 'mdev', 'hdev')")
-    av = allan_variance(phase, tau0, taus=taus, data_type="phase", units=units)
+    if data_type not in ("phase", "freq"):
+        raise ValueError(f"data_type = {data_type!r}: a clock record is 'phase' (time error) "
+                         "or 'freq' (fractional frequency)")
+    av = allan_variance(data, tau0, taus=taus, data_type=data_type, units=units)
     if kinds == ("adev",):
         from noisefit.avar_path import avar_posterior
 
@@ -396,7 +402,7 @@ def posterior(phase, tau0: float, *, deviations=("adev", "mdev"), components="QN
     from noisefit.joint_posterior import adev_mdev_posterior
 
     short = np.asarray(av.tau)[np.asarray(av.m) <= (int(av.n_samples) + 1) // 3 - 1]
-    curves = {k: deviation(phase, tau0, kind=k, data_type="phase", units=units, alpha=0,
+    curves = {k: deviation(data, tau0, kind=k, data_type=data_type, units=units, alpha=0,
                            taus=short) for k in kinds[1:]}
     return adev_mdev_posterior(av, curves.get("mdev"), hd=curves.get("hdev"),
                                components=components, flicker_pm=flicker_pm, **kwargs)

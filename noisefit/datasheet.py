@@ -418,6 +418,9 @@ def results_dict(result, *, bias_convention: str = "adev_floor", interval: float
     if result.predictive is not None:
         chk = result.predictive.check()
         out["misfit_taus"] = [float(t) for t in chk["tau"][chk["misfit"].astype(bool)]]
+        if "curve" in chk:   # a joint posterior judges each curve: which one misfits where
+            bad = chk[chk["misfit"].astype(bool)]
+            out["misfit_curves"] = [str(c) for c in bad["curve"]]
     fit = getattr(result, "fit", None)
     from noisefit.avar_model import is_model_fit
 

@@ -9,6 +9,19 @@ ADEV likelihood (:func:`noisefit.avar_model_fit.fit_max`), with the emcee driver
 :func:`noisefit.posterior.sample_posterior`. So the ADEV-alone posterior of the same model,
 ``avar_posterior(av, components=..., extra=("FlickerPM",))``, and this one differ only by
 the MDEV curve and its cross-covariance with the ADEV curve.
+
+The result carries what the ADEV path's does:
+
+* ``predictive``, a :class:`JointPredictive`: its ``check()`` judges every estimate of the
+  joint likelihood (ADEV, MDEV and HDEV rows, column ``curve``), each by its exact gamma
+  marginal averaged over the posterior draws (the rule of
+  :class:`noisefit.predictive.AvarPredictive`); ``band()`` is the ADEV curve's;
+* ``upper_limits``, by the precision rule of :func:`noisefit.posterior.upper_limits_from_avar`
+  on every estimate of the joint vector, with each estimate's relative standard error taken
+  from its exact variance at the posterior median: a term is an upper limit when the lower
+  end (5% quantile) of its largest share-to-precision ratio over the ADEV *and* MDEV/HDEV
+  estimates is below 1. MDEV resolves white PM beside flicker PM where ADEV alone does not,
+  so a term detected by either curve is reported as a value.
 """
 
 from __future__ import annotations
@@ -19,10 +32,13 @@ from typing import NamedTuple
 
 import numpy as np
 
-from noisefit.joint_likelihood import JointLikelihood
+from noisefit import gamma_copula
+from noisefit.avar_model_posterior import ModelPredictive
+from noisefit.joint_likelihood import JOINT_NAMES, JointLikelihood
+from noisefit.predictive import check_frame
 from noisefit.priors import LogUniformPrior
 
-__all__ = ["JointFit", "adev_mdev_posterior"]
+__all__ = ["JointFit", "JointPredictive", "adev_mdev_posterior"]
 
 
 class JointFit(NamedTuple):
@@ -37,6 +53,37 @@ class JointFit(NamedTuple):
     start: str
     model: str
     tau_hdev: tuple = ()
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class JointPredictive(ModelPredictive):
+    """Posterior predictive of a joint posterior (module docstring): ``band()`` and
+    ``components()`` on the ADEV curve (``likelihood``, the ADEV model's); ``check()`` on
+    every estimate of ``joint`` (the :class:`JointLikelihood` that was sampled)."""
+
+    joint: JointLikelihood | None = None
+
+    def check(self, *, draws: int = 1000, seed=0):
+        """Per estimate of the joint vector: ``curve`` ("adev", "mdev", "hdev"), tau (s),
+        ``avar`` (the observed AVAR, MVAR or HVAR, u^2), lo / hi (5% / 95% of the replicated
+        estimate), p_lower, p_value, misfit (p_value < MISFIT_P), direction, used_in_fit."""
+        from noisefit.validation import as_generator
+
+        key = ("joint check", int(draws), int(seed))
+        if key not in self._cache:
+            rng = as_generator(seed)
+            theta = self._draw(draws, rng)
+            lik = self.joint
+            mu, V = lik.moments(theta)
+            p_lower = gamma_copula.marginal_cdf(mu, V, lik.obs).mean(axis=0)
+            s = min(len(theta), 400)
+            rep = gamma_copula.replicate(mu[:s], V[:s], rng)
+            lo, hi = np.quantile(rep, [0.05, 0.95], axis=0)
+            tau, curve = _stacked_taus(lik)
+            frame = check_frame(tau, lik.obs, lo, hi, p_lower, np.ones(tau.size, bool))
+            frame.insert(0, "curve", curve)
+            self._cache[key] = frame
+        return self._cache[key].copy()
 
 
 def adev_mdev_posterior(av, md=None, *, hd=None, components="QN", flicker_pm: bool = True,
@@ -59,7 +106,9 @@ def adev_mdev_posterior(av, md=None, *, hd=None, components="QN", flicker_pm: bo
     ADEV likelihood, :func:`noisefit.avar_model_fit.fit_max`).
 
     Returns a Posterior (method "avar+mdev", "avar+hdev" or "avar+mdev+hdev") with ``fit`` a
-    :class:`JointFit` and ``av`` the AVAR curve; for clock data :func:`noisefit.clock.h_frame`
+    :class:`JointFit`, ``av`` the AVAR curve, ``predictive`` a :class:`JointPredictive` (its
+    check covers every curve) and ``upper_limits`` by the joint precision rule
+    (:func:`upper_limits`); for clock data :func:`noisefit.clock.h_frame`
     gives the h-coefficients.
     """
     from noisefit import avar_model as am
@@ -81,7 +130,10 @@ def adev_mdev_posterior(av, md=None, *, hd=None, components="QN", flicker_pm: bo
     t_build = time.perf_counter() - t0
     how = "given x0"
     if x0 is None:
-        x0, how = am.fit_max(av, model, prior).x, "maximum of the ADEV likelihood"
+        mm = am.fit_max(av, model, prior)
+        x0, how, lik_a = mm.x, "maximum of the ADEV likelihood", mm.likelihood
+    else:
+        lik_a = am.ModelLikelihood.from_av(model, av)
     x0 = np.asarray(x0, dtype=float)
     if x0.shape != (len(model.names),):
         raise ValueError(f"x0 has shape {x0.shape}; give one log10 value per parameter "
@@ -94,7 +146,37 @@ def adev_mdev_posterior(av, md=None, *, hd=None, components="QN", flicker_pm: bo
     fit = JointFit(tuple(float(t) for t in lik.tau_a), tuple(float(t) for t in lik.tau_m),
                    t_build, how, model.label(),
                    tuple(float(t) for t in lik.tau_h))
-    return dataclasses.replace(post, fit=fit, av=av)
+    theta = np.stack([np.asarray(post.samples[n], dtype=float) for n in model.names], axis=1)
+    pred = JointPredictive(av=av, theta=theta, likelihood=lik_a,
+                           tau_range=(float(av.tau[0]), float(av.tau[-1])), joint=lik)
+    return dataclasses.replace(post, fit=fit, av=av, predictive=pred,
+                               upper_limits=upper_limits(theta, lik))
+
+
+def upper_limits(theta: np.ndarray, lik: JointLikelihood, draws: int = 1000) -> dict:
+    """name -> bool for each sampled parameter of `lik` (module docstring): `theta` (S, d)
+    linear draws in ``lik.names`` order (h1 itself for flicker PM). The share of term c in
+    estimate i at a draw is ``U[i, c] v_c / (U v)_i`` (v the squared amplitudes, h1 itself);
+    its precision ``sqrt(V_ii) / mu_i`` at the posterior median."""
+    from noisefit.posterior import UPPER_LIMIT_QUANTILE
+
+    theta = np.asarray(theta, dtype=float)
+    idx = np.linspace(0, theta.shape[0] - 1, min(draws, theta.shape[0])).astype(int)
+    v = theta[idx] ** np.array([1.0 if n == "FlickerPM.h1" else 2.0 for n in lik.names])
+    U = lik.U[:, [JOINT_NAMES.index(n) for n in lik.names]]            # (k, d)
+    comp = v[:, None, :] * U[None, :, :]                                 # (S, k, d)
+    mu, V = lik.moments(np.median(theta, axis=0)[None])
+    rel_sd = np.sqrt(np.diagonal(V[0])) / mu[0]                          # (k,)
+    z = comp / comp.sum(axis=2, keepdims=True) / rel_sd[None, :, None]
+    stat = np.quantile(z.max(axis=1), UPPER_LIMIT_QUANTILE, axis=0)     # (d,)
+    return {n: bool(stat[j] < 1.0) for j, n in enumerate(lik.names)}
+
+
+def _stacked_taus(lik: JointLikelihood):
+    """The taus (s) of the joint vector's estimates and the curve of each."""
+    parts = (("adev", lik.tau_a), ("mdev", lik.tau_m), ("hdev", lik.tau_h))
+    tau = np.concatenate([np.asarray(t, dtype=float) for _, t in parts])
+    return tau, [k for k, t in parts for _ in range(np.size(t))]
 
 
 def _observed(lik: JointLikelihood, av, md, hd, names) -> np.ndarray:

@@ -218,3 +218,37 @@ def test_analyze_clock_usage_errors(tmp_path, capsys):
     assert main(["analyze", str(p), "--data-type", "phase", "--tau0", "1", "--deviations", "xdev",
                  "--out", str(tmp_path / "o")]) == 2
     assert "--deviations" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_analyze_joint_adev_mdev_is_clock_posterior(tmp_path, capsys):
+    # --method avar+mdev is clock.posterior of the same record and seed, draw for draw: the
+    # results.json median equals the API's, and the joint check and upper limits are written
+    from noisefit import clock, simulate
+
+    params, extra = clock.h_to_model({"h2": 1e-22, "h1": 3e-23, "h0": 1e-24}, f_h=0.5)
+    x = np.concatenate([[0.0], np.cumsum(simulate(params, 2048, 1.0, seed=5, extra=extra))])
+    p = tmp_path / "phase.txt"
+    np.savetxt(p, x, fmt="%.18e")
+    out = tmp_path / "rep"
+    assert main(["analyze", str(p), "--data-type", "phase", "--tau0", "1", "--method",
+                 "avar+mdev", "--components", "QN", "--quick", "--quiet", "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "avar+mdev: predictive check" in printed
+    res = json.loads((out / "results.json").read_text())["channels"][0]["results"][0]
+    post = clock.posterior(x, 1.0, components="QN", seed=0, max_steps=3000)
+    assert res["method"] == "avar+mdev" == post.method
+    for n in ("Q", "N"):
+        assert res["params"][n] == pytest.approx(float(np.median(post.samples[n])), rel=1e-12)
+    assert res["upper_limits"] == {k: bool(v) for k, v in post.upper_limits.items()}
+    chk = post.predictive_check()
+    assert res["misfit_taus"] == [float(t) for t in chk["tau"][chk["misfit"]]]
+    assert res["misfit_curves"] == list(chk["curve"][chk["misfit"]])
+
+
+def test_analyze_joint_is_for_clock_data(tmp_path, capsys):
+    p = tmp_path / "x.txt"
+    np.savetxt(p, np.random.default_rng(0).standard_normal(100))
+    assert main(["analyze", str(p), "--rate", "100", "--method", "avar,avar+mdev",
+                 "--out", str(tmp_path / "o")]) == 2
+    assert "--data-type phase" in capsys.readouterr().err

@@ -79,10 +79,45 @@ def test_posterior_holds_the_truth_and_maps_to_h():
     iv = post.interval(0.999)
     for name, true in (("Q", params.Q), ("N", params.N), ("FlickerPM.h1", extra[0].h1)):
         assert iv[name][0] < true < iv[name][1], (name, iv[name], true)
+    # every term is many standard errors above its detection level: none an upper limit
+    assert post.upper_limits == {"Q": False, "N": False, "FlickerPM.h1": False}
+    # the check judges both curves; a true model flags a row with probability 0.01, so of
+    # these 23 rows at most one (P(>= 2) = 0.02 under the truth; fixed seed)
+    chk = post.predictive_check()
+    assert set(chk["curve"]) == {"adev", "mdev"} and len(chk) == av.tau.size + md.tau.size - 1
+    assert int(chk["misfit"].sum()) <= 1
+    # the ADEV rows are the ADEV-alone check at the same draws: the gamma marginals need the
+    # variances of the ADEV estimates, built twice (the joint tensor sums flicker PM over every
+    # integer lag; the AVAR tensor's quadrature of its far field is good to 1e-5 relative,
+    # noisefit.avar_flicker_pm), so they agree to that
+    from noisefit.avar_model import ModelPredictive
+
+    alone = ModelPredictive.check(post.predictive)
+    np.testing.assert_allclose(chk["p_lower"][: av.tau.size], alone["p_lower"], rtol=1e-5)
     fr = clock.h_frame(post)          # h2 = 4 pi^2 Q^2 / f_h, f_h = 1/(2 tau0)
     assert fr.loc["h1", "imu_parameter"] == "FlickerPM.h1"
     q_hi = post.interval()["Q"][1]
     assert fr.loc["h2", "hi"] == pytest.approx(4 * np.pi**2 * q_hi**2 / 0.5, rel=1e-12)
+
+
+@pytest.mark.slow
+def test_joint_check_flags_a_missing_term_and_limits_an_absent_one():
+    params, extra = clock.h_to_model({"h2": 1e-22, "h1": 3e-23, "h0": 1e-24}, f_h=0.5)
+    # flicker FM (B) above white FM from tau ~ 10 s, a term the model QN + FlickerPM lacks:
+    # the floor taus of both curves are many standard errors above the fitted curve
+    p = NoiseParams(Q=params.Q, N=params.N, B=3e-13)
+    x = np.concatenate([[0.0], np.cumsum(simulate(p, 8192, 1.0, seed=8, extra=extra))])
+    chk = clock.posterior(x, 1.0, seed=1, steps=400).predictive_check()
+    for curve in ("adev", "mdev"):
+        rows = chk[chk["curve"] == curve]
+        assert rows["misfit"][rows["tau"] >= 256].all(), rows
+    # no white FM at all: N is an upper limit (its share is below one standard error at
+    # every ADEV and MDEV tau), white PM and flicker PM stay values
+    x = np.concatenate([[0.0], np.cumsum(simulate(NoiseParams(Q=params.Q), 8192, 1.0, seed=9,
+                                                  extra=extra))])
+    post = clock.posterior(x, 1.0, seed=1, steps=400)
+    assert post.upper_limits == {"Q": False, "N": True, "FlickerPM.h1": False}
+    assert post.interval()["N"][0] == 0.0
 
 
 def test_clock_posterior_refuses_other_deviations():
