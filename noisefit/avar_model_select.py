@@ -11,8 +11,12 @@ and Raftery's scale; the look-elsewhere effect of f0 and Tc needs the margin) an
 model's predictive check at its maximum flags misfit (p < MISFIT_P) at some tau, or the BIC
 falls by ``2 AUTO_DELTA_BIC`` (a feature can be fitted well enough to pass every per-tau test
 while the whole curve still rejects it). Repeat with the remaining candidates (a second
-Sinusoid or GaussMarkov may be added). The reason for each decision is kept in
-``AvarModelFit.selection``.
+Sinusoid or GaussMarkov may be added), up to four extra terms (a real accelerometer, the
+ADIS16405's, needs its filter, two sinusoids and a Gauss-Markov bump at ~100 s). A Sinusoid
+or GaussMarkov candidate is maximised from two starts, the grid start of the whole model and
+the nested start (the current maximum plus the new term placed where the current model
+misfits, :func:`_nested_start`), and the higher maximum is kept. The reason for each decision is kept
+in ``AvarModelFit.selection``.
 
 Assessability (:func:`assessability`): a parameter is not assessable when the result's
 predictive check flags misfit at a tau that informs it (:func:`informing_taus`, where its term
@@ -52,7 +56,7 @@ import numpy as np
 from noisefit import theory
 from noisefit.avar_model_fit import ModelMax, fit_max, model_prior
 from noisefit.avar_model_posterior import ModelPredictive
-from noisefit.avar_model_terms import GM_PEAK, AvarModel
+from noisefit.avar_model_terms import GM_PEAK, SIN_PEAK, AvarModel
 from noisefit.params import NAMES, NoiseParams
 from noisefit.priors import LogUniformPrior
 
@@ -81,18 +85,59 @@ class Selection(NamedTuple):
 
 def _trials(av, current: ModelMax, pool, steps: list) -> list:
     """(candidate, ModelMax) for each candidate of `pool` added to the current model (a
-    second filter is not tried); a fit that fails is recorded in `steps` as a rejected step."""
+    second filter is not tried); a fit that fails is recorded in `steps` as a rejected step.
+    Each candidate is maximised from the grid start of the whole model and, for a Sinusoid or
+    GaussMarkov, also from the nested start (:func:`_nested_start`); the higher maximum is
+    kept."""
     trials = []
     for cand in pool:
         if cand in ("LowPass", "MovingAverage") and any(t.IS_FILTER for t in current.model.extra):
             continue
         try:
             mdl = AvarModel.make(current.model.components, current.model.extra + (cand,), av.dt)
-            trials.append((cand, fit_max(av, mdl)))
+            best = fit_max(av, mdl)
+            if cand in ("Sinusoid", "GaussMarkov"):
+                nested = fit_max(av, *_nested_start(av, current, mdl, best.prior))
+                best = nested if nested.loglik > best.loglik else best
+            trials.append((cand, best))
         except (ValueError, np.linalg.LinAlgError) as err:
             steps.append(Selection(f"{current.model.label()} + {cand}", math.nan, math.nan,
                                    current.misfit_taus, False, f"fit failed: {err}"))
     return trials
+
+
+def _nested_start(av, current: ModelMax, mdl: AvarModel, prior: LogUniformPrior):
+    """(model, prior, x0) for `mdl` = the current model + one Sinusoid or GaussMarkov, started
+    at the current maximum: every current parameter at its value there, and the new term
+    placed where the current model fails, at the median of its misfit taus (else at the tau
+    of its largest standardised residual) tau_*: its AVAR peak there (GaussMarkov Tc = tau_* /
+    1.89, Sinusoid f0 = 0.371 / tau_*, IEEE 952 C.1.6-7) with half the observed AVAR
+    (GM_PEAK sigma^2 and SIN_PEAK A^2 at the peaks). The grid start of the whole model fits every
+    amplitude at once to the mean curve, where the short taus' precision outweighs the long
+    ones; from it a Gauss-Markov bump at hundreds of seconds beside a filter and two
+    sinusoids (the ADIS16405 accelerometers, where rate random walk then overshoots the
+    curve) is not found, and the larger model's maximum lies below the smaller one's."""
+    tau = np.asarray(av.tau, float)
+    avar = np.asarray(av.avar, float)
+    if current.misfit_taus:
+        t_star = float(np.median(current.misfit_taus))
+    else:
+        mean, _ = current.likelihood.moments(10.0 ** current.x[None])
+        edf = np.asarray(av.edf, float)
+        sig = avar * np.sqrt(2.0 / np.where(np.isfinite(edf) & (edf > 0), edf, 1.0))
+        t_star = float(tau[np.argmax((avar - np.asarray(mean[0], float)) / sig)])
+    a_star = 0.5 * float(np.interp(np.log(t_star), np.log(tau), avar))
+    key = mdl.keys[-1]
+    vals = dict(zip(current.model.names, 10.0 ** current.x))
+    if mdl.extra[-1].KIND == "GaussMarkov":
+        term = theory.GaussMarkov(math.sqrt(a_star / GM_PEAK), t_star / 1.89)
+        vals.update({f"{key}.sigma": term.sigma, f"{key}.Tc": term.Tc})
+    else:
+        term = theory.Sinusoid(math.sqrt(a_star / SIN_PEAK), 0.371 / t_star)
+        vals.update({f"{key}.A": term.A, f"{key}.f0": term.f0})
+    x0 = np.log10([vals[n] for n in mdl.names])
+    model = AvarModel(mdl.components, current.model.extra + (term,))
+    return model, prior, prior.clip(x0, margin=0.01)
 
 
 def _decision(current: ModelMax, d: float, delta_bic: float) -> tuple[bool, str]:
@@ -113,7 +158,7 @@ def _decision(current: ModelMax, d: float, delta_bic: float) -> tuple[bool, str]
 
 
 def choose_model(av, components="QNBKR", candidates=AUTO_CANDIDATES, *,
-                 delta_bic: float = AUTO_DELTA_BIC, max_terms: int = 3):
+                 delta_bic: float = AUTO_DELTA_BIC, max_terms: int = 4):
     """Forward selection of extra terms (module docstring). Returns (ModelMax of the chosen
     model, tuple of Selection steps)."""
     current = fit_max(av, AvarModel.make(components, (), av.dt))
