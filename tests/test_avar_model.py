@@ -136,3 +136,27 @@ def test_auto_on_a_gapped_curve_without_extra_terms_uses_the_gap_mask_covariance
     five = AvarLikelihood.from_av(av)
     x = np.log10(auto.predictive.theta[::97])
     np.testing.assert_allclose(lik.batch(x), five.batch(x), rtol=0, atol=1e-8)
+
+
+@pytest.mark.slow
+def test_auto_trial_finds_a_gauss_markov_beside_a_sinusoid():
+    # a sinusoid at 0.57 Hz (the ADIS16405 accelerometers' hump) and a Gauss-Markov bump with
+    # Tc = 20 s (peak at 1.89 Tc = 38 s, its -1/2 fall over the decade after) on eq. (14);
+    # the curve is the model's exact mean AVAR (theory.avar) on the taus and edf of a
+    # 2,000 s record. The trial that adds the GaussMarkov to the maximum of QNBKR + Sinusoid
+    # must find the bump: BIC down by more than AUTO_DELTA_BIC and Tc within 20% of the truth
+    # (the tolerance of the optimiser on a bump that B and K partly mimic).
+    import dataclasses
+
+    from noisefit.avar_model_select import _trials
+
+    p = nf.NoiseParams(Q=5.85e-6, N=3.7e-4, B=1e-4, K=1e-5)
+    extra = (theory.Sinusoid(5.9e-4, 0.566), theory.GaussMarkov(4.5e-4, 20.0))
+    dt = 0.01
+    av0 = nf.allan_variance(nf.simulate(p, 200_000, dt, seed=1), dt, units="g")
+    av = dataclasses.replace(av0, avar=np.asarray(theory.avar(p, av0.tau, dt=dt, extra=extra)))
+    current = am.fit_max(av, am.AvarModel.make("QNBKR", extra[:1], dt))
+    (cand, best), = _trials(av, current, ["GaussMarkov"], [])
+    assert current.bic - best.bic > am.AUTO_DELTA_BIC
+    vals = dict(zip(best.model.names, 10.0 ** best.x))
+    assert abs(vals["GaussMarkov.Tc"] / 20.0 - 1) < 0.2, vals["GaussMarkov.Tc"]
