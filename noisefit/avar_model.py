@@ -49,6 +49,7 @@ from noisefit.avar_model_posterior import (  # noqa: F401  (public name kept at 
 from noisefit.avar_model_select import (  # noqa: F401  (public name kept at its old path)
     AUTO_CANDIDATES,
     AUTO_DELTA_BIC,
+    AUTO_MAX_TERMS,
     STAND_INS,
     Selection,
     assessability,
@@ -69,4 +70,4 @@ from noisefit.avar_model_terms import (  # noqa: F401  (public name kept at its 
 
 __all__ = ["AvarModel", "ModelLikelihood", "ModelPredictive", "AvarModelFit", "Selection",
            "choose_model", "model_tensor", "EXTRA_PARAMS", "AUTO_DELTA_BIC", "AUTO_CANDIDATES",
-           "param_unit"]
+           "AUTO_MAX_TERMS", "param_unit"]

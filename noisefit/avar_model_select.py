@@ -60,12 +60,13 @@ from noisefit.avar_model_terms import GM_PEAK, SIN_PEAK, AvarModel
 from noisefit.params import NAMES, NoiseParams
 from noisefit.priors import LogUniformPrior
 
-__all__ = ["AUTO_DELTA_BIC", "AUTO_CANDIDATES", "Selection", "choose_model", "informing_taus",
-           "assessability", "STAND_INS", "TC_STARTS", "stand_in_limits", "limit_stand_ins",
+__all__ = ["AUTO_DELTA_BIC", "AUTO_CANDIDATES", "AUTO_MAX_TERMS", "Selection", "choose_model",
+           "informing_taus", "assessability", "STAND_INS", "TC_STARTS", "stand_in_limits", "limit_stand_ins",
            "detection_level"]
 
 AUTO_DELTA_BIC = 10.0
 AUTO_CANDIDATES = ("LowPass", "MovingAverage", "Sinusoid", "GaussMarkov")
+AUTO_MAX_TERMS = 4   # extra terms auto may add (module docstring)
 STAND_INS = {"B": ("GaussMarkov",)}   # parameter -> candidate terms that can stand in for it
 TC_STARTS = 4                         # Tc starts of a stand-in GaussMarkov (module docstring)
 FLICKER_ASYMPTOTE = 2.0 * math.log(2.0) / math.pi   # flicker AVAR / B^2 (eq. (14))
@@ -158,7 +159,7 @@ def _decision(current: ModelMax, d: float, delta_bic: float) -> tuple[bool, str]
 
 
 def choose_model(av, components="QNBKR", candidates=AUTO_CANDIDATES, *,
-                 delta_bic: float = AUTO_DELTA_BIC, max_terms: int = 4):
+                 delta_bic: float = AUTO_DELTA_BIC, max_terms: int = AUTO_MAX_TERMS):
     """Forward selection of extra terms (module docstring). Returns (ModelMax of the chosen
     model, tuple of Selection steps)."""
     current = fit_max(av, AvarModel.make(components, (), av.dt))

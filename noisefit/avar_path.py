@@ -275,7 +275,7 @@ def _model_posterior(av, components, *, extra, candidates, prior, walkers, steps
     if candidates is not None:
         candidates = _auto_candidates(fit_av) if candidates == "auto" else candidates
         mm, selection = am.choose_model(fit_av, components, candidates,
-                                        max_terms=1 if why else 4)
+                                        max_terms=1 if why else am.AUTO_MAX_TERMS)
         if prior is not None:  # the terms are chosen at the likelihood maximum; sample the
             mm = _given_model(fit_av, components, mm.model.extra, prior)  # caller's prior
         criterion = (f"{why or 'auto'}: eq. (14), then forward selection of "
