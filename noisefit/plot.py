@@ -20,6 +20,7 @@ __all__ = ["adev", "corner"]
 
 _BAND_LEVELS = (0.05, 0.5, 0.95)
 _DASHES = {"Q": (1, 1.5), "N": (4, 2), "B": (6, 2, 1, 2), "K": (2, 2), "R": (8, 2, 2, 2)}
+_MISFIT_MARKERS = ("x", "+", "1", "2", "3", "4")   # one per result: flags on one tau stay apart
 
 
 def adev(av, *results, ax=None, components: bool = True, level: float = 0.683):
@@ -40,8 +41,9 @@ def adev(av, *results, ax=None, components: bool = True, level: float = 0.683):
         - a posterior (``samples`` and a ``predictive``): the 90% band of the model ADEV,
           ``"<method> 90% band"``, its median, ``"<method> median"``, and the 90% band of a
           replicated empirical ADEV, ``"<method> replicated 90%"``, at the observed taus;
-        - a result with a ``predictive``: the taus its check flags as misfit, crossed,
-          ``"<method> misfit"``.
+        - a result with a ``predictive``: the taus its check flags as misfit, crossed in the
+          result's colour with a marker of its own (x, +, then tri-marks), so that two
+          methods' flags on one tau stay apart, ``"<method> misfit"``.
     ax : matplotlib Axes, optional
         Drawn into; a new figure otherwise.
     components : bool
@@ -69,7 +71,8 @@ def adev(av, *results, ax=None, components: bool = True, level: float = 0.683):
     grid = np.geomspace(av.tau[0], av.tau[-1], 200)
     colors = plt.rcParams["axes.prop_cycle"].by_key().get("color", ["C0"])
     for k, r in enumerate(results):
-        _draw_result(ax, av, r, grid, colors[k % len(colors)], components)
+        _draw_result(ax, av, r, grid, colors[k % len(colors)], components,
+                     _MISFIT_MARKERS[k % len(_MISFIT_MARKERS)])
     units = av.units or _first_units(results)
     ax.set_xscale("log")
     ax.set_yscale("log")
@@ -80,7 +83,7 @@ def adev(av, *results, ax=None, components: bool = True, level: float = 0.683):
     return ax
 
 
-def _draw_result(ax, av, r, grid, color, components):
+def _draw_result(ax, av, r, grid, color, components, marker="x"):
     from noisefit import theory
 
     method = str(r.method)
@@ -108,7 +111,8 @@ def _draw_result(ax, av, r, grid, color, components):
     taus = misfit_taus(r)
     if taus.size:
         ys = np.exp(np.interp(np.log(taus), np.log(av.tau), np.log(av.adev)))
-        ax.plot(taus, ys, "x", ms=11, mew=2, color="red", zorder=6, label=f"{method} misfit")
+        ax.plot(taus, ys, marker, ls="none", ms=12, mew=2.5, color=color, zorder=6,
+                label=f"{method} misfit")
 
 
 def _draw_slope_line(ax, method, name, line, color):

@@ -96,6 +96,17 @@ def test_adev_posterior_band_and_misfit(filtered):
     np.testing.assert_allclose(med.get_ydata(), np.sqrt(band.model[1]), rtol=1e-12)
 
 
+def test_each_method_flags_misfit_with_its_own_colour_and_marker(filtered):
+    av, post = filtered
+    lsq = lsq_fit(av)
+    ax = plot.adev(av, lsq, post)
+    lines = {ln.get_label(): ln for ln in ax.get_lines()}
+    a, b = lines["lsq_fit[edf] misfit"], lines["avar misfit"]
+    assert a.get_marker() != b.get_marker()
+    assert a.get_color() == lines["lsq_fit[edf] model"].get_color()
+    assert b.get_color() == lines["avar median"].get_color() != a.get_color()
+
+
 def test_corner_marks_points(filtered):
     _, post = filtered
     assert post.upper_limits["K"]
