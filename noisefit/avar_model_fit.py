@@ -183,13 +183,20 @@ def _start_values(model: AvarModel, shapes, coef) -> dict:
     return vals
 
 
+def start_sd(av) -> np.ndarray:
+    """The standard error the starts weight each AVAR estimate by, ``avar sqrt(2/edf)``
+    (u^2; Greenhall's edf, 1 where it is not known)."""
+    edf = np.asarray(av.edf, float)
+    return np.asarray(av.avar, float) * np.sqrt(2.0 / np.where(np.isfinite(edf) & (edf > 0),
+                                                               edf, 1.0))
+
+
 def _grid_start(av, model: AvarModel, prior: LogUniformPrior, fixed_l: bool = False):
     """Shapes (Tc, f0, a) from a grid, amplitudes from a weighted NNLS of the mean curve
     (weights 1 / (avar sqrt(2/edf))), keeping the best weighted residual. Returns
     (log10 start in names order, shape terms, residual)."""
     avar = np.asarray(av.avar, float)
-    edf = np.asarray(av.edf, float)
-    sig = avar * np.sqrt(2.0 / np.where(np.isfinite(edf) & (edf > 0), edf, 1.0))
+    sig = start_sd(av)
     best = (np.inf, None, None)
     combos = [[]]
     for g in _shape_grids(av, model, prior, fixed_l):   # grid product: a few hundred at most

@@ -54,7 +54,7 @@ from typing import NamedTuple
 import numpy as np
 
 from noisefit import theory
-from noisefit.avar_model_fit import ModelMax, fit_max, model_prior
+from noisefit.avar_model_fit import ModelMax, fit_max, model_prior, start_sd
 from noisefit.avar_model_posterior import ModelPredictive
 from noisefit.avar_model_terms import GM_PEAK, SIN_PEAK, AvarModel
 from noisefit.params import NAMES, NoiseParams
@@ -124,9 +124,7 @@ def _nested_start(av, current: ModelMax, mdl: AvarModel, prior: LogUniformPrior)
         t_star = float(np.median(current.misfit_taus))
     else:
         mean, _ = current.likelihood.moments(10.0 ** current.x[None])
-        edf = np.asarray(av.edf, float)
-        sig = avar * np.sqrt(2.0 / np.where(np.isfinite(edf) & (edf > 0), edf, 1.0))
-        t_star = float(tau[np.argmax((avar - np.asarray(mean[0], float)) / sig)])
+        t_star = float(tau[np.argmax((avar - np.asarray(mean[0], float)) / start_sd(av))])
     a_star = 0.5 * float(np.interp(np.log(t_star), np.log(tau), avar))
     key = mdl.keys[-1]
     vals = dict(zip(current.model.names, 10.0 ** current.x))

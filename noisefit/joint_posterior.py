@@ -158,18 +158,16 @@ def upper_limits(theta: np.ndarray, lik: JointLikelihood, draws: int = 1000) -> 
     linear draws in ``lik.names`` order (h1 itself for flicker PM). The share of term c in
     estimate i at a draw is ``U[i, c] v_c / (U v)_i`` (v the squared amplitudes, h1 itself);
     its precision ``sqrt(V_ii) / mu_i`` at the posterior median."""
-    from noisefit.posterior import UPPER_LIMIT_QUANTILE
+    from noisefit.posterior import precision_upper_limits
 
     theta = np.asarray(theta, dtype=float)
     idx = np.linspace(0, theta.shape[0] - 1, min(draws, theta.shape[0])).astype(int)
     v = theta[idx] ** np.array([1.0 if n == "FlickerPM.h1" else 2.0 for n in lik.names])
-    U = lik.U[:, [JOINT_NAMES.index(n) for n in lik.names]]            # (k, d)
-    comp = v[:, None, :] * U[None, :, :]                                 # (S, k, d)
+    comp = {n: v[:, j, None] * lik.U[None, :, JOINT_NAMES.index(n)]     # (S, k) each
+            for j, n in enumerate(lik.names)}
     mu, V = lik.moments(np.median(theta, axis=0)[None])
     rel_sd = np.sqrt(np.diagonal(V[0])) / mu[0]                          # (k,)
-    z = comp / comp.sum(axis=2, keepdims=True) / rel_sd[None, :, None]
-    stat = np.quantile(z.max(axis=1), UPPER_LIMIT_QUANTILE, axis=0)     # (d,)
-    return {n: bool(stat[j] < 1.0) for j, n in enumerate(lik.names)}
+    return precision_upper_limits(comp, sum(comp.values()), rel_sd)
 
 
 def _stacked_taus(lik: JointLikelihood):

@@ -381,14 +381,21 @@ def upper_limits_from_avar(samples: dict, names: Sequence[str], av, tau_range=No
     tot = sum(comp.values())
     if other is not None:
         tot = tot + (other if other.shape[0] == 1 else other[idx])
+    if rule == "precision":
+        return precision_upper_limits({n: comp[n] for n in names}, tot, rel_sd)
     for n in names:
-        share = comp[n] / tot
-        if rule == "precision":
-            stat, limit = np.max(share / rel_sd, axis=1), 1.0
-        else:
-            stat, limit = np.max(share, axis=1), UPPER_LIMIT_SHARE
-        out[n] = bool(np.quantile(stat, UPPER_LIMIT_QUANTILE) < limit)
+        stat = np.max(comp[n] / tot, axis=1)
+        out[n] = bool(np.quantile(stat, UPPER_LIMIT_QUANTILE) < UPPER_LIMIT_SHARE)
     return out
+
+
+def precision_upper_limits(comp: dict, total: np.ndarray, rel_sd: np.ndarray) -> dict:
+    """The precision rule of :func:`upper_limits_from_avar`, name -> bool: `comp` name ->
+    (S, k) each term's contribution to k variance estimates at S draws, `total` (S, k) the
+    model's, `rel_sd` (k,) each estimate's relative standard error. An upper limit where the
+    UPPER_LIMIT_QUANTILE quantile over the draws of ``max_k share / rel_sd`` is below 1."""
+    return {n: bool(np.quantile(np.max(c / total / rel_sd, axis=1), UPPER_LIMIT_QUANTILE) < 1.0)
+            for n, c in comp.items()}
 
 
 def _mark_assessability(post, rows: list[dict]) -> None:
