@@ -107,29 +107,51 @@ def _lp_unit_np(a, m, dt):
         m * m * dt * (1 - a * a))
 
 
-def _design(av, model, shapes):
-    """Unit mean curves (n_tau, d_amp) of each amplitude at fixed shapes."""
+def _unit_columns(av) -> dict:
+    """The five terms' unit mean curves (AVAR per Q^2, N^2, B^2, K^2, R^2) at the curve's taus."""
     tau = np.asarray(av.tau, float)
     m = np.rint(tau / av.dt).astype(np.int64)
-    comp = {"Q": 3.0 / tau**2, "N": 1.0 / tau, "B": theory.flicker_unit(m), "K": tau / 3.0,
+    return {"Q": 3.0 / tau**2, "N": 1.0 / tau, "B": theory.flicker_unit(m), "K": tau / 3.0,
             "R": tau**2 / 2.0}
-    for t in shapes:
-        if isinstance(t, theory.LowPass):
-            comp["N"] = _lp_unit_np(float(t.a), m, av.dt)
-        elif isinstance(t, theory.MovingAverage):
-            comp["N"] = moving_average_unit(m, t.L) / av.dt
-    cols = [np.asarray(comp[n], float) for n in model.components]
-    for t in shapes:
-        if isinstance(t, theory.GaussMarkov):
-            r = tau / float(t.Tc)
-            cols.append(np.where(r < 1e-3, r / 3.0, (2 * r - 3 + 4 * np.exp(-r) - np.exp(-2 * r))
-                                 / np.maximum(r, 1e-300) ** 2))
-        elif isinstance(t, theory.Sinusoid):
-            x = math.pi * float(t.f0) * tau
-            cols.append(np.sin(x) ** 4 / x**2)
-        elif isinstance(t, theory.FlickerPM):
-            cols.append(_fpm_unit_np(av, t))
-    return np.stack(cols, axis=1)
+
+
+def _term_unit(av, t) -> tuple[bool, np.ndarray]:
+    """(is_filter, column) of an extra term at fixed shape: a filter's white-noise curve per
+    N^2, which replaces N's column, or the unit curve of the term's own amplitude."""
+    tau = np.asarray(av.tau, float)
+    m = np.rint(tau / av.dt).astype(np.int64)
+    if isinstance(t, theory.LowPass):
+        return True, _lp_unit_np(float(t.a), m, av.dt)
+    if isinstance(t, theory.MovingAverage):
+        return True, moving_average_unit(m, t.L) / av.dt
+    if isinstance(t, theory.GaussMarkov):
+        r = tau / float(t.Tc)
+        return False, np.where(r < 1e-3, r / 3.0, (2 * r - 3 + 4 * np.exp(-r) - np.exp(-2 * r))
+                               / np.maximum(r, 1e-300) ** 2)
+    if isinstance(t, theory.Sinusoid):
+        x = math.pi * float(t.f0) * tau
+        return False, np.sin(x) ** 4 / x**2
+    if isinstance(t, theory.FlickerPM):
+        return False, _fpm_unit_np(av, t)
+    raise TypeError(f"no unit curve for the term {t!r}")
+
+
+def _assemble(base: dict, components, units) -> np.ndarray:
+    """The design matrix (n_tau, d_amp): the five's columns in `components` order (N's through
+    the last filter among `units`), then each amplitude term's column in order."""
+    cols = dict(base)
+    extra = []
+    for is_filter, col in units:
+        if is_filter:
+            cols["N"] = col
+        else:
+            extra.append(col)
+    return np.stack([np.asarray(cols[n], float) for n in components] + extra, axis=1)
+
+
+def _design(av, model, shapes):
+    """Unit mean curves (n_tau, d_amp) of each amplitude at fixed shapes."""
+    return _assemble(_unit_columns(av), model.components, [_term_unit(av, t) for t in shapes])
 
 
 def _shape_grids(av, model: AvarModel, prior: LogUniformPrior, fixed_l: bool) -> list:
@@ -191,23 +213,56 @@ def start_sd(av) -> np.ndarray:
                                                                edf, 1.0))
 
 
+def _residual_bounds(base, components, units, idx, bw, sig, chunk: int = 8192) -> np.ndarray:
+    """A lower bound of each grid combination's weighted NNLS residual: the unconstrained
+    least-squares residual ``|bw|^2 - |Q' bw|^2`` (Q from the QR of the weighted design, whose
+    span contains the columns'), batched. Evaluating the NNLS in ascending order of the bound
+    and stopping where it passes the best residual found gives the same minimum as the full
+    scan, at a few NNLS solves instead of one per combination (tens of thousands with four
+    extra terms)."""
+    filt = [k for k, u in enumerate(units) if u and u[0][0]]
+    amp = [k for k, u in enumerate(units) if u and not u[0][0]]
+    fixed = np.stack([np.asarray(base[n], float) for n in components], axis=1) / sig[:, None]
+    n_pos = components.index("N") if "N" in components else None
+    banks = [np.stack([c for _, c in u]) / sig for u in units]   # (n_grid_k, n_tau)
+    out = np.empty(idx.shape[0])
+    for s0 in range(0, idx.shape[0], chunk):
+        ii = idx[s0:s0 + chunk]
+        X = np.broadcast_to(fixed, (ii.shape[0],) + fixed.shape).copy()
+        if filt and n_pos is not None:
+            X[:, :, n_pos] = banks[filt[-1]][ii[:, filt[-1]]]
+        if amp:
+            X = np.concatenate([X] + [banks[k][ii[:, k]][:, :, None] for k in amp], axis=2)
+        norms = np.linalg.norm(X, axis=1, keepdims=True)
+        q, _ = np.linalg.qr(X / np.where(norms > 0, norms, 1.0))
+        out[s0:s0 + chunk] = bw @ bw - np.sum(np.einsum("cnd,n->cd", q, bw) ** 2, axis=1)
+    return out
+
+
 def _grid_start(av, model: AvarModel, prior: LogUniformPrior, fixed_l: bool = False):
     """Shapes (Tc, f0, a) from a grid, amplitudes from a weighted NNLS of the mean curve
-    (weights 1 / (avar sqrt(2/edf))), keeping the best weighted residual. Returns
-    (log10 start in names order, shape terms, residual)."""
+    (weights 1 / (avar sqrt(2/edf))), keeping the best weighted residual over the grid
+    product (searched in the order of :func:`_residual_bounds`). Returns (log10 start in
+    names order, shape terms, residual)."""
     avar = np.asarray(av.avar, float)
     sig = start_sd(av)
-    best = (np.inf, None, None)
-    combos = [[]]
-    for g in _shape_grids(av, model, prior, fixed_l):   # grid product: a few hundred at most
-        combos = [c + [t] for c in combos for t in g]
-    for shapes in combos:
-        X = _design(av, model, shapes)
+    grids = _shape_grids(av, model, prior, fixed_l)
+    base = _unit_columns(av)
+    units = [[_term_unit(av, t) for t in g] for g in grids]
+    idx = (np.stack(np.meshgrid(*[np.arange(len(g)) for g in grids], indexing="ij"),
+                    axis=-1).reshape(-1, len(grids)) if grids
+           else np.zeros((1, 0), np.int64))   # the grid product, the last term fastest
+    bound = _residual_bounds(base, model.components, units, idx, avar / sig, sig)
+    best = (np.inf, -1, None, None)
+    for j in np.argsort(bound, kind="stable"):
+        if bound[j] > best[0] * (1 + 1e-9) + 1e-12:
+            break   # no later combination can do better than the best NNLS residual
+        X = _assemble(base, model.components, [units[k][i] for k, i in enumerate(idx[j])])
         coef = weighted_nnls(X, avar, sig)
         res = float(np.sum(((X @ coef - avar) / sig) ** 2))
-        if res < best[0]:
-            best = (res, shapes, coef)
-    res, shapes, coef = best
+        if (res, j) < best[:2]:
+            best = (res, j, [grids[k][i] for k, i in enumerate(idx[j])], coef)
+    res, _, shapes, coef = best
     vals = _start_values(model, shapes, coef)
     lb = prior.log10_bounds
     x0 = []
