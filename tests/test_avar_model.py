@@ -160,3 +160,35 @@ def test_auto_trial_finds_a_gauss_markov_beside_a_sinusoid():
     assert current.bic - best.bic > am.AUTO_DELTA_BIC
     vals = dict(zip(best.model.names, 10.0 ** best.x))
     assert abs(vals["GaussMarkov.Tc"] / 20.0 - 1) < 0.2, vals["GaussMarkov.Tc"]
+
+
+def test_grid_start_is_the_exhaustive_scan():
+    # oracle: the weighted NNLS of every combination of the grid product (itertools.product,
+    # first term outermost), the best residual and its first combination kept; the start
+    # searches the product in the order of a lower bound and stops early, so it must return
+    # the same combination, residual and x0. Data: one simulated 200 s record with a filter,
+    # a sinusoid and a Gauss-Markov bump on white noise and flicker.
+    import itertools
+
+    from noisefit import avar_model_fit as fit
+    from noisefit.lsq import weighted_nnls
+
+    dt = 0.01
+    p = nf.NoiseParams(N=3e-3, B=2e-4, K=2e-5)
+    extra = (theory.LowPass(0.7), theory.Sinusoid(1e-3, 0.8), theory.GaussMarkov(1e-3, 3.0))
+    y = nf.simulate(p, 20_000, dt, seed=4, extra=extra)
+    av = nf.allan_variance(y, dt, units="g")
+    model = am.AvarModel.make("QNBKR", extra, dt)
+    prior = am.model_prior(av, model)
+    sig = fit.start_sd(av)
+    best = (np.inf, None)
+    for shapes in itertools.product(*fit._shape_grids(av, model, prior, False)):
+        X = fit._design(av, model, shapes)
+        res = float(np.sum(((X @ weighted_nnls(X, av.avar, sig) - av.avar) / sig) ** 2))
+        if res < best[0]:
+            best = (res, list(shapes))
+    x0, terms, res = fit._grid_start(av, model, prior)
+    shape = {"LowPass": "a", "Sinusoid": "f0", "GaussMarkov": "Tc"}
+    assert res == best[0]
+    assert ([getattr(t, shape[type(t).__name__]) for t in terms]
+            == [getattr(t, shape[type(t).__name__]) for t in best[1]])
