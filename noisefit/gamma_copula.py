@@ -29,6 +29,7 @@ __all__ = ["SHAPE_EXACT", "copula_loglik", "marginal_cdf", "replicate"]
 SHAPE_EXACT = 50.0    # gamma shapes up to this use the incomplete gamma, above it r*
 _SERIES_TERMS = 80   # enough for a <= 50, x < a + 1 (terms fall like exp(-n^2 / 2a))
 _CF_TERMS = 40      # modified Lentz continued fraction, x >= a + 1, a <= 50
+_TAIL_MIN = 1e-290  # the smaller tail below this (|z| > 36) takes r* (:func:`_zscore`)
 
 
 def _zscore_rstar(k, x):
@@ -99,8 +100,16 @@ def _zscore(k, x, ex_idx):
         return z
     ks, xs = k[ex_idx], x[ex_idx]
     exact = ks <= SHAPE_EXACT
-    p, q = _gamma_pq(jnp.where(exact, ks, 1.0), jnp.where(exact, xs, 1.0))
+    ka, xa = jnp.where(exact, ks, 1.0), jnp.where(exact, xs, 1.0)
+    p, q = _gamma_pq(ka, xa)
+    # beyond ~37 sd the smaller tail underflows (ndtri(0) is infinite): r* there, which is
+    # finite at every x > 0 (a model far below the data gets a very low, finite log L, so the
+    # sampler's start can climb out; without it the start failed on a strongly misspecified
+    # clock). Both tails are kept away from 0 inside ndtri so that its gradient stays finite.
+    ok = jnp.minimum(p, q) > _TAIL_MIN
+    p, q = jnp.where(ok, p, 0.5), jnp.where(ok, q, 0.5)
     z_exact = jnp.where(p < 0.5, jax.scipy.special.ndtri(p), -jax.scipy.special.ndtri(q))
+    z_exact = jnp.where(ok, z_exact, _zscore_rstar(ka, xa))
     return z.at[ex_idx].set(jnp.where(exact, z_exact, z[ex_idx]))
 
 

@@ -94,6 +94,34 @@ def test_gamma_scores_match_scipy():
         np.testing.assert_allclose(z, ref, atol=3e-5)
 
 
+
+def test_gamma_scores_in_the_far_tail_are_finite():
+    # beyond ~37 sd the smaller incomplete gamma underflows and ndtri(0) is infinite; the
+    # score takes r* there. Oracle: mpmath at 60 digits, z solving erfc(z/sqrt 2)/2 = tail.
+    # r*'s relative error in z there is largest at the smallest shape (5e-5 at k = 0.5,
+    # x = 3000 k; it falls like 1/k), so 1e-4 bounds it at every shape of an AVAR curve
+    # (edf >= 1). The gradient must stay finite too (the maximiser differentiates it).
+    import jax
+    import jax.numpy as jnp
+    import mpmath as mp
+
+    mp.mp.dps = 60
+
+    def z_ref(k, x):
+        tail = mp.gammainc(k, x, mp.inf, regularized=True)
+        return float(mp.findroot(lambda z: mp.log(mp.erfc(z / mp.sqrt(2)) / 2) - mp.log(tail),
+                                 10))
+
+    k = np.array([0.5, 1.0, 2.0, 5.0, 20.0, 50.0])
+    x = 3000.0 * k
+    assert np.all(scipy.special.gammaincc(k, x) == 0.0)   # the exact branch underflows here
+    idx = jnp.arange(k.size)
+    z = np.asarray(gamma_copula._zscore(jnp.asarray(k), jnp.asarray(x), idx))
+    np.testing.assert_allclose(z, [z_ref(a, b) for a, b in zip(k, x)], rtol=1e-4)
+    g = jax.grad(lambda xx: jnp.sum(gamma_copula._zscore(jnp.asarray(k), xx, idx)))(
+        jnp.asarray(x))
+    assert np.all(np.isfinite(np.asarray(g)))
+
 def _sim_lik(params, n=2**14, dt=0.01, seed=3, names=NAMES):
     y = nf.simulate(params, n, dt, seed=seed)
     av = nf.allan_variance(y, dt)

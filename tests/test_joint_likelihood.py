@@ -120,6 +120,25 @@ def test_joint_check_flags_a_missing_term_and_limits_an_absent_one():
     assert post.interval()["N"][0] == 0.0
 
 
+
+@pytest.mark.slow
+def test_joint_posterior_starts_on_a_clock_far_from_its_model():
+    # flicker FM at B = 3e-12, 10x the white FM, which QN + FlickerPM lacks: the floor taus
+    # lie so far above every model curve of the prior box that the exact gamma tails
+    # underflowed, the log-likelihood was -inf at the start point and at 25 of 32 start
+    # walkers, and the start raised ("-inf around the start point"). With r* in the far
+    # tail the posterior runs, flags the floor taus of both curves and does not assess Q, N.
+    params, extra = clock.h_to_model({"h2": 1e-22, "h1": 3e-23, "h0": 1e-24}, f_h=0.5)
+    p = NoiseParams(Q=params.Q, N=params.N, B=3e-12)
+    x = np.concatenate([[0.0], np.cumsum(simulate(p, 8192, 1.0, seed=8, extra=extra))])
+    post = clock.posterior(x, 1.0, seed=1, steps=60)
+    chk = post.predictive_check()
+    for curve in ("adev", "mdev"):
+        rows = chk[chk["curve"] == curve]
+        assert rows["misfit"][rows["tau"] >= 64].all(), rows
+    summ = post.summary()
+    assert not summ.loc["Q", "assessable"] and not summ.loc["N", "assessable"]
+
 def test_clock_posterior_refuses_other_deviations():
     with pytest.raises(ValueError, match="deviations"):
         clock.posterior(np.zeros(100), 1.0, deviations=("hdev",))
