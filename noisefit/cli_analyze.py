@@ -204,10 +204,18 @@ def unusable(y) -> str | None:
 
 
 def print_channel(ch, truth=None) -> None:
-    """Print a ChannelReport's comparison table, claims, Stable32 tables and notes on stdout."""
+    """Print a ChannelReport's comparison table (and for clock data its power-law
+    coefficients), claims, Stable32 tables and notes on stdout."""
     import pandas as pd
 
-    from noisefit.report import datasheet_table, has_datasheet_units, rate_table, table_footnote
+    from noisefit.report import (
+        H_NOTE,
+        datasheet_table,
+        h_table,
+        has_datasheet_units,
+        rate_table,
+        table_footnote,
+    )
 
     table = (datasheet_table(ch.results, truth=truth, units=ch.units) if has_datasheet_units(ch.units)
              else rate_table(ch.results, truth=truth))
@@ -217,6 +225,9 @@ def print_channel(ch, truth=None) -> None:
         note = table_footnote(table)
         if note:
             print(note)
+        if ch.units == "1":
+            print(f"\npower-law coefficients. {H_NOTE}")
+            print(h_table(ch.results).to_string())
         if ch.checks:
             print("\ndatasheet claims (posteriors: p = P(claim holds | data), consistent if p >= 0.95, "
                   "inconsistent if p <= 0.05; classic fits: from their intervals)")

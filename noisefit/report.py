@@ -72,6 +72,11 @@ class ChannelReport:
         return getattr(self.av, "units", None)
 
 
+#: The five terms as a clock's noise types, for fractional-frequency data (units "1"; the
+#: correspondence of :data:`noisefit.clock.H_TABLE`).
+CLOCK_NAMES = {"Q": "white PM", "N": "white FM", "B": "flicker FM", "K": "random-walk FM",
+               "R": "frequency drift"}
+
 #: Ends a table cell whose parameter the result cannot vouch for (:data:`NOT_ASSESSABLE_NOTE`).
 NOT_ASSESSABLE_MARK = " (!)"
 NOT_ASSESSABLE_NOTE = ("(!) not assessable: the method's own predictive check fails at the taus "
@@ -144,13 +149,15 @@ def datasheet_table(results: Sequence, *, truth=None, units: str | None = None,
 
 def rate_table(results: Sequence, *, truth=None, units: str | None = None):
     """Results side by side in the data's rate units (Q u s, N u s^1/2, B u, K u s^-1/2, R u s^-1),
-    marked as in :func:`datasheet_table`."""
+    marked as in :func:`datasheet_table`; for fractional-frequency data (units "1") the rows
+    carry the clock's names of the terms (:data:`CLOCK_NAMES`)."""
     import pandas as pd
 
     units = units or next((r.units for r in results if r.units), None)
+    long_names = CLOCK_NAMES if units == "1" else LONG_NAMES
     rows = []
     for name in NAMES:
-        row = {"parameter": f"{name} ({LONG_NAMES[name]})",
+        row = {"parameter": f"{name} ({long_names[name]})",
                "unit": _units.param_unit(name, units) if units else "-"}
         if truth is not None:
             row["truth"] = _cell(getattr(truth, name), None, False, 1.0)
@@ -278,20 +285,45 @@ def stability_frame(d):
     return frame.set_index("AF")
 
 
-def h_section(results) -> str:
-    """HTML: each result's parameters as the clock's power-law coefficients
-    (:func:`noisefit.clock.h_frame`, f_h = 1/(2 tau0))."""
-    from noisefit.clock import h_frame
+def h_table(results: Sequence):
+    """Results side by side as the clock's power-law coefficients (a DataFrame of text
+    cells): rows h2 (white PM) .. h-2 (random-walk FM) and D (drift), columns unit, then one
+    per result with ``value [lo, hi]`` or ``< hi`` (:func:`noisefit.clock.h_frame`, f_h = 1/(2
+    tau0); each map is monotone, so the intervals are the mapped ones), marked as in
+    :func:`datasheet_table`; ``-`` where the model has no such term (h1 without FlickerPM)."""
+    import pandas as pd
 
-    parts = ['<h3>Power-law coefficients (S_y(f) = sum h_alpha f^alpha, one-sided)</h3>',
-             '<p class="note">h0 = 2 N&sup2;, h-1 = B&sup2;/pi, h-2 = K&sup2;/(2 pi&sup2;), '
-             "h2 = 4 pi&sup2; Q&sup2;/f_h with f_h = 1/(2 tau0), D = R (noisefit.clock); h1 "
-             "(flicker PM) is not in the model.</p>"]
-    for r in results:
-        frame = h_frame(r)
-        parts.append(f"<p>{html.escape(str(r.method))}</p>")
-        parts.append(_html_table(frame))
-    return "".join(parts)
+    from noisefit.avar_model import assessability
+    from noisefit.clock import H_NAMES, H_UNITS, h_frame
+
+    kinds = {"h1": "flicker PM", "D": "frequency drift"}
+    kinds.update({h: CLOCK_NAMES[n] for h, n in (("h2", "Q"), ("h0", "N"), ("h-1", "B"),
+                                                  ("h-2", "K"))})
+    rows = {h: {"coefficient": f"{h} ({kinds[h]})", "unit": H_UNITS[h]} for h in H_NAMES}
+    taken: set = set()
+    for i, r in enumerate(results):
+        label = _label(r, i, taken)
+        for h, f in h_frame(r).iterrows():
+            if f["imu_parameter"] == "not in model":
+                rows[h][label] = "-"
+                continue
+            iv = None if math.isnan(f["lo"]) else (f["lo"], f["hi"])
+            cell = _cell(f["value"], iv, bool(f["upper_limit"]), 1.0)
+            rows[h][label] = (cell if assessability(r, f["imu_parameter"])[0]
+                              else cell + NOT_ASSESSABLE_MARK)
+    return pd.DataFrame(list(rows.values())).set_index("coefficient")
+
+
+#: The line under :func:`h_table`: the maps from the model's parameters.
+H_NOTE = ("S_y(f) = sum h_alpha f^alpha (one-sided, fractional frequency): h0 = 2 N^2, h-1 = "
+          "B^2/pi, h-2 = K^2/(2 pi^2), h2 = 4 pi^2 Q^2/f_h with f_h = 1/(2 tau0), D = R, h1 = "
+          "FlickerPM.h1 where the model has that term (noisefit.clock)")
+
+
+def h_section(results) -> str:
+    """HTML: the results as the clock's power-law coefficients (:func:`h_table`)."""
+    return ("<h3>Power-law coefficients</h3>" + f'<p class="note">{html.escape(H_NOTE)}</p>'
+            + "".join(_html_table_with_note(h_table(results))))
 
 
 def write_report(out_dir, channels: Sequence[ChannelReport], *, title: str = "noisefit report",

@@ -6,6 +6,7 @@ PHASE.DAT, the 5071A and the OCXO, to their printed digits, %.4e); allantools' o
 phase and frequency data (1e-10 relative)."""
 
 import json
+import re
 import warnings
 
 import numpy as np
@@ -204,6 +205,14 @@ def test_analyze_phase_file_end_to_end(s32, tmp_path, capsys):
     h = {row["coefficient"]: row for row in res["h_coefficients"]}
     assert h["h0"]["value"] == pytest.approx(2 * res["params"]["N"] ** 2)
     assert h["h1"]["imu_parameter"] == "not in model"
+    # printed as a clock user reads them: the terms by their noise types, and the table of
+    # h-coefficients, whose h0 cell is 2 N^2 of the same fit (4 digits)
+    assert "N (white FM)" in printed and "angle random walk" not in printed
+    row = next(line for line in printed.splitlines() if line.startswith("h0 (white FM)"))
+    cells = re.sub(r"\[[^\]]*\]", "", row).split()[4:]   # slope_fit, lsq_fit (no intervals)
+    assert float(cells[1]) == pytest.approx(2 * res["params"]["N"] ** 2, rel=1e-3)
+    assert next(line for line in printed.splitlines() if line.startswith("h1 (flicker PM)")
+                ).split()[-2:] == ["-", "-"]
 
 
 def test_analyze_clock_usage_errors(tmp_path, capsys):
