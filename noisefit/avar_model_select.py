@@ -86,7 +86,8 @@ class Selection(NamedTuple):
 
 def _trials(av, current: ModelMax, pool, steps: list) -> list:
     """(candidate, ModelMax) for each candidate of `pool` added to the current model (a
-    second filter is not tried); a fit that fails is recorded in `steps` as a rejected step.
+    second filter is not tried); a candidate whose every start fails is recorded in `steps`
+    as a rejected step.
     Each candidate is maximised from the grid start of the whole model and, for a Sinusoid or
     GaussMarkov, also from the nested start (:func:`_nested_start`); the higher maximum is
     kept."""
@@ -94,16 +95,29 @@ def _trials(av, current: ModelMax, pool, steps: list) -> list:
     for cand in pool:
         if cand in ("LowPass", "MovingAverage") and any(t.IS_FILTER for t in current.model.extra):
             continue
+        label = f"{current.model.label()} + {cand}"
         try:
             mdl = AvarModel.make(current.model.components, current.model.extra + (cand,), av.dt)
-            best = fit_max(av, mdl)
-            if cand in ("Sinusoid", "GaussMarkov"):
-                nested = fit_max(av, *_nested_start(av, current, mdl, best.prior))
-                best = nested if nested.loglik > best.loglik else best
-            trials.append((cand, best))
-        except (ValueError, np.linalg.LinAlgError) as err:
-            steps.append(Selection(f"{current.model.label()} + {cand}", math.nan, math.nan,
-                                   current.misfit_taus, False, f"fit failed: {err}"))
+            prior = model_prior(av, mdl)
+        except ValueError as err:
+            steps.append(Selection(label, math.nan, math.nan, current.misfit_taus, False,
+                                   f"fit failed: {err}"))
+            continue
+        starts = [lambda mdl=mdl, prior=prior: fit_max(av, mdl, prior)]
+        if cand in ("Sinusoid", "GaussMarkov"):
+            starts.append(lambda mdl=mdl, prior=prior: fit_max(
+                av, *_nested_start(av, current, mdl, prior)))
+        fits, errors = [], []
+        for start in starts:   # one start that fails does not discard the other's maximum
+            try:
+                fits.append(start())
+            except (ValueError, np.linalg.LinAlgError) as err:
+                errors.append(str(err))
+        if fits:
+            trials.append((cand, max(fits, key=lambda f: f.loglik)))
+        else:
+            steps.append(Selection(label, math.nan, math.nan, current.misfit_taus, False,
+                                   "fit failed: " + "; ".join(errors)))
     return trials
 
 

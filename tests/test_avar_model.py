@@ -192,3 +192,26 @@ def test_grid_start_is_the_exhaustive_scan():
     assert res == best[0]
     assert ([getattr(t, shape[type(t).__name__]) for t in terms]
             == [getattr(t, shape[type(t).__name__]) for t in best[1]])
+
+
+@pytest.mark.slow
+def test_a_failed_nested_start_keeps_the_grid_maximum(monkeypatch):
+    # the nested start raising (as a fit can, e.g. on a singular covariance) must not drop
+    # the candidate: its trial is the grid start's maximum, the same as fit_max called alone
+    from noisefit import avar_model_select as sel
+
+    dt = 0.01
+    y = nf.simulate(nf.NoiseParams(N=3e-3), 20_000, dt, seed=5,
+                    extra=(theory.Sinusoid(2e-3, 1.3),))
+    av = nf.allan_variance(y, dt, units="g")
+    current = am.fit_max(av, am.AvarModel.make("QN", (), dt))
+
+    def fail(*args):
+        raise np.linalg.LinAlgError("singular")
+
+    monkeypatch.setattr(sel, "_nested_start", fail)
+    steps = []
+    (cand, best), = sel._trials(av, current, ["Sinusoid"], steps)
+    alone = am.fit_max(av, am.AvarModel.make("QN", ("Sinusoid",), dt))
+    assert cand == "Sinusoid" and not steps
+    assert best.loglik == alone.loglik
