@@ -105,10 +105,10 @@ def flicker_pm_upper_limit(h1_draws, unit, model_avar, edf, tau_ok=None) -> bool
     """Whether h1 is an upper limit (module docstring): `h1_draws` (S,) [u^2 s^2], `unit`
     (n_tau,) its AVAR per unit h1, `model_avar` (n_tau,) the model's AVAR at the posterior
     median [u^2], `edf` (n_tau,) the curve's edf, `tau_ok` (n_tau,) bool the fitted taus."""
-    from noisefit.posterior import UPPER_LIMIT_QUANTILE
+    from noisefit.posterior import UPPER_LIMIT_QUANTILE, relative_sd
 
     edf = np.asarray(edf, dtype=float)
-    rel_sd = np.sqrt(2.0 / np.where(np.isfinite(edf) & (edf > 0), np.maximum(edf, 1.0), 1.0))
+    rel_sd = relative_sd(edf)
     ok = np.ones(rel_sd.size, bool) if tau_ok is None else np.asarray(tau_ok, bool)
     share = np.asarray(unit, float)[ok] / np.asarray(model_avar, float)[ok] / rel_sd[ok]
     stat = np.asarray(h1_draws, dtype=float)[:, None] * share[None, :]

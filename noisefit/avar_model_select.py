@@ -261,10 +261,11 @@ def detection_level(av, name: str) -> float:
     """The value (rate units) at which term `name` adds one standard error ``sqrt(2/edf)`` of
     the AVAR at its most sensitive tau of `av`: ``min_tau sqrt(avar rel_sd / unit)``, the
     detection level of :func:`noisefit.posterior.upper_limits_from_avar`."""
+    from noisefit.posterior import relative_sd
     from noisefit.priors import unit_curves
 
     edf = np.asarray(av.edf, float)
-    rel_sd = np.sqrt(2.0 / np.where(np.isfinite(edf) & (edf > 0), np.maximum(edf, 1.0), 1.0))
+    rel_sd = relative_sd(edf)
     unit = unit_curves(np.asarray(av.tau, float), av.dt)[name]
     return float(np.min(np.sqrt(np.asarray(av.avar, float) * rel_sd / unit)))
 

@@ -366,7 +366,7 @@ def upper_limits_from_avar(samples: dict, names: Sequence[str], av, tau_range=No
         if keep.any():
             tau, avar, edf = tau[keep], avar[keep], edf[keep]
             other = None if other is None else other[:, keep]
-    rel_sd = np.sqrt(2.0 / np.where(np.isfinite(edf) & (edf > 0), np.maximum(edf, 1.0), 1.0))
+    rel_sd = relative_sd(edf)
     units = unit_curves(tau, av.dt)
     out = {}
     if rule == "knee":  # the default prior's knee unless `prior` has one
@@ -387,6 +387,14 @@ def upper_limits_from_avar(samples: dict, names: Sequence[str], av, tau_range=No
         stat = np.max(comp[n] / tot, axis=1)
         out[n] = bool(np.quantile(stat, UPPER_LIMIT_QUANTILE) < UPPER_LIMIT_SHARE)
     return out
+
+
+def relative_sd(edf) -> np.ndarray:
+    """The relative standard error of an AVAR estimate, ``sqrt(2 / edf)`` (chi-square with
+    `edf` degrees of freedom), with edf below 1, or not finite, taken as 1: the precision the
+    upper-limit rules compare a term's share with."""
+    edf = np.asarray(edf, dtype=float)
+    return np.sqrt(2.0 / np.where(np.isfinite(edf) & (edf > 0), np.maximum(edf, 1.0), 1.0))
 
 
 def precision_upper_limits(comp: dict, total: np.ndarray, rel_sd: np.ndarray) -> dict:
