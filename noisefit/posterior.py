@@ -9,6 +9,7 @@ they know: the fit's own diagnostics, the predictive check, the upper limits.
 from __future__ import annotations
 
 import dataclasses
+import warnings
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -165,7 +166,10 @@ class Posterior:
             kw["observed_data"] = {"avar": np.asarray(self.av.avar, dtype=float)}
             kw["coords"] = {"tau": np.asarray(self.av.tau, dtype=float)}
             kw["dims"] = {"avar": ["tau"]}
-        idata = az.from_dict(**kw)
+        with warnings.catch_warnings():
+            # the walkers are the chains: a short run has more of them than draws, on purpose
+            warnings.filterwarnings("ignore", message="More chains", category=UserWarning)
+            idata = az.from_dict(**kw)
         idata.posterior.attrs.update({"method": self.method, "units": str(self.units)})
         return idata
 

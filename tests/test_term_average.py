@@ -118,6 +118,12 @@ def test_unresolved_q_and_b_average_four_fits_draw_for_draw(n_only):
                     else np.full((w, t), np.log10(prior.bounds[n][0])))
             np.testing.assert_array_equal(block[:, :, j], want)
     assert "Q and B unresolved (upper limits)" in str(post)
+    # four fits' walkers are the chains (128 of them, more than the draws): no arviz warning
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", UserWarning)
+        post.summary()
     # B's upper limit and a claim on it read the two fits with B (full, without Q) only: the
     # draws at the floor would make any bound look satisfied
     with_b = np.concatenate([10.0 ** runs[k].chains[:, -t:, models[k].index("B")].reshape(-1)
