@@ -294,12 +294,11 @@ def h_table(results: Sequence):
     import pandas as pd
 
     from noisefit.avar_model import assessability
-    from noisefit.clock import H_NAMES, H_UNITS, h_frame
+    from noisefit.clock import H_NAMES, H_TABLE, H_UNITS, h_frame
 
-    kinds = {"h1": "flicker PM", "D": "frequency drift"}
-    kinds.update({h: CLOCK_NAMES[n] for h, n in (("h2", "Q"), ("h0", "N"), ("h-1", "B"),
-                                                  ("h-2", "K"))})
-    rows = {h: {"coefficient": f"{h} ({kinds[h]})", "unit": H_UNITS[h]} for h in H_NAMES}
+    kinds = {**CLOCK_NAMES, "FlickerPM.h1": "flicker PM"}
+    rows = {h: {"coefficient": f"{h} ({kinds[H_TABLE[h][0]]})", "unit": H_UNITS[h]}
+            for h in H_NAMES}
     taken: set = set()
     for i, r in enumerate(results):
         label = _label(r, i, taken)
