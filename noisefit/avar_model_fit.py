@@ -218,10 +218,10 @@ def _residual_bounds(base, components, units, idx, bw, sig, chunk: int = 8192) -
     least-squares residual ``|bw|^2 - |Q' bw|^2`` (Q from the QR of the weighted design, whose
     span contains the columns'), batched. Evaluating the NNLS in ascending order of the bound
     and stopping where it passes the best residual found gives the same minimum as the full
-    scan, at a few NNLS solves instead of one per combination (tens of thousands with four
-    extra terms)."""
-    filt = [k for k, u in enumerate(units) if u and u[0][0]]
-    amp = [k for k, u in enumerate(units) if u and not u[0][0]]
+    scan, at a few NNLS solves instead of one per combination (381,480 for the ADIS16405
+    accelerometer's four extra terms)."""
+    filt = [k for k, u in enumerate(units) if u[0][0]]   # a grid holds one kind of term
+    amp = [k for k, u in enumerate(units) if not u[0][0]]
     fixed = np.stack([np.asarray(base[n], float) for n in components], axis=1) / sig[:, None]
     n_pos = components.index("N") if "N" in components else None
     banks = [np.stack([c for _, c in u]) / sig for u in units]   # (n_grid_k, n_tau)
