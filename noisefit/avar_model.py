@@ -29,6 +29,8 @@ each with its formulas and sources:
   likelihood maximum (:func:`fit_max`);
 * :mod:`noisefit.avar_model_select`: the forward selection by BIC (:func:`choose_model`,
   ``AUTO_DELTA_BIC = 10``) and :func:`assessability`;
+* :mod:`noisefit.avar_filter_shapes`: Sinusoid and GaussMarkov terms chosen inside the
+  filter's taus, which make Q and N not assessable (:func:`limit_filter_shapes`);
 * :mod:`noisefit.avar_model_posterior`: the Posterior of a model (:func:`fit_posterior`,
   :class:`ModelPredictive`, :class:`AvarModelFit`).
 
@@ -37,6 +39,7 @@ Every public name of those modules stays importable from here.
 
 from __future__ import annotations
 
+from noisefit.avar_filter_shapes import limit_filter_shapes, shape_terms  # noqa: F401  (public name kept at its old path)
 from noisefit.avar_model_fit import ModelMax, fit_max, model_prior  # noqa: F401  (public name kept at its old path)
 from noisefit.avar_model_likelihood import ModelLikelihood  # noqa: F401  (public name kept at its old path)
 from noisefit.avar_model_posterior import (  # noqa: F401  (public name kept at its old path)

@@ -30,10 +30,12 @@ class AvarModelFit(NamedTuple):
     ``QNBKR + LowPass + Sinusoid``), ``terms`` (the extra terms at the posterior median, as
     ``as_dict()``), ``chosen`` (the extra terms' kinds), ``selection`` (the steps of
     :func:`choose_model`, empty when the model was given), ``criterion`` (how it was chosen),
-    ``stand_ins`` ((parameter, reason) pairs: reported as an upper limit and not assessable
-    because a rejected candidate fits as well with it undetected:
-    :func:`noisefit.avar_model_select.stand_in_limits`), ``averaged`` (the terms, of Q and B,
-    whose models with and without them the draws average: :mod:`noisefit.avar_term_average`)."""
+    ``stand_ins`` ((parameter, reason) pairs, not assessable: B reported as an upper limit
+    because a rejected candidate fits as well with it undetected,
+    :func:`noisefit.avar_model_select.stand_in_limits`; Q or N where Sinusoid or GaussMarkov
+    terms were chosen inside the filter's taus, :mod:`noisefit.avar_filter_shapes`),
+    ``averaged`` (the terms, of Q and B, whose models with and without them the draws average:
+    :mod:`noisefit.avar_term_average`)."""
 
     tau_range: tuple
     n_tau_fit: int

@@ -296,6 +296,7 @@ def _model_posterior(av, components, *, extra, candidates, prior, walkers, steps
         post = dataclasses.replace(post, predictive=pred, av=av)
     if candidates is not None:   # B that a rejected GaussMarkov fits as well: an upper limit
         post = am.limit_stand_ins(fit_av, mm, post, candidates)
+        post = am.limit_filter_shapes(fit_av, post)   # shape terms inside the filter's taus
     return post
 
 

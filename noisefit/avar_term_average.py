@@ -46,9 +46,11 @@ keep the chosen extra terms); a prior of the caller's says what is known about t
 and does not.
 
 An averaged term's reported upper limit is its bound over the draws where it is present
-(:meth:`noisefit.Posterior.interval`, :meth:`noisefit.Posterior.present`), and a datasheet
-claim about it is judged on those draws too (:func:`noisefit.check_datasheet`): half the
-draws at "no term" would otherwise make any bound look satisfied.
+(:meth:`noisefit.Posterior.interval`, :meth:`noisefit.Posterior.present`): the mixture's
+quantile would sit at "no term". A datasheet claim about it (:func:`noisefit.check_datasheet`)
+takes p over the whole average, the term 0 where absent, since the data cannot say whether
+the sensor has it: ``B <= c`` is consistent where c is at or above that upper limit (p >= (1 +
+0.90) / 2), and never inconsistent.
 
 The averaged posterior's draws are those of every run, the same number from each; in the
 draws of a model without a term, the term sits at its prior's lower bound (1e-2 base_c: 1e-4

@@ -199,19 +199,29 @@ def _claim_row(result, quantity, raw, rate_unit, level, interval, bias_conventio
 
 def _posterior_reading(result, name, factor, holds, value, level, interval):
     """(row updates, notes) for a posterior: median and central `interval` of the draws in the
-    claim's unit, ``p_holds = P(claim holds | data)`` and its verdict at `level`; for a term
-    whose draws average the fits with and without it (``fit.averaged``), the draws where it is
-    present (:meth:`noisefit.Posterior.present`)."""
+    claim's unit, ``p_holds = P(claim holds | data)`` and its verdict at `level`. For a term
+    whose draws average the fits with and without it (``fit.averaged``: the data cannot tell
+    whether the sensor has it), the median and interval are those of the draws where it is
+    present (:meth:`noisefit.Posterior.present`), as its upper limit is, and p is that of the
+    whole average, the term 0 in the fits without it: a claim ``<= c`` then holds at least
+    half the time and is consistent where c is at or above the reported upper limit, and no
+    claim on the term is inconsistent merely because the fits with it place it above c
+    (issue 11's study: seed 6681, B an upper limit of 0.0086 deg/s, truth 0.002, was called
+    inconsistent with ``B <= 0.0028``)."""
     notes = []
     # Posterior.draws: an averaged term's draws where it is present; any other result's all
     draws = (result.draws(name) if hasattr(result, "draws")
              else np.asarray(result.samples[name], dtype=float)) * factor
+    mixture = draws
     if name in getattr(getattr(result, "fit", None), "averaged", ()):
-        notes.append(f"{name} unresolved: p from the draws of the fits with {name} only")
+        every = np.asarray(result.samples[name], dtype=float) * factor
+        mixture = np.where(result.where_present(name), every, 0.0)
+        notes.append(f"{name} unresolved: p over the fits with and without {name} (0 there); "
+                     f"estimate and interval from the fits with {name}")
     fitted = getattr(result, "names", None)
     if fitted is not None and name not in fitted:
         notes.append(f"{name} is not in the model (fixed at 0)")
-    p = float(np.mean(holds(draws, value)))
+    p = float(np.mean(holds(mixture, value)))
     a = (1 - interval) / 2
     out = dict(estimate=float(np.median(draws)), lo=float(np.quantile(draws, a)),
                hi=float(np.quantile(draws, 1 - a)), p_holds=p,

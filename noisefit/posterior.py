@@ -119,8 +119,9 @@ class Posterior:
     def where_present(self, name: str) -> np.ndarray:
         """Boolean mask over the draws: `name` above its prior's lower bound. Draws exactly at
         the bound are those of a fit without the term (:mod:`noisefit.avar_term_average` puts
-        an unresolved Q or B there), so an upper limit, and a datasheet claim, read the term's
-        draws where it is present (a sampler's own draws never sit on the bound). All True
+        an unresolved Q or B there), so an upper limit reads the term's draws where it is
+        present (a sampler's own draws never sit on the bound), and a datasheet claim counts
+        the others as "no term" (:func:`noisefit.check_datasheet`). All True
         where the prior has no bound for `name` or no draw is above it."""
         s = np.asarray(self.samples[name], dtype=float)
         bounds = getattr(self.prior, "bounds", None) or {}

@@ -124,8 +124,8 @@ def test_unresolved_q_and_b_average_four_fits_draw_for_draw(n_only):
     with warnings.catch_warnings():
         warnings.simplefilter("error", UserWarning)
         post.summary()
-    # B's upper limit and a claim on it read the two fits with B (full, without Q) only: the
-    # draws at the floor would make any bound look satisfied
+    # B's upper limit reads the two fits with B (full, without Q) only: the draws at the floor
+    # would put the mixture's quantile at "no B"
     with_b = np.concatenate([10.0 ** runs[k].chains[:, -t:, models[k].index("B")].reshape(-1)
                              for k in (0, 1)])
     assert post.interval()["B"] == (0.0, pytest.approx(np.quantile(with_b, post.level), rel=1e-12))
@@ -134,10 +134,21 @@ def test_unresolved_q_and_b_average_four_fits_draw_for_draw(n_only):
     bound = 3600.0 * float(np.quantile(with_b, 0.5))        # deg/h, B itself
     chk = nf.check_datasheet(post, bias_convention="coefficient",
                              bias_instability=("<=", bound, "deg/h"))
-    # one draw on the boundary moves p by 1/size: the tolerance of the unit conversion
-    assert chk["p_holds"].iloc[0] == pytest.approx(np.mean(3600.0 * with_b <= bound),
+    # a claim's p is the whole average's, B = 0 in the two fits without it (the data cannot
+    # say whether the sensor has B): half the draws hold, plus the fits with B below the bound.
+    # One draw on the boundary moves p by 1/size: the tolerance of the unit conversion
+    assert chk["p_holds"].iloc[0] == pytest.approx(0.5 + 0.5 * np.mean(3600.0 * with_b <= bound),
                                                    abs=2.0 / with_b.size)
-    assert 0.45 < chk["p_holds"].iloc[0] < 0.55   # every draw would give about 0.75
+    assert chk["verdict"].iloc[0] == "undecided"
+    # at the reported upper limit (the fits with B's 90% quantile) the claim is consistent at
+    # 0.95 = (1 + 0.90) / 2, and a claim far under it is undecided, never inconsistent
+    ul = 3600.0 * post.interval()["B"][1]
+    at_ul = nf.check_datasheet(post, bias_convention="coefficient", level=0.95,
+                               bias_instability=("<=", ul * 1.001, "deg/h"))
+    assert at_ul["verdict"].iloc[0] == "consistent"
+    low = nf.check_datasheet(post, bias_convention="coefficient",
+                             bias_instability=("<=", ul * 1e-3, "deg/h"))
+    assert low["p_holds"].iloc[0] >= 0.5 and low["verdict"].iloc[0] == "undecided"
     # the fleet store: B's draws where it is present (the first two runs), Q left out
     from noisefit.fleet import draws_of
 

@@ -1,0 +1,122 @@
+"""Shape terms inside the filter's taus: when the chosen filter is not the sensor's.
+
+The filter terms (:class:`noisefit.theory.MovingAverage`, :class:`noisefit.theory.LowPass`)
+are exact for the filters they name. A sensor whose filter is of another kind (a
+second-order low-pass, a Butterworth or Bessel stage, a cascade) leaves a misfit at the first
+taus that forward selection (:func:`noisefit.avar_model_select.choose_model`) fills with
+Sinusoid and GaussMarkov terms placed among the filter's own taus. Those terms describe the
+filter's shape, not a process of the sensor, the predictive check then passes, and the
+parameters decided there lose their meaning (a 100 Hz gyro behind a second-order Butterworth
+at 10 Hz: MovingAverage(4), two Sinusoids at 2 and 6.5 Hz and a GaussMarkov of Tc 0.08 s;
+Q 10% and N 20% under the truth, each with an interval of a few percent):
+
+* the parameters whose informing taus (:func:`noisefit.avar_model_select.informing_taus`)
+  all lie in the filter's taus (Q, at the first taus): the shape terms share them;
+* N, where a GaussMarkov is among the shape terms: above its peak a Gauss-Markov rate is
+  white noise of density ``2 sigma^2 Tc`` (its AVAR tends to ``2 sigma^2 Tc / tau``, IEEE Std
+  952-1997 C.1.7), so it takes part of the white noise wherever N is read, and the split
+  between them rests on the misfitted filter's shape.
+
+Rule. The filter's taus are those where the filter, at the posterior median, changes the
+white-noise AVAR by more than ``FILTER_REGION`` (5%): for MovingAverage(L) the deficit is
+about ``(L^2 - 1) / (2 L m)`` at ``m >> L``, so they reach about ``m = 10 L``. A Sinusoid whose
+AVAR peaks there (``tau = 0.371 / f0``, where ``sin^4(x) / x^2`` peaks) or a GaussMarkov whose
+AVAR peaks there (``tau = 1.89 Tc``) is a shape term. Each parameter above is then not
+assessable (``fit.stand_ins``, read by :func:`noisefit.avar_model_select.assessability`; no
+confident claim verdict), its reason naming the terms and, for N, the white-noise level with
+the GaussMarkov's share, ``sqrt(N^2 + sum 2 sigma^2 Tc)``, that the data give as well.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from noisefit import theory
+from noisefit.params import NoiseParams
+
+__all__ = ["FILTER_REGION", "filter_taus", "shape_terms", "limit_filter_shapes"]
+
+FILTER_REGION = 0.05   # the filter's taus: it moves the white-noise AVAR by more than this
+_SIN_PEAK_X = 0.371    # sin^4(pi f0 tau) / (pi f0 tau)^2 peaks at f0 tau = 0.371
+_GM_PEAK_TC = 1.89     # the Gauss-Markov AVAR peaks at tau = 1.89 Tc
+
+
+def filter_taus(filt, dt: float, tau_max: float) -> float:
+    """The longest tau (s, <= `tau_max`) at which the filter term `filt` moves the AVAR of
+    white noise by more than FILTER_REGION (0 where it never does), on a grid of 400
+    log-spaced integer m."""
+    m = np.unique(np.round(np.geomspace(1, max(tau_max / dt, 1.0), 400)))
+    tau = m * dt
+    white = np.asarray(theory.avar(NoiseParams(N=1.0), tau, dt=dt))
+    ratio = np.asarray(theory.avar(NoiseParams(N=1.0), tau, dt=dt, extra=(filt,))) / white
+    moved = np.abs(ratio - 1.0) > FILTER_REGION
+    return float(tau[moved].max()) if moved.any() else 0.0
+
+
+def _peak_tau(term) -> float:
+    if isinstance(term, theory.Sinusoid):
+        return _SIN_PEAK_X / float(term.f0)
+    return _GM_PEAK_TC * float(term.Tc)
+
+
+def shape_terms(terms, dt: float, tau_max: float) -> tuple[float, tuple]:
+    """(the filter's longest tau in s, the Sinusoid and GaussMarkov terms of `terms` whose
+    AVAR peaks at or below it); (0, ()) without a filter term."""
+    filt = [t for t in terms if isinstance(t, (theory.MovingAverage, theory.LowPass))]
+    if not filt:
+        return 0.0, ()
+    edge = filter_taus(filt[0], dt, tau_max)
+    inside = tuple(t for t in terms if isinstance(t, (theory.Sinusoid, theory.GaussMarkov))
+                   and _peak_tau(t) <= edge)
+    return edge, inside
+
+
+def _describe(t) -> str:
+    if isinstance(t, theory.Sinusoid):
+        return f"Sinusoid (f0 {float(t.f0):.3g} Hz)"
+    return f"GaussMarkov (Tc {float(t.Tc):.3g} s)"
+
+
+def _reasons(post, names_in, edge: float, inside: tuple) -> dict:
+    """name -> reason for the parameters of the module docstring's rule."""
+    from noisefit.avar_model_select import informing_taus
+
+    filt = post.fit.model.split(" + ")[1:]
+    filt = next((f for f in filt if f.startswith(("MovingAverage", "LowPass"))), "the filter")
+    what = ", ".join(_describe(t) for t in inside)
+    base = (f"the model fits the filter's taus (<= {edge:.3g} s) with {what} beside {filt}: "
+            "a filter of another kind than the documented families")
+    out = {}
+    for name in names_in:
+        inf = informing_taus(post, name)
+        if inf.size and np.all(inf <= edge):
+            out[name] = f"{name} is decided at those taus only; {base}"
+    gms = [t for t in inside if isinstance(t, theory.GaussMarkov)]
+    if gms and "N" in names_in and "N" not in out:
+        n_med = float(post.median().N)
+        white = math.sqrt(n_med**2 + sum(2.0 * float(t.sigma) ** 2 * float(t.Tc) for t in gms))
+        out["N"] = (f"N is split with a GaussMarkov that is white noise above {edge:.3g} s "
+                    f"(N {n_med:.4g}, with its share {white:.4g}); {base}")
+    return out
+
+
+def limit_filter_shapes(av, post):
+    """`post` (a posterior of a model with extra terms on `av`) with the parameters of the
+    module docstring's rule not assessable, their reasons added to ``fit.stand_ins`` and a
+    note to ``fit.criterion``; unchanged where the model has no filter or no shape term in
+    its taus."""
+    terms = tuple(theory.term_from_dict(d) for d in post.fit.terms)
+    edge, inside = shape_terms(terms, float(av.dt), float(av.tau[-1]))
+    if not inside:
+        return post
+    found = _reasons(post, [n for n in "QN" if n in post.names], edge, inside)
+    if not found:
+        return post
+    note = ("; filter shapes: " + ", ".join(found) + " not assessable (shape terms inside the "
+            "filter's taus; fit.stand_ins)")
+    fit = post.fit._replace(stand_ins=tuple(post.fit.stand_ins) + tuple(found.items()),
+                            criterion=post.fit.criterion + note)
+    return dataclasses.replace(post, fit=fit)
