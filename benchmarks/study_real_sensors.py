@@ -9,7 +9,11 @@ Scenarios (100 Hz, n samples each; the five-term base is a MEMS-like gyro):
 * ``gm``: a Gauss-Markov term with Tc 1-100 s;
 * ``lsb``: output quantized to an LSB of 0.3-1 sample sd;
 * ``outl``: a few hundred outliers of 10-50 sigma (masked by the detector first, as
-  ``noisefit analyze --outliers mask`` does).
+  ``noisefit analyze --outliers mask`` does);
+* ``bw``: the white noise behind a second-order Butterworth low-pass at 0.1-0.4 of the
+  Nyquist frequency (a MEMS part's digital low-pass), a filter of neither documented family:
+  auto fits its shape with Sinusoid and GaussMarkov terms, and Q and N must then be "not
+  assessable" where those sit in the filter's taus (:mod:`noisefit.avar_filter_shapes`).
 
 Per dataset: the 90% interval of N, B, K (where reported, i.e. in the model and not an upper
 limit) covers the truth?; where B is an upper limit, does the truth lie under it?; claims
@@ -34,6 +38,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import scipy.signal
 
 import noisefit as nf
 from noisefit import avar_model as am
@@ -42,7 +47,7 @@ from noisefit.outliers import detect_outliers, mask_outliers
 from noisefit.quantities import datasheet_factor
 
 DT = 0.01
-KINDS = ("eq14", "ma", "sin", "gm", "lsb", "outl")
+KINDS = ("eq14", "ma", "sin", "gm", "lsb", "outl", "bw")
 BASE = nf.NoiseParams(Q=2e-4, N=0.01, B=2e-3, K=2e-4, R=0.0)
 
 
@@ -70,6 +75,8 @@ def scenario(kind: str, mixed: bool, rng, n: int):
         kw["lsb"] = float(rng.uniform(0.3, 1.0)) * p.N / np.sqrt(DT)
     elif kind == "outl":
         kw["outliers"] = (int(rng.integers(100, 400)), (10.0, 50.0))
+    elif kind == "bw":
+        kw["butter"] = float(rng.uniform(0.1, 0.4))     # cutoff / Nyquist
     return p, extra, kw, kind != "eq14"
 
 
@@ -86,7 +93,11 @@ def truth_n(N: float, lsb: float) -> float:
 def run_one(kind, mixed, seed, n, steps):
     rng = np.random.default_rng(seed)
     p, extra, kw, present = scenario(kind, mixed, rng, n)
-    y = nf.simulate(p, n, DT, seed=seed, extra=extra, **kw)
+    fc = kw.pop("butter", None)
+    y = nf.simulate(p if fc is None else p.replace(N=0.0), n, DT, seed=seed, extra=extra, **kw)
+    if fc is not None:   # the white noise behind the Butterworth (unit DC gain: N unchanged)
+        b, a = scipy.signal.butter(2, fc)
+        y = y + scipy.signal.lfilter(b, a, nf.simulate(nf.NoiseParams(N=p.N), n, DT, seed=seed + 7))
     if kind == "outl":
         y = mask_outliers(y, detect_outliers(y, DT))
     av = nf.allan_variance(y, DT, units="deg/s")
@@ -119,6 +130,7 @@ def run_one(kind, mixed, seed, n, steps):
             "base_misfit": len(base.misfit_taus) > 0, "chosen": list(post.fit.chosen),
             "truth_extra": [t.as_dict() for t in extra], "cover": cover, "bound": bound,
             "intervals": intervals, "claims": claims, "stand_ins": list(getattr(post.fit, "stand_ins", ())),
+            "assessable": {n: am.assessability(post, n)[0] for n in "QN" if n in post.names},
             "final_misfit": int(post.predictive.check()["misfit"].sum())}
 
 
@@ -180,6 +192,24 @@ def white_oracle(rows, n):
     return out
 
 
+def filter_lines(rows):
+    """Per "bw" scenario: how often Q and N are not assessable, and N's coverage where it is
+    assessable and where not (a confident N must cover; a not-assessable one may miss)."""
+    out = []
+    for mixed in (False, True):
+        rs = [r for r in rows if r["kind"] == "bw" and r["mixed"] == mixed and "assessable" in r]
+        if not rs:
+            continue
+        ok = [r for r in rs if r["assessable"].get("N", True) and "N" in r["cover"]]
+        na = [r for r in rs if not r["assessable"].get("N", True) and "N" in r["cover"]]
+        q_na = sum(not r["assessable"].get("Q", True) for r in rs)
+        out.append(f"bw{' + five' if mixed else ''}: Q not assessable {q_na}/{len(rs)}, N not "
+                   f"assessable {len(na)}/{len(rs)}; N covered where assessable "
+                   f"{sum(r['cover']['N'] for r in ok)}/{len(ok)}, where not "
+                   f"{sum(r['cover']['N'] for r in na)}/{len(na)}")
+    return "\n".join(out)
+
+
 def table(rows):
     out = ["| scenario | datasets | cover N | cover B | cover K | B upper limit holds | "
            "wrong confident verdicts (ARW) | wrong confident verdicts (BI) | "
@@ -230,6 +260,7 @@ def main():
     if args.merge:
         merged = [r for f in args.merge for r in json.loads(Path(f).read_text())["rows"]]
         print(table(merged))
+        print(filter_lines(merged))
         if args.oracle:
             res = gls_oracle(merged, args.n)
             for kind in ("eq14", "outl"):
@@ -258,6 +289,7 @@ def main():
                 print(f"[{time.perf_counter() - t0:6.0f} s] {kind} mixed={mixed} rep {r}: "
                       f"chosen {rows[-1]['chosen']} cover {rows[-1]['cover']}", flush=True)
     print(table(rows))
+    print(filter_lines(rows))
     out = Path(__file__).parent / "results" / args.out
     out.parent.mkdir(exist_ok=True)
     out.write_text(json.dumps({"args": vars(args), "rows": rows}, indent=1))
