@@ -17,11 +17,19 @@ Q 10% and N 20% under the truth, each with an interval of a few percent):
   952-1997 C.1.7), so it takes part of the white noise wherever N is read, and the split
   between them rests on the misfitted filter's shape.
 
+Without a filter term the same happens through a GaussMarkov alone: a Gauss-Markov rate is
+white noise behind a first-order low-pass (``a = exp(-dt/Tc)``), so one with Tc of a sample
+or two takes the whole white noise above the first taus and leaves N what passes at m = 1
+(the Butterworth gyro with B and K: GaussMarkov Tc 0.010 s + Sinusoid 12 Hz, N 0.0008-0.0022
+against 0.01, and "arw <= half the truth" consistent).
+
 Rule. The filter's taus are those where the filter, at the posterior median, changes the
 white-noise AVAR by more than ``FILTER_REGION`` (5%): for MovingAverage(L) the deficit is
 about ``(L^2 - 1) / (2 L m)`` at ``m >> L``, so they reach about ``m = 10 L``. A Sinusoid whose
 AVAR peaks there (``tau = 0.371 / f0``, where ``sin^4(x) / x^2`` peaks) or a GaussMarkov whose
-AVAR peaks there (``tau = 1.89 Tc``) is a shape term. Each parameter above is then not
+AVAR peaks there (``tau = 1.89 Tc``) is a shape term; so is, with or without a filter term, a
+GaussMarkov that peaks within the first ``FIRST_TAUS`` = 16 samples (the reach of
+MovingAverage, L <= 16), and the filter's taus then extend to those 16. Each parameter above is then not
 assessable (``fit.stand_ins``, read by :func:`noisefit.avar_model_select.assessability`; no
 confident claim verdict), its reason naming the terms and, for N, the white-noise level with
 the GaussMarkov's share, ``sqrt(N^2 + sum 2 sigma^2 Tc)``, that the data give as well.
@@ -37,9 +45,10 @@ import numpy as np
 from noisefit import theory
 from noisefit.params import NoiseParams
 
-__all__ = ["FILTER_REGION", "filter_taus", "shape_terms", "limit_filter_shapes"]
+__all__ = ["FILTER_REGION", "FIRST_TAUS", "filter_taus", "shape_terms", "limit_filter_shapes"]
 
 FILTER_REGION = 0.05   # the filter's taus: it moves the white-noise AVAR by more than this
+FIRST_TAUS = 16        # samples: a GaussMarkov peaking within them is a low-pass (docstring)
 _SIN_PEAK_X = 0.371    # sin^4(pi f0 tau) / (pi f0 tau)^2 peaks at f0 tau = 0.371
 _GM_PEAK_TC = 1.89     # the Gauss-Markov AVAR peaks at tau = 1.89 Tc
 
@@ -64,11 +73,15 @@ def _peak_tau(term) -> float:
 
 def shape_terms(terms, dt: float, tau_max: float) -> tuple[float, tuple]:
     """(the filter's longest tau in s, the Sinusoid and GaussMarkov terms of `terms` whose
-    AVAR peaks at or below it); (0, ()) without a filter term."""
+    AVAR peaks at or below it, and any GaussMarkov peaking within the first FIRST_TAUS
+    samples, which extends it to those); (0, ()) where there is neither."""
     filt = [t for t in terms if isinstance(t, (theory.MovingAverage, theory.LowPass))]
-    if not filt:
+    edge = filter_taus(filt[0], dt, tau_max) if filt else 0.0
+    first = FIRST_TAUS * dt
+    if any(isinstance(t, theory.GaussMarkov) and _peak_tau(t) <= first for t in terms):
+        edge = max(edge, first)
+    if edge == 0.0:
         return 0.0, ()
-    edge = filter_taus(filt[0], dt, tau_max)
     inside = tuple(t for t in terms if isinstance(t, (theory.Sinusoid, theory.GaussMarkov))
                    and _peak_tau(t) <= edge)
     return edge, inside
@@ -85,17 +98,18 @@ def _reasons(post, names_in, edge: float, inside: tuple) -> dict:
     from noisefit.avar_model_select import informing_taus
 
     filt = post.fit.model.split(" + ")[1:]
-    filt = next((f for f in filt if f.startswith(("MovingAverage", "LowPass"))), "the filter")
+    filt = next((f for f in filt if f.startswith(("MovingAverage", "LowPass"))), None)
     what = ", ".join(_describe(t) for t in inside)
-    base = (f"the model fits the filter's taus (<= {edge:.3g} s) with {what} beside {filt}: "
-            "a filter of another kind than the documented families")
+    base = (f"the model fits the filter's taus (<= {edge:.3g} s) with {what}"
+            + (f" beside {filt}" if filt else " (white noise behind a low-pass)")
+            + ": a filter of another kind than the documented families")
     out = {}
     for name in names_in:
         inf = informing_taus(post, name)
         if inf.size and np.all(inf <= edge):
             out[name] = f"{name} is decided at those taus only; {base}"
     gms = [t for t in inside if isinstance(t, theory.GaussMarkov)]
-    if gms and "N" in names_in and "N" not in out:
+    if gms and "N" in names_in:   # the white level with the GaussMarkov's share says more
         n_med = float(post.median().N)
         white = math.sqrt(n_med**2 + sum(2.0 * float(t.sigma) ** 2 * float(t.Tc) for t in gms))
         out["N"] = (f"N is split with a GaussMarkov that is white noise above {edge:.3g} s "

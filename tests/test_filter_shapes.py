@@ -46,8 +46,15 @@ def test_shape_terms_are_the_peaks_inside_the_filter_taus():
     edge, inside = shape_terms((ma, inside_sin, inside_gm, outside_sin, outside_gm), DT, 600.0)
     assert 0.15 < edge < 0.74
     assert inside == (inside_sin, inside_gm)
-    # no filter term: nothing is a shape term, whatever its peak
-    assert shape_terms((inside_sin, inside_gm), DT, 600.0) == (0.0, ())
+    # no filter term: a Sinusoid and a GaussMarkov peaking above the first 16 samples are
+    # not shape terms; a GaussMarkov of Tc = dt (a low-pass of white noise, peak 1.89 dt) is,
+    # and a Sinusoid under its 16 samples with it
+    later_gm = theory.GaussMarkov(0.02, 0.2)      # peak 0.38 s
+    assert shape_terms((inside_sin, later_gm), DT, 600.0) == (0.0, ())
+    lowpass_gm = theory.GaussMarkov(0.07, DT)
+    fast_sin = theory.Sinusoid(0.03, 12.0)        # peak 0.031 s, under 16 dt = 0.16 s
+    edge, inside = shape_terms((lowpass_gm, fast_sin, later_gm), DT, 600.0)
+    assert edge == pytest.approx(16 * DT) and inside == (lowpass_gm, fast_sin)
 
 
 def _butterworth_gyro(seed: int, n: int = 180_000):
