@@ -162,8 +162,9 @@ def _check_claims(name, results, units, claims, notes: list) -> list:
 
 
 def model_notes(results) -> list[str]:
-    """One line per result: the model it fitted (and why, for "auto") and the taus where its
-    predictive check flags misfit; printed and shown in the report."""
+    """One line per result: the model it fitted (and why, for "auto"), why a parameter is not
+    assessable where a stand-in or a filter's shape decides it (``fit.stand_ins``), and the
+    taus where its predictive check flags misfit; printed and shown in the report."""
     from noisefit.avar_model import is_model_fit
 
     out = []
@@ -176,6 +177,8 @@ def model_notes(results) -> list[str]:
             from noisefit.avar_term_average import describe
 
             out.append(f"{r.method}: " + describe(fit.averaged))
+        for name, reason in getattr(fit, "stand_ins", ()) or ():   # the (!) marks' reasons
+            out.append(f"{r.method}: {name} not assessable: {reason}")
         if getattr(r, "predictive", None) is None:
             continue
         chk = r.predictive.check()

@@ -88,3 +88,19 @@ def test_a_filter_of_another_kind_gives_no_confident_wrong_q_or_n(seed):
     if "N" in missed:
         claim = nf.check_datasheet(post, arw=("<=", 0.6 * 0.8, "deg/sqrt(h)"))
         assert claim["verdict"].iloc[0] == "not assessable"
+
+
+def test_the_cli_notes_say_why_a_parameter_is_not_assessable():
+    # the (!) mark of a stand-in or filter shape has its reason printed beside the tables
+    from types import SimpleNamespace
+
+    from noisefit.avar_model import AvarModelFit
+    from noisefit.cli_analyze import model_notes
+
+    why = "Q is decided at those taus only; the model fits the filter's taus (<= 0.32 s) ..."
+    fit = AvarModelFit(tau_range=(0.01, 300.0), n_tau_fit=15, likelihood_build_seconds=0.0,
+                       start="grid", model="QNBKR + MovingAverage(L=4) + Sinusoid", terms=(),
+                       chosen=("MovingAverage", "Sinusoid"), selection=(), criterion="auto",
+                       stand_ins=(("Q", why),))
+    notes = model_notes([SimpleNamespace(method="avar", fit=fit, predictive=None)])
+    assert f"avar: Q not assessable: {why}" in notes
