@@ -43,14 +43,13 @@ import math
 import numpy as np
 
 from noisefit import theory
+from noisefit.avar_model_terms import GM_PEAK_TC, SIN_PEAK_F0TAU
 from noisefit.params import NoiseParams
 
 __all__ = ["FILTER_REGION", "FIRST_TAUS", "filter_taus", "shape_terms", "limit_filter_shapes"]
 
 FILTER_REGION = 0.05   # the filter's taus: it moves the white-noise AVAR by more than this
 FIRST_TAUS = 16        # samples: a GaussMarkov peaking within them is a low-pass (docstring)
-_SIN_PEAK_X = 0.371    # sin^4(pi f0 tau) / (pi f0 tau)^2 peaks at f0 tau = 0.371
-_GM_PEAK_TC = 1.89     # the Gauss-Markov AVAR peaks at tau = 1.89 Tc
 
 
 def filter_taus(filt, dt: float, tau_max: float) -> float:
@@ -67,16 +66,16 @@ def filter_taus(filt, dt: float, tau_max: float) -> float:
 
 def _peak_tau(term) -> float:
     if isinstance(term, theory.Sinusoid):
-        return _SIN_PEAK_X / float(term.f0)
-    return _GM_PEAK_TC * float(term.Tc)
+        return SIN_PEAK_F0TAU / float(term.f0)
+    return GM_PEAK_TC * float(term.Tc)
 
 
 def shape_terms(terms, dt: float, tau_max: float) -> tuple[float, tuple]:
     """(the filter's longest tau in s, the Sinusoid and GaussMarkov terms of `terms` whose
     AVAR peaks at or below it, and any GaussMarkov peaking within the first FIRST_TAUS
     samples, which extends it to those); (0, ()) where there is neither."""
-    filt = [t for t in terms if isinstance(t, (theory.MovingAverage, theory.LowPass))]
-    edge = filter_taus(filt[0], dt, tau_max) if filt else 0.0
+    filt = _filter_term(terms)
+    edge = filter_taus(filt, dt, tau_max) if filt is not None else 0.0
     first = FIRST_TAUS * dt
     if any(isinstance(t, theory.GaussMarkov) and _peak_tau(t) <= first for t in terms):
         edge = max(edge, first)
@@ -90,15 +89,23 @@ def shape_terms(terms, dt: float, tau_max: float) -> tuple[float, tuple]:
 def _describe(t) -> str:
     if isinstance(t, theory.Sinusoid):
         return f"Sinusoid (f0 {float(t.f0):.3g} Hz)"
-    return f"GaussMarkov (Tc {float(t.Tc):.3g} s)"
+    if isinstance(t, theory.GaussMarkov):
+        return f"GaussMarkov (Tc {float(t.Tc):.3g} s)"
+    if isinstance(t, theory.LowPass):
+        return f"LowPass (a {float(t.a):.3g})"
+    return f"MovingAverage(L={int(t.L)})"
 
 
-def _reasons(post, names_in, edge: float, inside: tuple) -> dict:
+def _filter_term(terms):
+    return next((t for t in terms if isinstance(t, (theory.MovingAverage, theory.LowPass))), None)
+
+
+def _reasons(post, terms, names_in, edge: float, inside: tuple) -> dict:
     """name -> reason for the parameters of the module docstring's rule."""
     from noisefit.avar_model_select import informing_taus
 
-    filt = post.fit.model.split(" + ")[1:]
-    filt = next((f for f in filt if f.startswith(("MovingAverage", "LowPass"))), None)
+    filt = _filter_term(terms)
+    filt = None if filt is None else _describe(filt)
     what = ", ".join(_describe(t) for t in inside)
     base = (f"the model fits the filter's taus (<= {edge:.3g} s) with {what}"
             + (f" beside {filt}" if filt else " (white noise behind a low-pass)")
@@ -126,7 +133,7 @@ def limit_filter_shapes(av, post):
     edge, inside = shape_terms(terms, float(av.dt), float(av.tau[-1]))
     if not inside:
         return post
-    found = _reasons(post, [n for n in "QN" if n in post.names], edge, inside)
+    found = _reasons(post, terms, [n for n in "QN" if n in post.names], edge, inside)
     if not found:
         return post
     note = ("; filter shapes: " + ", ".join(found) + " not assessable (shape terms inside the "

@@ -39,7 +39,7 @@ import scipy.optimize
 
 from noisefit import theory
 from noisefit.avar_model_likelihood import ModelLikelihood
-from noisefit.avar_model_terms import MA_MAX_L, AvarModel
+from noisefit.avar_model_terms import GM_PEAK_TC, MA_MAX_L, SIN_PEAK_F0TAU, AvarModel
 from noisefit.lsq import weighted_nnls
 from noisefit.priors import LogUniformPrior, default_prior
 from noisefit.theory_extra import moving_average_unit
@@ -162,12 +162,13 @@ def _shape_grids(av, model: AvarModel, prior: LogUniformPrior, fixed_l: bool) ->
     for key, t in zip(model.keys, model.extra):
         if isinstance(t, theory.GaussMarkov):
             lo, hi = prior.bounds[f"{key}.Tc"]
-            g = np.unique(np.clip(np.concatenate([tau / 1.89, tau / 4, tau]), lo * 1.01, hi * 0.99))
+            g = np.unique(np.clip(np.concatenate([tau / GM_PEAK_TC, tau / 4, tau]), lo * 1.01, hi * 0.99))
             grids.append([theory.GaussMarkov(1.0, float(v)) for v in g])
         elif isinstance(t, theory.Sinusoid):
             lo, hi = prior.bounds[f"{key}.f0"]
-            base = np.concatenate([0.371 / tau, 0.371 / tau * 2 ** 0.5, 0.5 / av.dt * np.array(
-                [0.5, 0.7, 0.9, 0.99])])
+            peak_f0 = SIN_PEAK_F0TAU / tau
+            base = np.concatenate([peak_f0, peak_f0 * 2 ** 0.5,
+                                   0.5 / av.dt * np.array([0.5, 0.7, 0.9, 0.99])])
             g = np.unique(np.clip(base, lo * 1.01, hi * 0.99))
             grids.append([theory.Sinusoid(1.0, float(v)) for v in g])
         elif isinstance(t, theory.LowPass):

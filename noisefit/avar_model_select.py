@@ -56,7 +56,7 @@ import numpy as np
 from noisefit import theory
 from noisefit.avar_model_fit import ModelMax, fit_max, model_prior, start_sd
 from noisefit.avar_model_posterior import ModelPredictive
-from noisefit.avar_model_terms import GM_PEAK, SIN_PEAK, AvarModel
+from noisefit.avar_model_terms import GM_PEAK, GM_PEAK_TC, SIN_PEAK, SIN_PEAK_F0TAU, AvarModel
 from noisefit.params import NAMES, NoiseParams
 from noisefit.priors import LogUniformPrior
 
@@ -143,10 +143,10 @@ def _nested_start(av, current: ModelMax, mdl: AvarModel, prior: LogUniformPrior)
     key = mdl.keys[-1]
     vals = dict(zip(current.model.names, 10.0 ** current.x))
     if mdl.extra[-1].KIND == "GaussMarkov":
-        term = theory.GaussMarkov(math.sqrt(a_star / GM_PEAK), t_star / 1.89)
+        term = theory.GaussMarkov(math.sqrt(a_star / GM_PEAK), t_star / GM_PEAK_TC)
         vals.update({f"{key}.sigma": term.sigma, f"{key}.Tc": term.Tc})
     else:
-        term = theory.Sinusoid(math.sqrt(a_star / SIN_PEAK), 0.371 / t_star)
+        term = theory.Sinusoid(math.sqrt(a_star / SIN_PEAK), SIN_PEAK_F0TAU / t_star)
         vals.update({f"{key}.A": term.A, f"{key}.f0": term.f0})
     x0 = np.log10([vals[n] for n in mdl.names])
     model = AvarModel(mdl.components, current.model.extra + (term,))
@@ -274,7 +274,7 @@ def _tc_starts(taus, prior: LogUniformPrior, key: str) -> np.ndarray:
     """Up to TC_STARTS log-spaced Tc starts (s) that put a GaussMarkov peak (1.89 Tc) on the
     informing taus `taus`, inside the prior box of ``key.Tc``."""
     lo, hi = prior.bounds[f"{key}.Tc"]
-    t = np.asarray(taus, float) / 1.89
+    t = np.asarray(taus, float) / GM_PEAK_TC
     g = np.geomspace(t.min(), t.max(), min(TC_STARTS, t.size)) if t.size else np.zeros(0)
     return np.unique(np.clip(g, lo * 1.01, hi * 0.99))
 

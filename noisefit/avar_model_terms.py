@@ -25,7 +25,8 @@ import dataclasses
 from noisefit import theory
 from noisefit import units as _units
 
-__all__ = ["AvarModel", "EXTRA_PARAMS", "MA_MAX_L", "GM_PEAK", "SIN_PEAK", "param_unit"]
+__all__ = ["AvarModel", "EXTRA_PARAMS", "MA_MAX_L", "GM_PEAK", "SIN_PEAK", "GM_PEAK_TC",
+           "SIN_PEAK_F0TAU", "param_unit"]
 
 EXTRA_PARAMS = {"GaussMarkov": ("sigma", "Tc"), "Sinusoid": ("A", "f0"), "LowPass": ("a",),
                 "MovingAverage": (), "FlickerPM": ("h1",)}
@@ -34,6 +35,8 @@ EXTRA_PARAMS = {"GaussMarkov": ("sigma", "Tc"), "Sinusoid": ("A", "f0"), "LowPas
 MA_MAX_L = 16        # the largest MovingAverage L (its correction within the exact lags)
 GM_PEAK = 0.381      # max over tau of the GM AVAR / sigma^2 (at tau = 1.89 Tc)
 SIN_PEAK = 0.525     # max of sin^4(x)/x^2 (x = 1.166)
+GM_PEAK_TC = 1.89    # the GM AVAR peaks at tau = GM_PEAK_TC Tc (IEEE 952 C.1.7)
+SIN_PEAK_F0TAU = 0.371  # the sinusoid AVAR peaks at f0 tau = 0.371 (= 1.166 / pi, C.1.6)
 
 
 def param_unit(name: str, units: str | None) -> str:
