@@ -35,9 +35,9 @@ import time
 from typing import NamedTuple
 
 import numpy as np
-import scipy.optimize
 
 from noisefit import theory
+from noisefit._lbfgsb import minimize_bounded
 from noisefit.avar_model_likelihood import ModelLikelihood
 from noisefit.avar_model_terms import GM_PEAK_TC, MA_MAX_L, SIN_PEAK_F0TAU, AvarModel
 from noisefit.lsq import weighted_nnls
@@ -288,8 +288,7 @@ def _maximise(lik: ModelLikelihood, prior: LogUniformPrior, x0):
         return -(v + lp), -(g + gp)
 
     x0 = prior.clip(np.asarray(x0, float), margin=1e-6)
-    res = scipy.optimize.minimize(f, x0, jac=True, method="L-BFGS-B",
-                                  bounds=[tuple(b) for b in lb], options={"maxiter": 500})
+    res = minimize_bounded(f, x0, [tuple(b) for b in lb], maxiter=500)
     x = prior.clip(res.x, margin=1e-9)
     return x, float(lik(x))
 

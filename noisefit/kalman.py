@@ -119,7 +119,7 @@ def maximum_likelihood(lik: Log10Kalman, bounds, starts) -> MaximumLikelihood:
     evaluation; the three best are refined). The compiled gradient is shared by every record
     of the same structure.
     """
-    from scipy.optimize import minimize
+    from noisefit._lbfgsb import minimize_bounded
 
     bounds = np.asarray(bounds, dtype=np.float64)
     n_eval = 0
@@ -136,8 +136,7 @@ def maximum_likelihood(lik: Log10Kalman, bounds, starts) -> MaximumLikelihood:
     ll0 = lik.batch(starts)
     best = None
     for k in np.argsort(-np.where(np.isfinite(ll0), ll0, -np.inf))[:3]:
-        res = minimize(fun, starts[k], jac=True, method="L-BFGS-B", bounds=bounds,
-                       options={"maxiter": 500, "ftol": 1e-13, "gtol": 1e-7})
+        res = minimize_bounded(fun, starts[k], bounds, maxiter=500, ftol=1e-13, gtol=1e-7)
         if best is None or res.fun < best.fun:
             best = res
     x = np.asarray(best.x, dtype=np.float64)

@@ -395,7 +395,7 @@ def _laplace_start(log_prob, x0, prior, walkers, rng, h: float = 1e-3):
 
 def _mode(log_prob, x0, lb, walkers, h):
     """L-BFGS-B from x0 with central-difference gradients (one batch per evaluation)."""
-    import scipy.optimize
+    from noisefit._lbfgsb import minimize_bounded
 
     d = x0.size
     eye = np.eye(d) * h
@@ -412,8 +412,7 @@ def _mode(log_prob, x0, lb, walkers, h):
     bounds = [(lo + 2 * h, hi - 2 * h) for lo, hi in lb]
     fallback = ""
     try:
-        res = scipy.optimize.minimize(fun, x0, jac=True, method="L-BFGS-B", bounds=bounds,
-                                      options={"maxiter": 200})
+        res = minimize_bounded(fun, x0, bounds, maxiter=200)
         n_eval = int(res.nfev)
         if np.isfinite(res.fun) and res.fun < -f(x0[None])[0] + 1e-9:
             x_map = res.x

@@ -1,0 +1,29 @@
+"""scipy's L-BFGS-B with one BLAS thread: the bounded optimiser of the likelihood maxima.
+
+scipy >= 1.15 runs L-BFGS-B in C on BLAS and LAPACK, which it calls on the tiny matrices of
+the limited-memory update (a few times the number of parameters, 5-20 here). OpenBLAS then
+wakes its thread pool for each call, and the threads cost more than the work: on the 2-core
+machine of ``benchmarks/bench_lbfgsb.py`` a 12-parameter bounded quadratic took 0.0295 s a
+``minimize`` with OpenBLAS's two threads (the other core busy) and 0.0040 s with one, the
+same iterates bit for bit, while NNLS, QR, Cholesky and pinv of the same sizes do not move
+(the threads do not start for them). The limit (threadpoolctl, for every BLAS loaded) holds
+only while the optimiser runs; the objective's own numerics (JAX, XLA's threads) are not
+BLAS calls and keep their threads.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.optimize
+from threadpoolctl import threadpool_limits
+
+__all__ = ["minimize_bounded"]
+
+
+def minimize_bounded(fun, x0, bounds, **options) -> scipy.optimize.OptimizeResult:
+    """``scipy.optimize.minimize(fun, x0, jac=True, method="L-BFGS-B", bounds=bounds,
+    options=options)`` under one BLAS thread (module docstring). `fun` returns (value,
+    gradient); `bounds` a sequence of (lo, hi)."""
+    with threadpool_limits(limits=1, user_api="blas"):
+        return scipy.optimize.minimize(fun, np.asarray(x0, dtype=float), jac=True,
+                                       method="L-BFGS-B", bounds=bounds, options=options)
