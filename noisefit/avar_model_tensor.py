@@ -23,6 +23,7 @@ Toeplitz form ``2 tr(A S A S)`` at the plug-in shape (:func:`toeplitz_covariance
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import TYPE_CHECKING
 
@@ -39,6 +40,18 @@ if TYPE_CHECKING:
     from noisefit.avar_model_terms import AvarModel
 
 __all__ = ["model_tensor", "toeplitz_covariance"]
+
+
+@functools.lru_cache(maxsize=1024)
+def _nbk_columns(lag_bytes: bytes, mi: int, mj: int, dt: float) -> np.ndarray:
+    """N, B, K lag covariances (:func:`noisefit.avar_lagcov.lag_covariance`, read-only) at the
+    quadrature lags `lag_bytes` (float64) of one tau pair. They do not depend on the model, and
+    model selection rebuilds the tensor of one curve at the same lags for every candidate and
+    shape (38 builds on the ADIS16405 accelerometer, where they were 60% of the build time):
+    computed once. 306 entries per curve of 17 taus (3.7 MB), hence the bound."""
+    out = lag_covariance(np.frombuffer(lag_bytes, dtype=float), mi, mj, dt, "NBK")
+    out.setflags(write=False)
+    return out
 
 
 def _ma_corr(h, L, dt):
@@ -137,7 +150,8 @@ def model_tensor(m, n_samples: int, dt: float, model: AvarModel, *, present=None
     filt, gms = _columns(model)
 
     def cols(lag, mi, mj):
-        C = lag_covariance(lag, mi, mj, dt, "NBK")
+        C = _nbk_columns(np.ascontiguousarray(lag, dtype=float).tobytes(), int(mi), int(mj),
+                         float(dt))
         rows = [C[0], C[1], C[2]]
         if filt is not None:
             rows[0] = rows[0] + _c_extra(lag, mi, mj, filt[0], filt[1], dt)
