@@ -92,8 +92,9 @@ def average_fits(full: Posterior, reduced) -> Posterior:
     """The equal-weight mixture of `full` and the posteriors `reduced` (each samples `full`'s
     names less some, the same prior otherwise): the last ``t`` draws of every walker of each,
     ``t`` the shortest run's, stacked along the walkers; a term a run lacks sits at its
-    prior's lower bound in that run's draws. Upper limits and the predictive are left to the
-    caller (they are computed from the mixed draws)."""
+    prior's lower bound in that run's draws, and ``lp`` stays each run's own log posterior
+    (of a model without the term: not comparable across runs). Upper limits and the
+    predictive are left to the caller (they are computed from the mixed draws)."""
     names = tuple(full.names)
     t = min(p.chains.shape[1] for p in (full, *reduced))
     floor = np.log10([full.prior.bounds[n][0] for n in names])

@@ -153,7 +153,11 @@ class Posterior:
     def to_arviz(self):
         """arviz.InferenceData: ``posterior`` (chain = walker, draw) with each sampled
         parameter in rate units (``N``) and as log10 (``log10_N``); ``sample_stats`` with
-        ``lp``; ``observed_data`` with ``avar`` (u^2) on the coordinate ``tau`` (s)."""
+        ``lp``; ``observed_data`` with ``avar`` (u^2) on the coordinate ``tau`` (s). Where the
+        draws average fits with and without a term (``fit.averaged``), each walker's ``lp`` is
+        the log posterior of its own fit's model (:func:`noisefit.avar_term_average.
+        average_fits` stacks the fits' walkers): compare it within a walker, not across the
+        fits."""
         import arviz as az
 
         post = {}
