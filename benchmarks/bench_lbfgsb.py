@@ -37,6 +37,11 @@ from noisefit import _lbfgsb, theory
 from noisefit import avar_model as am
 
 
+class _NoLimit:
+    def limit(self, **kw):
+        return contextlib.nullcontext()
+
+
 @contextlib.contextmanager
 def _pool(one: bool):
     """One BLAS thread inside minimize_bounded (the library's way), or OpenBLAS's pool (the
@@ -44,12 +49,12 @@ def _pool(one: bool):
     if one:
         yield
         return
-    saved = _lbfgsb.threadpool_limits
-    _lbfgsb.threadpool_limits = lambda **kw: contextlib.nullcontext()
+    saved = _lbfgsb._controller
+    _lbfgsb._controller = lambda: _NoLimit()
     try:
         yield
     finally:
-        _lbfgsb.threadpool_limits = saved
+        _lbfgsb._controller = saved
 
 
 def _time(fn, one: bool):

@@ -13,17 +13,26 @@ BLAS calls and keep their threads.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 import scipy.optimize
-from threadpoolctl import threadpool_limits
+from threadpoolctl import ThreadpoolController
 
 __all__ = ["minimize_bounded"]
+
+
+@functools.lru_cache(maxsize=1)
+def _controller() -> ThreadpoolController:
+    """The BLAS libraries loaded with numpy and scipy (listed once: the scan takes 1.3 ms,
+    a limit on the listed ones 0.02 ms)."""
+    return ThreadpoolController()
 
 
 def minimize_bounded(fun, x0, bounds, **options) -> scipy.optimize.OptimizeResult:
     """``scipy.optimize.minimize(fun, x0, jac=True, method="L-BFGS-B", bounds=bounds,
     options=options)`` under one BLAS thread (module docstring). `fun` returns (value,
     gradient); `bounds` a sequence of (lo, hi)."""
-    with threadpool_limits(limits=1, user_api="blas"):
+    with _controller().limit(limits=1, user_api="blas"):
         return scipy.optimize.minimize(fun, np.asarray(x0, dtype=float), jac=True,
                                        method="L-BFGS-B", bounds=bounds, options=options)
