@@ -16,8 +16,8 @@ from pathlib import Path
 
 from noisefit.cli_args import EXIT_CHANNEL_FAILED, EXIT_OK, UsageError, claim_applies, parse_methods
 
-__all__ = ["StatusLog", "fit_channel", "model_notes", "unusable", "print_channel", "claims_table",
-           "check_out", "prepare_out", "cmd_analyze"]
+__all__ = ["StatusLog", "fit_channel", "mask_reach", "model_notes", "unusable", "print_channel",
+           "claims_table", "check_out", "prepare_out", "cmd_analyze"]
 
 
 class StatusLog:
@@ -47,6 +47,9 @@ def fit_channel(name, y, dt, units, methods, *, components, seed, quick, progres
     log(f"{name}: Allan variance of {y.shape[0]} samples")
     if data_type == "rate":
         av = nf.allan_variance(y, dt, units=units)
+        reach = mask_reach(av) if found is not None and found.count and outliers == "mask" else None
+        if reach:
+            notes.append(reach)
     else:  # load gave s or fractional frequency
         av = nf.allan_variance(y, dt, data_type=data_type)
         units = av.units
@@ -83,6 +86,26 @@ def _outliers(y, dt, outliers: str, notes: list):
             text += "; kept in the data (--outliers mask masks them as NaN gaps)"
     notes.append(text)
     return y, found
+
+
+def mask_reach(av) -> str | None:
+    """The note where masked samples end the Allan variance `av` well before a record of its
+    length would (under half the longest octave tau, ``dt 2^floor(log2((n - 1) / 2))``): a
+    window holding a masked sample is skipped, so spikes scattered every few hundred samples
+    leave no window at the long taus (the MTi-G gyro, 699 spikes in 500,000 samples: 20.5 s
+    instead of 1311 s). None where the curve reaches that far."""
+    import math
+
+    n = int(av.n_samples)
+    full = float(av.dt) * 2.0 ** math.floor(math.log2((n - 1) / 2))
+    last = float(av.tau[-1])
+    if last >= full / 2:
+        return None
+    return (f"the masked samples end the Allan variance at tau = {last:.4g} s (a record of "
+            f"{n} samples reaches {full:.4g} s): a window holding a masked sample is skipped, "
+            "and at longer taus none is left, so the taus up to there decide B, K and R "
+            "(the Kalman path, --methods kalman, keeps the long taus: it takes the masked "
+            "samples as gaps)")
 
 
 def _deviation_tables(name, y, dt, data_type, deviations, log, notes: list) -> list:

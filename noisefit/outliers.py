@@ -310,7 +310,10 @@ def _block_test(work, block, t):
 def mask_outliers(y, outliers: Outliers, *, blocks: bool = False) -> np.ndarray:
     """A float64 copy of `y` with NaN at the flagged samples (and, with ``blocks=True``, at
     every sample of the flagged blocks); `y` itself is not changed. NaN marks a missing
-    sample for ``allan_variance`` (gap-tolerant) and the Kalman path."""
+    sample for ``allan_variance`` (gap-tolerant) and the Kalman path. The AVAR skips every
+    window that holds one, so spikes scattered every few hundred samples end its curve early
+    (the MTi-G gyro: 699 masked samples of 500,000, the curve stops at 20.5 s instead of 1311
+    s; ``noisefit analyze --outliers mask`` says so), while the Kalman path keeps every tau."""
     if not isinstance(outliers, Outliers):
         raise TypeError(f"outliers must be the result of detect_outliers, not "
                         f"{type(outliers).__name__}")

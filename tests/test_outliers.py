@@ -215,3 +215,43 @@ def test_bad_input():
         mask_outliers(y, {"indices": []})
     with pytest.raises(ValueError, match="rho"):
         false_alarm_probability(6.0, 1.0)
+
+
+def _octave_reach(masked: np.ndarray, dt: float) -> float:
+    """The longest octave tau (s) before the first with fewer than two overlapping windows of
+    2m samples free of NaN, counted directly (cumulative sum of the NaN indicator)."""
+    bad = np.concatenate([[0], np.cumsum(np.isnan(masked))])
+    m, last = 1, None
+    while masked.size >= 2 * m + 1:
+        free = np.count_nonzero(bad[2 * m:] - bad[:-2 * m] == 0)
+        if free < 2:
+            break
+        last, m = m * dt, 2 * m
+    return last
+
+
+def test_analyze_says_where_masked_spikes_end_the_curve():
+    """`noisefit analyze --outliers mask`: 120 spikes scattered over 40,000 samples leave no
+    NaN-free window beyond a few seconds; the channel's notes give that tau (counted here
+    from the mask) against the 163.84 s of the record, and say nothing of it when the spikes
+    are only reported or too few to shorten the curve."""
+    from noisefit.cli_analyze import fit_channel
+
+    n, dt = 40_000, 0.01
+    y = simulate(NoiseParams(N=0.01), n, dt, seed=11, outliers=(120, 30.0))
+    kw = dict(components="QNBKR", seed=0, quick=True, progress=False, log=lambda s: None,
+              claims=[])
+    ch = fit_channel("g", y, dt, "deg/s", ("slope",), outliers="mask", **kw)
+    masked = y.copy()
+    masked[detect_outliers(y, dt).indices] = np.nan
+    reach = _octave_reach(masked, dt)
+    full = dt * 2 ** 14          # floor(log2((40000 - 1) / 2)) = 14
+    assert reach < full / 8
+    note = [t for t in ch.notes if "end the Allan variance" in t]
+    assert len(note) == 1 and f"tau = {reach:.4g} s" in note[0] and f"{full:.4g} s" in note[0]
+    assert ch.av.tau[-1] == pytest.approx(reach)
+    reported = fit_channel("g", y, dt, "deg/s", ("slope",), outliers="report", **kw)
+    assert not any("end the Allan variance" in t for t in reported.notes)
+    few = simulate(NoiseParams(N=0.01), n, dt, seed=11, outliers=(2, 30.0))
+    ch2 = fit_channel("g", few, dt, "deg/s", ("slope",), outliers="mask", **kw)
+    assert not any("end the Allan variance" in t for t in ch2.notes)
