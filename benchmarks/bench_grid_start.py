@@ -33,7 +33,10 @@ from noisefit import theory
 from noisefit.lsq import weighted_nnls
 
 
-def _curve():
+def accel_y_curve():
+    """(name, AllanVariance): the first 250,000 samples of the ADIS16405 accel_y, as notebook
+    05, or a simulated curve with the same features where the recording is absent (also the
+    curve of bench_lbfgsb.py)."""
     env = os.environ.get("NOISEFIT_SHARED_DATA")
     base = Path(env) if env else Path(__file__).resolve().parents[2] / "shared" / "data"
     path = base / "imu" / "adis16405_imu1.csv.gz"
@@ -64,7 +67,7 @@ def _exhaustive(av, model, prior):
 
 
 def main():
-    name, av = _curve()
+    name, av = accel_y_curve()
     LP, S, GM = theory.LowPass(0.5), theory.Sinusoid(1.0, 1.0), theory.GaussMarkov(1.0, 1.0)
     models = [(LP,), (LP, S), (LP, S, S), (LP, S, S, GM)]
     print(f"curve: {name}, {len(av.tau)} taus\n")

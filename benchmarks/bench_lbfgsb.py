@@ -27,14 +27,18 @@ from __future__ import annotations
 import argparse
 import contextlib
 import os
+import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-import noisefit as nf
-from noisefit import _lbfgsb, theory
-from noisefit import avar_model as am
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_grid_start import accel_y_curve  # noqa: E402
+
+import noisefit as nf  # noqa: E402
+from noisefit import _lbfgsb, theory  # noqa: E402
+from noisefit import avar_model as am  # noqa: E402
 
 
 class _NoLimit:
@@ -90,23 +94,6 @@ def _quadratic():
     return run
 
 
-def _curve():
-    env = os.environ.get("NOISEFIT_SHARED_DATA")
-    base = Path(env) if env else Path(__file__).resolve().parents[2] / "shared" / "data"
-    path = base / "imu" / "adis16405_imu1.csv.gz"
-    if path.is_file():
-        rec = nf.load(path)
-        i = rec.columns.index("accel_y_g")
-        return ("ADIS16405 accel_y, 250,000 samples",
-                nf.allan_variance(rec.channel("accel_y_g").y[:250_000], rec.dt,
-                                  units=rec.column_units[i]))
-    dt = 0.01
-    extra = (theory.LowPass(0.6), theory.Sinusoid(6e-4, 0.57), theory.GaussMarkov(4e-4, 100.0))
-    y = nf.simulate(nf.NoiseParams(Q=6e-6, N=3.7e-4, B=1e-4, K=1e-5), 250_000, dt, seed=0,
-                    extra=extra)
-    return "simulated (filter, sinusoid, GM), 250,000 samples", nf.allan_variance(y, dt, units="g")
-
-
 def _fit_max(av):
     model = am.AvarModel.make("QNBKR", (theory.LowPass(0.5), theory.Sinusoid(1.0, 1.0),
                                         theory.GaussMarkov(1.0, 1.0)), av.dt)
@@ -139,7 +126,7 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=3)
     args = ap.parse_args()
-    name, av = _curve()
+    name, av = accel_y_curve()
     print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores; curve: {name}\n")
     print("| optimisation | OpenBLAS threads (s) | one BLAS thread (s) | ratio | same optimum |")
     print("|---|---|---|---|---|")
