@@ -2,13 +2,15 @@
 
 scipy >= 1.15 runs L-BFGS-B in C on BLAS and LAPACK, which it calls on the tiny matrices of
 the limited-memory update (a few times the number of parameters, 5-20 here). OpenBLAS then
-wakes its thread pool for each call, and the threads cost more than the work: on the 2-core
-machine of ``benchmarks/bench_lbfgsb.py`` a 12-parameter bounded quadratic took 0.0295 s a
-``minimize`` with OpenBLAS's two threads (the other core busy) and 0.0040 s with one, the
-same iterates bit for bit, while NNLS, QR, Cholesky and pinv of the same sizes do not move
-(the threads do not start for them). The limit (threadpoolctl, for every BLAS loaded) holds
-only while the optimiser runs; the objective's own numerics (JAX, XLA's threads) are not
-BLAS calls and keep their threads.
+wakes its thread pool for each call, which costs nothing on idle cores and more than the
+work where other jobs hold them: on the 2-core machine of ``benchmarks/bench_lbfgsb.py``,
+with a study and a profile running (load 2.8), a 12-parameter bounded quadratic took 0.0295
+s a ``minimize`` with OpenBLAS's two threads and 0.0040 s with one, ``fit_max`` of an
+extra-term model 2.6x and the Kalman ML 2.2x as long; quiet, 1.0x, 1.0x and 1.2x. The same
+iterates bit for bit; NNLS, QR, Cholesky and pinv of the same sizes do not move (the threads
+do not start for them). The limit (threadpoolctl, for every BLAS loaded) holds only while
+the optimiser runs; the objective's own numerics (JAX, XLA's threads) are not BLAS calls and
+keep their threads.
 """
 
 from __future__ import annotations
