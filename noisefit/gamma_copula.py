@@ -53,10 +53,7 @@ def _gamma_pq(a, x):
     """Regularised incomplete gammas (P, Q) for a <= SHAPE_EXACT with fixed iteration counts
     (Numerical Recipes 6.2: the series for x < a + 1, the continued fraction otherwise; the
     other one as 1 minus it, so the smaller tail is always the accurate one). JAX's own
-    gammainc runs a data-dependent loop that costs ~1 ms per ensemble here. The loops are
-    not unrolled: unrolling them 4x made the compiled likelihood and its gradient 25% slower
-    to compile (the model likelihood at 17 taus: 5.5 -> 4.35 s, the walker batch 2.0 -> 1.5
-    s) and no faster to run, with the same values bit for bit."""
+    gammainc runs a data-dependent loop that costs ~1 ms per ensemble here."""
     lead = -x + a * jnp.log(x) - jax.scipy.special.gammaln(a)
     use_series = x < a + 1.0
 
@@ -66,7 +63,7 @@ def _gamma_pq(a, x):
         return term, total + term
 
     t0 = 1.0 / a
-    _, ssum = jax.lax.fori_loop(1, _SERIES_TERMS, series_body, (t0, t0))
+    _, ssum = jax.lax.fori_loop(1, _SERIES_TERMS, series_body, (t0, t0), unroll=4)
     p_series = jnp.exp(lead) * ssum
     tiny = 1e-300
     b0 = x + 1.0 - a
@@ -83,7 +80,8 @@ def _gamma_pq(a, x):
         d = 1.0 / d
         return b, c, d, h * d * c
 
-    _, _, _, h = jax.lax.fori_loop(1, _CF_TERMS, cf_body, (b0, jnp.full_like(x, 1.0 / tiny), d0, d0))
+    _, _, _, h = jax.lax.fori_loop(1, _CF_TERMS, cf_body, (b0, jnp.full_like(x, 1.0 / tiny), d0, d0),
+                                  unroll=4)
     q_cf = jnp.exp(lead) * h
     p = jnp.where(use_series, p_series, 1.0 - q_cf)
     q = jnp.where(use_series, 1.0 - p_series, q_cf)
