@@ -110,7 +110,7 @@ def _kalman():
 
     truth = nf.NoiseParams(Q=2e-4, N=0.01, B=2e-3, K=2e-4)
     y = nf.simulate(truth, 120_000, 0.01, seed=3)
-    yb = y.reshape(-1, 4).mean(axis=1)
+    yb, _ = kalman._usable_blocks(y, 4)   # block means of 4 samples, as kalman_posterior
     names = ("Q", "N", "B", "K")
     lik = build_loglik(yb, 0.04, components="QNBK", averaged=4).log10(names, 8)
     x = np.log10([truth.Q, truth.N, truth.B, truth.K])

@@ -90,14 +90,16 @@ def _outliers(y, dt, outliers: str, notes: list):
 
 def mask_reach(av) -> str | None:
     """The note where masked samples end the Allan variance `av` well before a record of its
-    length would (under half the longest octave tau, ``dt 2^floor(log2((n - 1) / 2))``): a
-    window holding a masked sample is skipped, so spikes scattered every few hundred samples
-    leave no window at the long taus (the MTi-G gyro, 699 spikes in 500,000 samples: 20.5 s
-    instead of 1311 s). None where the curve reaches that far."""
-    import math
+    length would (under half the longest octave tau of the gap-free grid,
+    :func:`noisefit.avar_grid.averaging_factors`): a window holding a masked sample is
+    skipped, so spikes scattered every few hundred samples leave no window at the long taus
+    (the MTi-G gyro, 699 spikes in 500,000 samples: 20.5 s instead of 1311 s). None where the
+    curve reaches that far."""
+    from noisefit.avar_grid import averaging_factors
 
     n = int(av.n_samples)
-    full = float(av.dt) * 2.0 ** math.floor(math.log2((n - 1) / 2))
+    m = averaging_factors("octave", n, av.dt, overlapping=av.overlapping)
+    full = float(av.dt) * float(m[-1])
     last = float(av.tau[-1])
     if last >= full / 2:
         return None

@@ -63,7 +63,7 @@ def test_interval_narrows_with_record_length(white_posteriors):
     # chi-square spread of N_hat (which scales the width) <0.5% here: 4 sd -> [1.72, 2.28].
     w = {n: np.subtract(*post.interval(0.9)["N"][::-1]) for n, post in white_posteriors.items()}
     ratio = w[2**16] / w[2**18]
-    assert 1.72 < ratio < 2.28, ratio
+    assert abs(ratio - 2.0) < 0.28, ratio
 
 
 def test_multi_component_posterior_covers_truth(multi_posterior):
