@@ -97,7 +97,10 @@ def average_fits(full: Posterior, reduced) -> Posterior:
     predictive are left to the caller (they are computed from the mixed draws)."""
     names = tuple(full.names)
     t = min(p.chains.shape[1] for p in (full, *reduced))
-    floor = np.log10([full.prior.bounds[n][0] for n in names])
+    # a term a run lacks sits at its prior's lower bound (R, drawn outside the prior in the
+    # Kalman path, is in every run)
+    bounds = full.prior.bounds
+    floor = np.log10([bounds[n][0] if n in bounds else np.nan for n in names])
     blocks, lps = [full.chains[:, -t:]], [None if full.lp is None else full.lp[:, -t:]]
     for p in reduced:
         sub = tuple(p.names)

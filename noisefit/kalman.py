@@ -48,6 +48,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from noisefit.avar_term_average import average_fits, describe, reduced_names, unresolved_terms
 from noisefit.params import NoiseParams, parse_components
 from noisefit.posterior import Posterior, posterior_from_draws, upper_limits_from_avar
 from noisefit.predictive import AvarPredictive
@@ -93,7 +94,9 @@ class KalmanFit(NamedTuple):
     """What the Kalman path did: block length ``block`` and the ``dt_used`` (s) and
     ``n_used`` block means it filtered, ``likelihood_method`` ("exact"/"fast"), the maximum
     likelihood ``ml``, ``ml_seconds``, ``informative_tau_min`` (s), how R was drawn
-    (``R_method``), ``start`` (how the ML search was started), ``seconds_total``."""
+    (``R_method``), ``start`` (how the ML search was started), ``seconds_total``;
+    ``averaged`` the terms (of Q, B) whose fits with and without them the draws average
+    (:mod:`noisefit.avar_term_average`; ``ml`` and ``start`` are the full model's)."""
 
     block: int
     dt_used: float
@@ -105,6 +108,7 @@ class KalmanFit(NamedTuple):
     R_method: str
     start: str
     seconds_total: float
+    averaged: tuple = ()
 
 
 _R_METHOD = ("GLS drift slope (diffuse drift state, smoothed) and its sd at each posterior "
@@ -213,22 +217,54 @@ def kalman_posterior(y, dt: float, *, components="QNBKR", prior=None, walkers: i
     prior, prior_r, user_prior = (*_priors(prior, av, comps, names), prior)
     prior, names, x_extra = _with_extra_terms(prior, user_prior, av, terms, names, n_used, m * dt)
     walkers = _walkers(walkers, len(names))
+    rng = as_generator(seed)
+    fit_kw = dict(yb=yb, m=m, dt=dt, terms=terms, x_extra=x_extra, av=av, walkers=walkers,
+                  rng=rng, flicker_per_decade=flicker_per_decade, progress=progress,
+                  steps=steps, max_steps=max_steps, units=units, level=level)
+    first = _fit(comps, names, prior, prior_r, **fit_kw)
+    post = first.post
+    upper = upper_limits_from_avar(post.samples, post.names, av, prior=post.prior)
+    drop = unresolved_terms(names, upper) if user_prior is None else ()
+    if drop:  # unresolved under the default prior: average the fits without them, as the AVAR path
+        _say_averaging(drop, progress)
+        runs = [_fit(tuple(c for c in comps if c in names0 or c == "R"), names0,
+                     prior.subset(names0), prior_r, **fit_kw).post
+                for names0 in reduced_names(names, drop)]
+        post = average_fits(post, runs)
+        upper = upper_limits_from_avar(post.samples, post.names, av, prior=post.prior)
+    fit = KalmanFit(block=m, dt_used=m * dt, n_used=n_used, likelihood_method=first.method,
+                    ml=first.ml, ml_seconds=first.ml_seconds, informative_tau_min=m * dt,
+                    R_method=_R_METHOD if "R" in comps else "", start=first.start,
+                    seconds_total=time.perf_counter() - t0, averaged=drop)
+    return dataclasses.replace(post, fit=fit, upper_limits=upper, av=av,
+                               predictive=AvarPredictive.from_samples(av, post.samples))
+
+
+class _Run(NamedTuple):
+    """One Kalman fit of :func:`_fit`: its posterior (R appended where in the model), the
+    maximum likelihood and the seconds to it, the likelihood's method, how the search began."""
+
+    post: Posterior
+    ml: MaximumLikelihood
+    ml_seconds: float
+    method: str
+    start: str
+
+
+def _fit(comps, names, prior, prior_r, *, yb, m, dt, terms, x_extra, av, walkers, rng,
+         flicker_per_decade, progress, **kw) -> _Run:
+    """The Kalman posterior of `comps` (sampled `names`, `prior`; R from `prior_r`) on the block
+    means `yb` of `m` samples of `dt` s: the likelihood, its maximum from the AVAR start and
+    prior draws, then the sampler, drawing from `rng` in that order."""
+    t0 = time.perf_counter()
     lik = build_loglik(yb, m * dt, components=comps, flicker_per_decade=flicker_per_decade,
                        extra=terms, averaged=m).log10(names, max(2, walkers // 4))
-    rng = as_generator(seed)
     starts, how = _ml_starts(av, comps, names, prior, x_extra, int(walkers), rng)
     _say_compiling(yb.shape[0], progress)
     ml = maximum_likelihood(lik, prior.log10_bounds, starts)
     t_ml = time.perf_counter() - t0
-    post = _sample(lik, prior, prior_r, ml, rng, walkers=walkers, steps=steps,
-                   max_steps=max_steps, progress=progress, units=units, level=level)
-    upper = upper_limits_from_avar(post.samples, post.names, av, prior=post.prior)
-    fit = KalmanFit(block=m, dt_used=m * dt, n_used=n_used,
-                    likelihood_method=lik.likelihood.method, ml=ml, ml_seconds=t_ml,
-                    informative_tau_min=m * dt, R_method=_R_METHOD if "R" in comps else "",
-                    start=how, seconds_total=time.perf_counter() - t0)
-    return dataclasses.replace(post, fit=fit, upper_limits=upper, av=av,
-                               predictive=AvarPredictive.from_samples(av, post.samples))
+    post = _sample(lik, prior, prior_r, ml, rng, walkers=walkers, progress=progress, **kw)
+    return _Run(post, ml, t_ml, lik.likelihood.method, how)
 
 
 def _sample(lik: Log10Kalman, prior, prior_r, ml: MaximumLikelihood, rng, **kw) -> Posterior:
@@ -306,6 +342,14 @@ def _with_extra_terms(prior, user_prior, av, terms, names, n_used: int, dt_used:
     x_extra = np.array([math.log10(max(float(getattr(t, f.name)), 1e-300))
                         for t in terms for f in dataclasses.fields(t) if f.name != "L"])
     return prior, names, x_extra
+
+
+def _say_averaging(terms, progress: bool) -> None:
+    """With `progress`, the line before the fits without the unresolved `terms`."""
+    if progress:
+        from tqdm.auto import tqdm
+
+        tqdm.write(f"kalman posterior: {describe(terms)}")
 
 
 def _say_compiling(n: int, progress: bool) -> None:
