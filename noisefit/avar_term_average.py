@@ -42,8 +42,9 @@ N + K and N + R give N alone's interval.
 
 Every model averages under the default prior: eq. (14) alone, the filtered start, "auto"
 and given extra terms (:func:`noisefit.avar_model.fit_posterior`, where the reduced models
-keep the chosen extra terms); a prior of the caller's says what is known about the terms,
-and does not.
+keep the chosen extra terms), and the Kalman path (:func:`noisefit.kalman_posterior`, R
+drawn in every fit); a prior of the caller's says what is known about the terms, and does
+not.
 
 An averaged term's reported upper limit is its bound over the draws where it is present
 (:meth:`noisefit.Posterior.interval`, :meth:`noisefit.Posterior.present`): the mixture's

@@ -26,6 +26,25 @@ Every sample, by default
     taus ``>= m dt`` then inform the fit (N from ``n/m`` block means, Q usually an upper
     limit). ``block=m`` forces a block length; the one used is in ``Posterior.fit.block``.
 
+Unresolved Q or B
+    At the first taus Q and N trade off, and B and N above them; where the default prior's
+    posterior calls Q or B an upper limit (:func:`noisefit.posterior.upper_limits_from_avar`)
+    the data do not say whether the sensor has the term, and the fit with it holds it near
+    its detection level and lowers N. So the draws are the equal-weight average of the fits
+    with and without each such term (:func:`noisefit.avar_term_average.average_fits`, the AVAR
+    path's rule; the reduced fits are built, started and sampled as the full one, from the
+    same generator after it), and the term's upper limit reads the draws where it is present.
+    On 20 white-noise records (60,000 samples at 100 Hz, components QNBKR, Q and B both
+    unresolved in all) the fit with every term put the midpoint of N's 90% interval 1.45 sd
+    (of the white-noise estimate, N / sqrt(2 n)) below the white noise's own level on
+    average, 0.61 sd under the AVAR path's; the average puts it 0.87 sd below, 0.03 sd from
+    the AVAR path's (at most 0.15), and N's interval holds the truth in 16 of 20 (12 before;
+    the white level itself is within 1.645 sd of the truth in 16) (benchmarks/README.md,
+    calibration_kalman.py). It costs one to three more fits where it applies (median 114 s
+    against about 35 s for one fit there, two such jobs on 2 cores), none where Q and B are
+    resolved. Not averaged where the fit without the terms would be white noise alone
+    (``components="QN"``), which this likelihood does not build.
+
 The rate ramp R
     The drift is a diffuse regression (so is the bias): the restricted likelihood does not
     depend on it, and R is not sampled by emcee. Given the other parameters theta, the slope
@@ -171,7 +190,10 @@ def kalman_posterior(y, dt: float, *, components="QNBKR", prior=None, walkers: i
         Bounds (and knees) for every component. Default: :func:`noisefit.priors.default_prior`
         of the AllanVariance of `y` (octave taus; with gaps, of the longest gap-free run),
         the same rule as the AVAR path. R is not sampled by emcee: its prior enters its
-        draws given the others (module docstring).
+        draws given the others (module docstring). Under the default prior, where Q or B
+        comes out an upper limit the draws average the fits with and without each such term,
+        equal weights, as in the AVAR path (:mod:`noisefit.avar_term_average`,
+        ``fit.averaged``; module docstring); a prior of the caller's is not averaged.
     walkers : int, optional
         Ensemble size; default ``max(16, 2 d + 2)`` for d sampled parameters (the
         independence proposal, module docstring, needs no large ensemble).
@@ -224,7 +246,7 @@ def kalman_posterior(y, dt: float, *, components="QNBKR", prior=None, walkers: i
     first = _fit(comps, names, prior, prior_r, **fit_kw)
     post = first.post
     upper = upper_limits_from_avar(post.samples, post.names, av, prior=post.prior)
-    drop = unresolved_terms(names, upper) if user_prior is None else ()
+    drop = _averaged_terms(names, upper, comps, terms) if user_prior is None else ()
     if drop:  # unresolved under the default prior: average the fits without them, as the AVAR path
         _say_averaging(drop, progress)
         runs = [_fit(tuple(c for c in comps if c in names0 or c == "R"), names0,
@@ -238,6 +260,18 @@ def kalman_posterior(y, dt: float, *, components="QNBKR", prior=None, walkers: i
                     seconds_total=time.perf_counter() - t0, averaged=drop)
     return dataclasses.replace(post, fit=fit, upper_limits=upper, av=av,
                                predictive=AvarPredictive.from_samples(av, post.samples))
+
+
+def _averaged_terms(names, upper, comps, terms) -> tuple:
+    """The unresolved terms (:func:`noisefit.avar_term_average.unresolved_terms`) whose fits
+    with and without them the draws average under the default prior; none where the fit
+    without them all would have no state (no Q, B, K or extra term left: the Kalman
+    likelihood is not built for white noise alone, so ``components="QN"`` with Q unresolved
+    keeps the fit with Q)."""
+    drop = unresolved_terms(names, upper)
+    if drop and not terms and not (set(comps) & {"Q", "B", "K"}) - set(drop):
+        return ()
+    return drop
 
 
 class _Run(NamedTuple):

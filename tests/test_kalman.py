@@ -140,3 +140,50 @@ def test_r_draws_follow_likelihood_times_prior():
     assert np.max(np.abs(ecdf - cdf(grid))) < 1.63 / np.sqrt(n)  # KS critical value, p = 0.01
     flat = kalman.draw_rate_ramp(np.full(n, d), np.full(n, s), None, np.random.default_rng(12))
     assert scipy.stats.kstest(flat, scipy.stats.foldnorm(d / s, scale=s).cdf).pvalue > 0.01
+
+
+def test_unresolved_q_averages_the_fits_with_and_without_it():
+    # White noise alone (N, with K and R in the model): Q is an upper limit under the default prior,
+    # so the draws average the fit with Q and the fit without it, equal weights, as the AVAR
+    # path does (noisefit.avar_term_average). Oracles: the fit with Q is kalman_posterior with
+    # the default prior passed explicitly (a caller's prior never averages), draw for draw;
+    # the white noise's own level, the exact ML of N for white noise, sqrt(dt var(y)), whose
+    # sd is N / sqrt(2n) (the CRLB): the fit without Q centres on it within 3 sd (n = 20000:
+    # 0.5% of N), and the average lies nearer to it than the fit with Q, whose Q held near its
+    # detection level pulls N down (about 2 sd on 60,000 samples, benchmarks/README.md).
+    from noisefit.priors import default_prior
+    from noisefit.statespace import longest_run
+
+    n = 20_000
+    y = nf.simulate(NoiseParams(N=3e-3), n, DT, seed=31)
+    kw = dict(components="QNKR", steps=200, seed=4)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        post = nf.kalman_posterior(y, DT, **kw)
+        given = nf.kalman_posterior(y, DT, prior=default_prior(nf.allan_variance(longest_run(y), DT),
+                                                               "QNKR"), **kw)
+    assert post.fit.averaged == ("Q",) and post.upper_limits["Q"]
+    assert given.fit.averaged == () and post.names == given.names == ("Q", "N", "K", "R")
+    w, t = given.chains.shape[0], post.chains.shape[1]
+    assert post.chains.shape == (2 * w, t, 4)
+    np.testing.assert_array_equal(post.chains[:w], given.chains[:, -t:])
+    # the fit without Q: Q at its prior's floor, R drawn there as in every fit
+    np.testing.assert_array_equal(post.chains[w:, :, 0], np.log10(post.prior.bounds["Q"][0]))
+    assert np.all(np.isfinite(post.chains[w:, :, 3]))
+    white = math.sqrt(DT * np.var(y))
+    sd = white / math.sqrt(2 * n)
+    n_without = 10.0 ** post.chains[w:, :, 1]
+    assert abs(np.median(n_without) - white) < 3 * sd
+
+    def offset(p):
+        lo, hi = p.interval()["N"]
+        return abs(0.5 * (lo + hi) - white)
+
+    assert offset(post) < offset(given)
+    assert "Q unresolved (upper limit)" in str(post)
+    # components "QN": the fit without Q would be white noise alone, which the Kalman
+    # likelihood does not build, so the fit with Q stands; with K beside it, it is averaged
+    assert kalman._averaged_terms(("Q", "N"), {"Q": True, "N": False}, ("Q", "N"), ()) == ()
+    assert kalman._averaged_terms(("Q", "N", "K"), {"Q": True}, ("Q", "N", "K"), ()) == ("Q",)
+    assert kalman._averaged_terms(("Q", "N", "B"), {"Q": True, "B": True},
+                                  ("Q", "N", "B"), ()) == ()
