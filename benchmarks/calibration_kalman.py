@@ -11,7 +11,11 @@ Each dataset is analysed by
   likelihood and R's prior, see noisefit.kalman). Coverage should be nominal: 0.80 - 0.97
   is the target.
 * ``kalman_default``: kalman_posterior(y, dt) with every component and the default prior;
-  upper-limit terms report (0, q), which covers when the truth is below q.
+  upper-limit terms report (0, q), which covers when the truth is below q. Where Q or B
+  is unresolved its draws average the fits with and without the term (noisefit.kalman);
+  the rows ``kalman_default_full`` are the fit with every term alone from the same run
+  (:func:`full_fit`: what the path returned before it averaged), the same as
+  ``kalman_default`` where nothing is averaged.
 * ``avar_matched`` / ``avar_default``: avar_posterior on the AVAR of the same series, for the
   interval widths (``--runs`` picks a subset of the four).
 
@@ -30,6 +34,7 @@ check of Q's coverage there on many datasets.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import functools
 import sys
 import time
@@ -48,6 +53,7 @@ from _resumable import add_executor_args, run_datasets  # noqa: E402
 import noisefit as nf  # noqa: E402
 from noisefit import priors, theory  # noqa: E402
 from noisefit.params import NAMES  # noqa: E402
+from noisefit.posterior import samples_from_chains, upper_limits_from_avar  # noqa: E402
 from noisefit.sampler import ConvergenceWarning  # noqa: E402
 
 DEFAULT_OUT = HERE / "results" / "calibration_kalman.csv"
@@ -99,18 +105,43 @@ def analyse(dataset: int, seed: int, runs: tuple[str, ...], kalman_kw: dict | No
                 print(f"dataset {dataset} {run}: {type(exc).__name__}: {exc}", flush=True)
                 continue
             sec = time.perf_counter() - t0
-        iv = post.interval(0.9)
-        for n in post.names:
-            if n not in NAMES:
-                continue
-            q05, med, q95 = np.quantile(post.samples[n], [0.05, 0.5, 0.95])
-            rows.append({**base, "run": run, "param": n, "truth": getattr(truth, n),
-                         "present": n in present, "median": med, "q05": q05, "q95": q95,
-                         "lo90": iv[n][0], "hi90": iv[n][1],
-                         "upper_limit": bool(post.upper_limits.get(n, False)),
-                         "converged": post.diagnostics.converged,
-                         "n_steps": post.diagnostics.n_steps, "seconds": sec,
-                         "block": getattr(post.fit, "block", "")})
+        posts = [(run, post)]
+        if run == "kalman_default":
+            posts.append(("kalman_default_full", full_fit(post)))
+        for name, p in posts:
+            rows += _rows(p, {**base, "run": name, "seconds": sec,
+                              "block": getattr(post.fit, "block", "")}, truth, present)
+    return rows
+
+
+def full_fit(post):
+    """The fit with every term of a posterior whose draws average fits with and without
+    unresolved terms (``fit.averaged``; the first ``1 / 2^k`` of the walkers, k terms
+    averaged): what kalman_posterior returned before it averaged. `post` itself otherwise."""
+    k = len(getattr(post.fit, "averaged", ()))
+    if not k:
+        return post
+    w = post.chains.shape[0] // 2**k
+    chains = post.chains[:w]
+    samples = samples_from_chains(chains, post.names)
+    upper = upper_limits_from_avar(samples, post.names, post.av, prior=post.prior)
+    return dataclasses.replace(post, chains=chains, samples=samples, upper_limits=upper,
+                               lp=None, fit=post.fit._replace(averaged=()))
+
+
+def _rows(post, base, truth, present) -> list[dict]:
+    iv = post.interval(0.9)
+    rows = []
+    for n in post.names:
+        if n not in NAMES:
+            continue
+        q05, med, q95 = np.quantile(post.samples[n], [0.05, 0.5, 0.95])
+        rows.append({**base, "param": n, "truth": getattr(truth, n),
+                     "present": n in present, "median": med, "q05": q05, "q95": q95,
+                     "lo90": iv[n][0], "hi90": iv[n][1],
+                     "upper_limit": bool(post.upper_limits.get(n, False)),
+                     "converged": post.diagnostics.converged,
+                     "n_steps": post.diagnostics.n_steps})
     return rows
 
 
@@ -135,7 +166,7 @@ def report(outs: list[Path]) -> None:
           "covers when truth < q); 'absent' = datasets without the term (truth 0).")
     print(f"{'run':15s} {'param':5s} {'n':>4s} {'cov90':>6s} {'+-':>6s} {'absent':>7s} "
           f"{'upper':>6s} {'converged':>9s} {'median s':>8s}")
-    for r in RUNS:
+    for r in (*RUNS, "kalman_default_full"):
         sub = df[df["run"] == r]
         for n in NAMES:
             s = sub[(sub["param"] == n) & sub["present"]]

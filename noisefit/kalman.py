@@ -40,8 +40,8 @@ Unresolved Q or B
     average, 0.61 sd under the AVAR path's; the average puts it 0.87 sd below, 0.03 sd from
     the AVAR path's (at most 0.15), and N's interval holds the truth in 16 of 20 (12 before;
     the white level itself is within 1.645 sd of the truth in 16) (benchmarks/README.md,
-    calibration_kalman.py). It costs one to three more fits where it applies (median 114 s
-    against about 35 s for one fit there, two such jobs on 2 cores), none where Q and B are
+    kalman_term_average.py). It costs one to three more fits where it applies (median 114 s
+    against 25-40 s for one fit there, two such jobs on 2 cores), none where Q and B are
     resolved. Not averaged where the fit without the terms would be white noise alone
     (``components="QN"``), which this likelihood does not build.
 
