@@ -244,22 +244,32 @@ def kalman_posterior(y, dt: float, *, components="QNBKR", prior=None, walkers: i
                   rng=rng, flicker_per_decade=flicker_per_decade, progress=progress,
                   steps=steps, max_steps=max_steps, units=units, level=level)
     first = _fit(comps, names, prior, prior_r, **fit_kw)
-    post = first.post
-    upper = upper_limits_from_avar(post.samples, post.names, av, prior=post.prior)
-    drop = _averaged_terms(names, upper, comps, terms) if user_prior is None else ()
-    if drop:  # unresolved under the default prior: average the fits without them, as the AVAR path
-        _say_averaging(drop, progress)
-        runs = [_fit(tuple(c for c in comps if c in names0 or c == "R"), names0,
-                     prior.subset(names0), prior_r, **fit_kw).post
-                for names0 in reduced_names(names, drop)]
-        post = average_fits(post, runs)
-        upper = upper_limits_from_avar(post.samples, post.names, av, prior=post.prior)
+    post, upper, drop = _average_unresolved(first.post, comps, names, prior, prior_r,
+                                            average=user_prior is None, **fit_kw)
     fit = KalmanFit(block=m, dt_used=m * dt, n_used=n_used, likelihood_method=first.method,
                     ml=first.ml, ml_seconds=first.ml_seconds, informative_tau_min=m * dt,
                     R_method=_R_METHOD if "R" in comps else "", start=first.start,
                     seconds_total=time.perf_counter() - t0, averaged=drop)
     return dataclasses.replace(post, fit=fit, upper_limits=upper, av=av,
                                predictive=AvarPredictive.from_samples(av, post.samples))
+
+
+def _average_unresolved(post, comps, names, prior, prior_r, *, average: bool, **fit_kw):
+    """`post` (the fit with every term), its upper limits and the averaged terms (none); where
+    `average` (the default prior) and Q or B is unresolved (:func:`_averaged_terms`), the
+    equal-weight average of it and the fits without each such term, as the AVAR path
+    (:func:`noisefit.avar_term_average.average_fits`), with the upper limits of the mixture."""
+    av = fit_kw["av"]
+    upper = upper_limits_from_avar(post.samples, post.names, av, prior=post.prior)
+    drop = _averaged_terms(names, upper, comps, fit_kw["terms"]) if average else ()
+    if not drop:
+        return post, upper, ()
+    _say_averaging(drop, fit_kw["progress"])
+    runs = [_fit(tuple(c for c in comps if c in names0 or c == "R"), names0,
+                 prior.subset(names0), prior_r, **fit_kw).post
+            for names0 in reduced_names(names, drop)]
+    post = average_fits(post, runs)
+    return post, upper_limits_from_avar(post.samples, post.names, av, prior=post.prior), drop
 
 
 def _averaged_terms(names, upper, comps, terms) -> tuple:
